@@ -1,0 +1,1 @@
+//! odoless wiring library.
