@@ -141,7 +141,7 @@ mod tests {
 
         #[test]
         fn compose_is_associative(a in pose(), b in pose(), c in pose()) {
-            prop_assert!(close(&(a * b) * c, &a * (b * c)));
+            prop_assert!(close(&((a * b) * c), &(a * (b * c))));
         }
 
         #[test]
