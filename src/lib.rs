@@ -1,1 +1,9 @@
-//! odoless wiring library.
+//! odoless: the wiring library behind the `odoless` command line. It ties the seam crate
+//! (`odoless-robot`), the simulator, the SLAM, the planner and the hardware backend together:
+//! scenario files, the command line, benchmarks and pictures.
+
+pub mod bench;
+pub mod cli;
+pub mod picture;
+pub mod scenario;
+pub mod sim_cmd;

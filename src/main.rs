@@ -1,1 +1,5 @@
-fn main() {}
+//! The `odoless` command line.
+
+fn main() -> std::process::ExitCode {
+    odoless::cli::main()
+}

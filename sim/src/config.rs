@@ -1,0 +1,272 @@
+//! What a simulated world, robot and laser are made of: the parts of a scenario file the
+//! simulator reads. Every struct rejects unknown keys so a typo in a scenario is an error.
+
+use odoless_robot::LaserSpec;
+use serde::{Deserialize, Serialize};
+
+/// The arena: a walled rectangle with static objects inside.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldConfig {
+    /// The walls (required: `[world.arena]`, whose keys all have defaults). The inner
+    /// lower-left corner is the world origin.
+    pub arena: ArenaConfig,
+    /// Static objects (boxes, cylinders, convex polygons), world coordinates.
+    #[serde(default)]
+    pub objects: Vec<ObjectConfig>,
+}
+
+/// A rectangle of walls around `[0, width_m] × [0, height_m]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArenaConfig {
+    /// Inner width (x), metres. Default 2.0 (the paper's arena).
+    pub width_m: f64,
+    /// Inner height (y), metres. Default 2.0.
+    pub height_m: f64,
+    /// Wall thickness, metres, outside the inner rectangle. Default 0.05.
+    pub wall_thickness_m: f64,
+}
+
+impl Default for ArenaConfig {
+    fn default() -> Self {
+        Self {
+            width_m: 2.0,
+            height_m: 2.0,
+            wall_thickness_m: 0.05,
+        }
+    }
+}
+
+/// A static object.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "shape", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ObjectConfig {
+    /// A rectangle centred at `center_m`, `size_m = [width, height]`, rotated by `angle_deg`.
+    Box {
+        /// Centre, metres.
+        center_m: [f64; 2],
+        /// Full width and height, metres.
+        size_m: [f64; 2],
+        /// Rotation, degrees counter-clockwise. Default 0.
+        #[serde(default)]
+        angle_deg: f64,
+    },
+    /// A circle (an upright cylinder seen from above).
+    Cylinder {
+        /// Centre, metres.
+        center_m: [f64; 2],
+        /// Radius, metres.
+        radius_m: f64,
+    },
+    /// A convex polygon; the vertices are wrapped in their convex hull.
+    Polygon {
+        /// Vertices, metres.
+        points_m: Vec<[f64; 2]>,
+    },
+}
+
+/// The skid-steer robot (Mandow et al. 2007).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Start pose `[x_m, y_m, heading_deg]` of the robot centre (= the laser). Default
+    /// `[1.0, 0.15, 90]`: the bottom centre of the paper's arena, facing into it.
+    pub start: [f64; 3],
+    /// Footprint `[length along heading, width]`, metres. Default `[0.20, 0.16]`.
+    pub footprint_m: [f64; 2],
+    /// Distance between the left and right wheel centre lines, metres. Default 0.14.
+    pub track_m: f64,
+    /// Distance between the front and rear axles, metres (places the four wheels). Default 0.12.
+    pub wheelbase_m: f64,
+    /// Skid-steer slip factor χ ≥ 1 in ω = (v_r − v_l)/(χ·track). Default 1.5.
+    pub slip: f64,
+    /// Wheel speed limit, m/s. Default 0.5.
+    pub max_wheel_speed_mps: f64,
+    /// Wheel acceleration limit, m/s². Default 2.0.
+    pub max_wheel_accel_mps2: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            start: [1.0, 0.15, 90.0],
+            footprint_m: [0.20, 0.16],
+            track_m: 0.14,
+            wheelbase_m: 0.12,
+            slip: 1.5,
+            max_wheel_speed_mps: 0.5,
+            max_wheel_accel_mps2: 2.0,
+        }
+    }
+}
+
+/// The simulated UTM-30LX: its `PP` parameters and its error model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LaserConfig {
+    /// Geometry and timing (the `PP` values). Default: the UTM-30LX.
+    pub spec: LaserSpec,
+    /// Largest range that returns an echo, metres (the UTM-30LX is specified to 30 m).
+    /// Default 30.
+    pub max_range_m: f64,
+    /// Range noise floor σ at short range and normal incidence, mm. Default 10
+    /// (the paper's Fig. 2).
+    pub sigma_min_mm: f64,
+    /// Growth of σ with range, mm per metre (Pomerleau et al. 2012: 0.6). Default 0.6.
+    pub sigma_per_m_mm: f64,
+    /// Range-independent part of the range-proportional σ, mm (Pomerleau: 1.5). Default 1.5.
+    pub sigma_offset_mm: f64,
+    /// Widening of σ at oblique incidence: σ ·= 1 + gain·(1/cos θ − 1). Default 0.5.
+    pub incidence_gain: f64,
+    /// Beyond this incidence angle the beam returns nothing (code 1), degrees. Default 85.
+    pub grazing_limit_deg: f64,
+    /// Incidence above which a return is labelled `Noisy`, degrees. Default 60.
+    pub noisy_incidence_deg: f64,
+    /// Beam divergence (footprint width per metre of range), milliradians. Default 1.2.
+    pub beam_divergence_mrad: f64,
+    /// Probability that a beam whose footprint straddles a depth discontinuity returns a mixed
+    /// range between the near and the far surface. Default 0.7.
+    pub mixed_pixel_rate: f64,
+    /// Smallest depth difference inside a footprint that makes a mixed pixel, metres.
+    /// Default 0.05.
+    pub mixed_pixel_min_jump_m: f64,
+    /// Probability that a beam returns nothing at random (code 3, a dropout). Default 0.002.
+    pub dropout_rate: f64,
+    /// Turns all noise, mixed pixels and dropouts off (ranges still quantised to mm).
+    /// Default false.
+    pub noise_free: bool,
+}
+
+impl Default for LaserConfig {
+    fn default() -> Self {
+        Self {
+            spec: LaserSpec::utm_30lx(),
+            max_range_m: 30.0,
+            sigma_min_mm: 10.0,
+            sigma_per_m_mm: 0.6,
+            sigma_offset_mm: 1.5,
+            incidence_gain: 0.5,
+            grazing_limit_deg: 85.0,
+            noisy_incidence_deg: 60.0,
+            beam_divergence_mrad: 1.2,
+            mixed_pixel_rate: 0.7,
+            mixed_pixel_min_jump_m: 0.05,
+            dropout_rate: 0.002,
+            noise_free: false,
+        }
+    }
+}
+
+/// Physics settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PhysicsConfig {
+    /// Physics steps per second. Default 200 (five steps per 25 ms scan).
+    pub rate_hz: f64,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        Self { rate_hz: 200.0 }
+    }
+}
+
+/// Everything the simulator needs.
+#[derive(Clone, Debug, PartialEq, Default, Serialize, Deserialize)]
+pub struct SimConfig {
+    /// The world.
+    pub world: WorldConfig,
+    /// The robot.
+    pub robot: RobotConfig,
+    /// The laser.
+    pub laser: LaserConfig,
+    /// The physics.
+    pub physics: PhysicsConfig,
+}
+
+fn positive(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{name} must be a positive number, got {v}"))
+    }
+}
+
+fn probability(name: &str, v: f64) -> Result<(), String> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(format!("{name} must lie in [0, 1], got {v}"))
+    }
+}
+
+impl SimConfig {
+    /// Rejects values no robot or world can have, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let a = &self.world.arena;
+        positive("world.arena.width_m", a.width_m)?;
+        positive("world.arena.height_m", a.height_m)?;
+        positive("world.arena.wall_thickness_m", a.wall_thickness_m)?;
+        for (i, o) in self.world.objects.iter().enumerate() {
+            match o {
+                ObjectConfig::Box { size_m, .. } => {
+                    positive(&format!("world.objects[{i}].size_m[0]"), size_m[0])?;
+                    positive(&format!("world.objects[{i}].size_m[1]"), size_m[1])?;
+                }
+                ObjectConfig::Cylinder { radius_m, .. } => {
+                    positive(&format!("world.objects[{i}].radius_m"), *radius_m)?;
+                }
+                ObjectConfig::Polygon { points_m } => {
+                    if points_m.len() < 3 {
+                        return Err(format!(
+                            "world.objects[{i}].points_m needs at least 3 vertices, got {}",
+                            points_m.len()
+                        ));
+                    }
+                }
+            }
+        }
+        let r = &self.robot;
+        positive("robot.footprint_m[0]", r.footprint_m[0])?;
+        positive("robot.footprint_m[1]", r.footprint_m[1])?;
+        positive("robot.track_m", r.track_m)?;
+        positive("robot.wheelbase_m", r.wheelbase_m)?;
+        positive("robot.max_wheel_speed_mps", r.max_wheel_speed_mps)?;
+        positive("robot.max_wheel_accel_mps2", r.max_wheel_accel_mps2)?;
+        if !(r.slip.is_finite() && r.slip >= 1.0) {
+            return Err(format!("robot.slip must be ≥ 1, got {}", r.slip));
+        }
+        let l = &self.laser;
+        l.spec.validate()?;
+        positive("laser.max_range_m", l.max_range_m)?;
+        positive("laser.sigma_min_mm", l.sigma_min_mm)?;
+        if l.sigma_per_m_mm < 0.0 || l.sigma_offset_mm < 0.0 || l.incidence_gain < 0.0 {
+            return Err(
+                "laser.sigma_per_m_mm, sigma_offset_mm and incidence_gain must not be negative"
+                    .into(),
+            );
+        }
+        if !(0.0..90.0).contains(&l.grazing_limit_deg) {
+            return Err(format!(
+                "laser.grazing_limit_deg must lie in [0, 90), got {}",
+                l.grazing_limit_deg
+            ));
+        }
+        probability("laser.mixed_pixel_rate", l.mixed_pixel_rate)?;
+        probability("laser.dropout_rate", l.dropout_rate)?;
+        positive("laser.mixed_pixel_min_jump_m", l.mixed_pixel_min_jump_m)?;
+        if l.beam_divergence_mrad < 0.0 {
+            return Err("laser.beam_divergence_mrad must not be negative".into());
+        }
+        positive("physics.rate_hz", self.physics.rate_hz)?;
+        let per_scan = self.physics.rate_hz * l.spec.period_s();
+        if per_scan < 1.0 {
+            return Err(format!(
+                "physics.rate_hz ({}) must give at least one physics step per scan period",
+                self.physics.rate_hz
+            ));
+        }
+        Ok(())
+    }
+}

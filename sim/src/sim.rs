@@ -1,0 +1,281 @@
+//! The simulated robot: a rapier world, the skid-steer body and the laser on it.
+
+use crate::SimError;
+use crate::config::SimConfig;
+use crate::laser::{ScanTruth, SimLaser, interpolate};
+use crate::skid_steer::SkidSteer;
+use crate::world::{build_static_world, vec2};
+use odoless_robot::{DeviceError, Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rapier2d::prelude::*;
+use std::collections::BTreeSet;
+
+/// Contacts between the robot and anything else.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ContactStats {
+    /// Number of contacts that began (a collider that was not touching the robot and now is).
+    pub events: u64,
+    /// Physics steps during which the robot touched something.
+    pub steps_in_contact: u64,
+    /// Whether the robot touches something now.
+    pub touching: bool,
+}
+
+/// A simulated robot in a simulated world. Implements [`Laser`] (each `next_scan` advances the
+/// physics by one scan period with the last wheel command) and [`Drive`].
+///
+/// Rapier's state is kept in one public [`PhysicsWorld`] so tools can reach in; the truth
+/// (true pose, beam labels, contacts) is available from this type's own methods only, never
+/// through the seam traits.
+pub struct Sim {
+    /// All rapier state.
+    pub physics: PhysicsWorld,
+    /// The robot's rigid body.
+    pub robot_body: RigidBodyHandle,
+    /// The robot's footprint collider.
+    pub robot_collider: ColliderHandle,
+    /// The fixed colliders: the four walls, then the objects in scenario order.
+    pub static_colliders: Vec<ColliderHandle>,
+    cfg: SimConfig,
+    wheels: SkidSteer,
+    cmd: WheelCmd,
+    laser: SimLaser,
+    time_s: f64,
+    dt_s: f64,
+    steps_per_scan: usize,
+    touching: BTreeSet<(u32, u32)>,
+    contacts: ContactStats,
+    truth: ScanTruth,
+}
+
+impl Sim {
+    /// Builds the world, places the robot at its start pose and seeds every random stream from
+    /// `seed`. Fails when the config is invalid or the robot starts inside an obstacle.
+    pub fn new(cfg: &SimConfig, seed: u64) -> Result<Self, SimError> {
+        cfg.validate().map_err(SimError::Config)?;
+        let mut physics = PhysicsWorld {
+            gravity: Vector::ZERO,
+            ..PhysicsWorld::default()
+        };
+        let period = cfg.laser.spec.period_s();
+        let steps_per_scan = (period * cfg.physics.rate_hz).round().max(1.0) as usize;
+        let dt_s = period / steps_per_scan as f64;
+        physics.integration_parameters.dt = dt_s as f32;
+        let static_colliders = build_static_world(&mut physics, &cfg.world)?;
+
+        let r = &cfg.robot;
+        let start = Pose2::new(r.start[0], r.start[1], r.start[2].to_radians());
+        let body = RigidBodyBuilder::dynamic()
+            .translation(vec2([start.x(), start.y()]))
+            .rotation(start.theta() as f32)
+            .can_sleep(false);
+        let footprint =
+            ColliderBuilder::cuboid(0.5 * r.footprint_m[0] as f32, 0.5 * r.footprint_m[1] as f32)
+                .friction(0.3);
+        let (robot_body, robot_collider) = physics.insert(body, footprint);
+
+        let robot_shape = physics.colliders[robot_collider].shape();
+        let robot_pose = *physics.colliders[robot_collider].position();
+        for h in &static_colliders {
+            let c = &physics.colliders[*h];
+            let overlaps = parry2d::query::intersection_test(
+                c.position(),
+                c.shape(),
+                &robot_pose,
+                robot_shape,
+            )
+            .map_or(true, |i| i.intersecting);
+            if overlaps {
+                return Err(SimError::StartBlocked {
+                    pose: start.to_string(),
+                });
+            }
+        }
+        physics.detect_collisions(&(), &());
+
+        let laser_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6c61_7365_725f_7631);
+        Ok(Self {
+            physics,
+            robot_body,
+            robot_collider,
+            static_colliders,
+            wheels: SkidSteer::new(&cfg.robot),
+            cmd: WheelCmd::STOP,
+            laser: SimLaser::new(&cfg.laser, laser_rng),
+            time_s: 0.0,
+            dt_s,
+            steps_per_scan,
+            touching: BTreeSet::new(),
+            contacts: ContactStats::default(),
+            truth: ScanTruth::default(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The configuration the simulation was built from.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// Simulated time, seconds.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Physics step, seconds.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    /// The true pose of the robot centre (= the laser), now.
+    pub fn true_pose(&self) -> Pose2 {
+        let p = self.physics.bodies[self.robot_body].position();
+        Pose2::new(
+            f64::from(p.translation.x),
+            f64::from(p.translation.y),
+            f64::from(p.rotation.angle()),
+        )
+    }
+
+    /// The true wheel speeds now, m/s (after the speed and acceleration limits).
+    pub fn wheel_speeds(&self) -> WheelCmd {
+        WheelCmd::new(self.wheels.left_mps, self.wheels.right_mps)
+    }
+
+    /// The last wheel command.
+    pub fn last_command(&self) -> WheelCmd {
+        self.cmd
+    }
+
+    /// Contacts so far.
+    pub fn contacts(&self) -> ContactStats {
+        self.contacts
+    }
+
+    /// Whether the world point `p_m` lies inside a wall or a static object (for pictures).
+    pub fn obstacle_at(&self, p_m: [f64; 2]) -> bool {
+        let p = vec2(p_m);
+        self.static_colliders.iter().any(|h| {
+            let c = &self.physics.colliders[*h];
+            c.shape().contains_point(c.position(), p)
+        })
+    }
+
+    /// The truth behind the last scan `next_scan` returned.
+    pub fn last_truth(&self) -> &ScanTruth {
+        &self.truth
+    }
+
+    /// Advances the physics by one step with the current command: the wheel speeds ramp toward
+    /// the command, the body velocity is set from them (skid-steer model), and rapier's solver
+    /// resolves contacts, so the robot stops at obstacles instead of passing through them.
+    pub fn step_physics(&mut self) {
+        self.wheels.advance(self.cmd, self.dt_s);
+        let (v, omega) = self.wheels.body_velocity();
+        let body = &mut self.physics.bodies[self.robot_body];
+        let heading = body.rotation().angle();
+        let (s, c) = heading.sin_cos();
+        body.set_linvel(Vector::new(c, s) * v as f32, true);
+        body.set_angvel(omega as f32, true);
+        self.physics.step();
+        self.time_s += self.dt_s;
+        self.update_contacts();
+    }
+
+    /// Advances the physics by `seconds` (rounded to whole steps) without scanning.
+    pub fn advance(&mut self, seconds: f64) {
+        let steps = (seconds / self.dt_s).round().max(0.0) as u64;
+        for _ in 0..steps {
+            self.step_physics();
+        }
+    }
+
+    fn update_contacts(&mut self) {
+        let me = self.robot_collider;
+        let now: BTreeSet<(u32, u32)> = self
+            .physics
+            .narrow_phase
+            .contact_pairs_with(me)
+            .filter(|p| p.has_any_active_contact())
+            .map(|p| {
+                let other = if p.collider1 == me {
+                    p.collider2
+                } else {
+                    p.collider1
+                };
+                other.into_raw_parts()
+            })
+            .collect();
+        self.contacts.events += now.difference(&self.touching).count() as u64;
+        self.contacts.touching = !now.is_empty();
+        if self.contacts.touching {
+            self.contacts.steps_in_contact += 1;
+        }
+        self.touching = now;
+    }
+
+    /// One sweep: steps the physics through one scan period and casts each beam from the pose
+    /// the robot has at that beam's time (17.4 µs per step), so motion skews the scan.
+    fn sweep(&mut self) -> Scan {
+        let spec = self.cfg.laser.spec.clone();
+        let stamp = self.time_s;
+        let n = spec.step_count();
+        let step_time = spec.step_time_s();
+        self.laser.begin_sweep();
+        let mut keyframes = Vec::with_capacity(self.steps_per_scan + 1);
+        keyframes.push((self.time_s, self.true_pose()));
+        let filter = QueryFilter::default().exclude_rigid_body(self.robot_body);
+        for _ in 0..self.steps_per_scan {
+            let (ta, pa) = *keyframes.last().expect("keyframes start non-empty");
+            self.step_physics();
+            let (tb, pb) = (self.time_s, self.true_pose());
+            keyframes.push((tb, pb));
+            let query = self.physics.query_pipeline_with_filter(filter);
+            while self.laser.beams_cast() < n {
+                let t = stamp + self.laser.beams_cast() as f64 * step_time;
+                if t >= tb {
+                    break;
+                }
+                let pose = interpolate(&pa, &pb, (t - ta) / (tb - ta));
+                self.laser.cast_next(&query, &pose);
+            }
+        }
+        // A sweep longer than the period (not the UTM-30LX) finishes at the last pose.
+        let query = self.physics.query_pipeline_with_filter(filter);
+        let last = keyframes.last().expect("keyframes start non-empty").1;
+        while self.laser.beams_cast() < n {
+            self.laser.cast_next(&query, &last);
+        }
+        let (scan, labels, true_ranges_mm) = self.laser.finish_sweep(&query, stamp);
+        self.truth = ScanTruth {
+            stamp_s: stamp,
+            keyframes,
+            labels,
+            true_ranges_mm,
+        };
+        scan
+    }
+}
+
+impl Laser for Sim {
+    fn spec(&self) -> &LaserSpec {
+        &self.cfg.laser.spec
+    }
+
+    fn next_scan(&mut self) -> Result<Scan, DeviceError> {
+        Ok(self.sweep())
+    }
+}
+
+impl Drive for Sim {
+    fn command(&mut self, cmd: WheelCmd) -> Result<(), DeviceError> {
+        self.cmd = cmd;
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        self.cmd = WheelCmd::STOP;
+        Ok(())
+    }
+}

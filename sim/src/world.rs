@@ -1,0 +1,56 @@
+//! Builds the rapier world of a scenario: walls and static objects, zero gravity.
+
+use crate::SimError;
+use crate::config::{ObjectConfig, WorldConfig};
+use rapier2d::prelude::*;
+
+/// Converts a world point in metres (f64, above the seam) to rapier's f32 vector.
+pub(crate) fn vec2(p: [f64; 2]) -> Vector {
+    Vector::new(p[0] as f32, p[1] as f32)
+}
+
+/// Inserts the arena walls and the objects of `cfg` into `physics` as fixed colliders.
+/// Returns their handles, walls first.
+pub fn build_static_world(
+    physics: &mut PhysicsWorld,
+    cfg: &WorldConfig,
+) -> Result<Vec<ColliderHandle>, SimError> {
+    let a = &cfg.arena;
+    let (w, h, t) = (a.width_m, a.height_m, a.wall_thickness_m);
+    // Each wall: centre and half extents; the corners are covered by the bottom and top walls.
+    let walls = [
+        ([0.5 * w, -0.5 * t], [0.5 * w + t, 0.5 * t]),
+        ([0.5 * w, h + 0.5 * t], [0.5 * w + t, 0.5 * t]),
+        ([-0.5 * t, 0.5 * h], [0.5 * t, 0.5 * h]),
+        ([w + 0.5 * t, 0.5 * h], [0.5 * t, 0.5 * h]),
+    ];
+    let mut handles = Vec::new();
+    for (c, he) in walls {
+        let col = ColliderBuilder::cuboid(he[0] as f32, he[1] as f32).translation(vec2(c));
+        handles.push(physics.insert_collider(col, None));
+    }
+    for (i, o) in cfg.objects.iter().enumerate() {
+        let col = match o {
+            ObjectConfig::Box {
+                center_m,
+                size_m,
+                angle_deg,
+            } => ColliderBuilder::cuboid(0.5 * size_m[0] as f32, 0.5 * size_m[1] as f32)
+                .translation(vec2(*center_m))
+                .rotation(angle_deg.to_radians() as f32),
+            ObjectConfig::Cylinder { center_m, radius_m } => {
+                ColliderBuilder::ball(*radius_m as f32).translation(vec2(*center_m))
+            }
+            ObjectConfig::Polygon { points_m } => {
+                let pts: Vec<Vector> = points_m.iter().map(|p| vec2(*p)).collect();
+                ColliderBuilder::convex_hull(&pts).ok_or_else(|| {
+                    SimError::Config(format!(
+                        "world.objects[{i}]: the polygon's points have no 2D convex hull (collinear?)"
+                    ))
+                })?
+            }
+        };
+        handles.push(physics.insert_collider(col, None));
+    }
+    Ok(handles)
+}

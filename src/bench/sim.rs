@@ -1,0 +1,104 @@
+//! `odoless bench sim`: the cost of a simulated scan, of a physics step, and the real-time
+//! factor of open-loop driving, on a scenario (default the paper arena).
+
+use crate::bench::median_p90;
+use crate::sim_cmd::load_sim;
+use odoless_robot::{Drive, Laser, WheelCmd};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `odoless bench sim`.
+#[derive(clap::Args, Debug)]
+pub struct SimBenchArgs {
+    /// Scenario file.
+    #[arg(long, default_value = "scenarios/paper-arena.toml")]
+    pub scenario: PathBuf,
+    /// Number of scans to time.
+    #[arg(long, default_value_t = 400)]
+    pub scans: usize,
+    /// Simulated seconds of open-loop driving to time.
+    #[arg(long, default_value_t = 60.0)]
+    pub drive_seconds: f64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the benchmark.
+pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
+    // Scans: the robot turns slowly in place so the scans differ; each sample times one full
+    // next_scan (physics steps of the period + 1081 beams + noise + mixed pixels) and the
+    // physics steps inside it are timed separately and subtracted.
+    let (_, mut sim) = load_sim(&args.scenario, None)?;
+    sim.command(WheelCmd::new(-0.1, 0.1))?;
+    let steps_per_scan = (sim.spec().period_s() / sim.dt_s()).round() as usize;
+    let mut scan_us = Vec::with_capacity(args.scans);
+    let mut step_us = Vec::with_capacity(args.scans * steps_per_scan);
+    for _ in 0..args.scans.max(1) {
+        for _ in 0..steps_per_scan {
+            let t = Instant::now();
+            sim.step_physics();
+            step_us.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        let t = Instant::now();
+        let scan = sim.next_scan()?;
+        let total = t.elapsed().as_secs_f64() * 1e6;
+        std::hint::black_box(&scan);
+        let physics: f64 = step_us[step_us.len() - steps_per_scan..].iter().sum();
+        scan_us.push((total - physics).max(0.0));
+    }
+    let (scan_med, scan_p90) = median_p90(&mut scan_us);
+    let (step_med, step_p90) = median_p90(&mut step_us);
+
+    // Open-loop driving: physics only, as `odoless sim drive` does; then with the laser.
+    let (_, mut sim) = load_sim(&args.scenario, None)?;
+    sim.command(WheelCmd::new(0.2, 0.25))?;
+    let t = Instant::now();
+    sim.advance(args.drive_seconds);
+    let rtf = args.drive_seconds / t.elapsed().as_secs_f64();
+    let (_, mut sim) = load_sim(&args.scenario, None)?;
+    sim.command(WheelCmd::new(0.2, 0.25))?;
+    let n = (args.drive_seconds / sim.spec().period_s()).round() as usize;
+    let t = Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(sim.next_scan()?);
+    }
+    let rtf_laser = args.drive_seconds / t.elapsed().as_secs_f64();
+
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "scenario": args.scenario.display().to_string(),
+                "scans": args.scans,
+                "scan_us_median": scan_med,
+                "scan_us_p90": scan_p90,
+                "step_us_median": step_med,
+                "step_us_p90": step_p90,
+                "realtime_factor": rtf,
+                "realtime_factor_with_laser": rtf_laser,
+            })
+        );
+    } else {
+        println!("odoless bench sim — {}", args.scenario.display());
+        println!("{:<48} {:>10} {:>10}", "", "median", "p90");
+        println!(
+            "{:<48} {:>10.1} {:>10.1}",
+            "scan: 1081 beams + noise + mixed pixels, µs", scan_med, scan_p90
+        );
+        println!(
+            "{:<48} {:>10.1} {:>10.1}",
+            "physics step, µs", step_med, step_p90
+        );
+        println!(
+            "{:<48} {:>10.0}",
+            "open-loop driving, real-time factor (physics)", rtf
+        );
+        println!(
+            "{:<48} {:>10.0}",
+            "open-loop driving with the laser scanning", rtf_laser
+        );
+        println!("targets: scan ≤ 150 µs, open-loop driving ≥ 150× real time");
+    }
+    Ok(())
+}

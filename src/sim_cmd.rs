@@ -1,0 +1,176 @@
+//! `odoless sim scan` and `odoless sim drive`: the simulator without the algorithms.
+
+use crate::picture::{Canvas, colour};
+use crate::scenario::Scenario;
+use anyhow::Context;
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{Drive, Laser, Scan, WheelCmd};
+use odoless_sim::{BeamLabel, Sim};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `odoless sim scan`.
+#[derive(clap::Args, Debug)]
+pub struct ScanArgs {
+    /// Scenario file (TOML), e.g. scenarios/paper-arena.toml.
+    pub scenario: PathBuf,
+    /// Output folder for scan.csv and scan.png (created if missing).
+    #[arg(long, default_value = "out/scan")]
+    pub out: PathBuf,
+    /// Seed of the noise; default: the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Arguments of `odoless sim drive`.
+#[derive(clap::Args, Debug)]
+pub struct DriveArgs {
+    /// Scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Left wheel speed, m/s (clamped to the robot's limit).
+    #[arg(long, allow_hyphen_values = true)]
+    pub left: f64,
+    /// Right wheel speed, m/s (clamped to the robot's limit).
+    #[arg(long, allow_hyphen_values = true)]
+    pub right: f64,
+    /// Simulated time to drive, seconds.
+    #[arg(long)]
+    pub seconds: f64,
+    /// Seed; default: the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Loads a scenario and builds its simulation.
+pub fn load_sim(path: &Path, seed: Option<u64>) -> anyhow::Result<(Scenario, Sim)> {
+    let scenario = Scenario::from_file(path)?;
+    let sim = Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed))
+        .with_context(|| format!("{}: cannot build the simulation", path.display()))?;
+    Ok((scenario, sim))
+}
+
+/// Takes one scan at the start pose and writes `scan.csv` and `scan.png`.
+pub fn scan(args: &ScanArgs) -> anyhow::Result<()> {
+    let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
+    let scan = sim.next_scan()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let csv = args.out.join("scan.csv");
+    std::fs::write(&csv, scan_csv(&sim, &scan))
+        .with_context(|| format!("cannot write {}", csv.display()))?;
+    let png = args.out.join("scan.png");
+    scan_picture(&sim, &scan)
+        .save(&png)
+        .with_context(|| format!("cannot write {}", png.display()))?;
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for l in &sim.last_truth().labels {
+        *counts.entry(l.as_str()).or_default() += 1;
+    }
+    println!(
+        "{}: one scan of {} steps from {} at t = {:.3} s",
+        scenario.name,
+        scan.ranges_mm.len(),
+        sim.last_truth().pose_at_start(),
+        scan.stamp_s
+    );
+    let summary: Vec<String> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+    println!("beams: {}", summary.join(", "));
+    println!("wrote {} and {}", csv.display(), png.display());
+    Ok(())
+}
+
+/// The scan as CSV: `step,angle_rad,range_mm,label,true_range_mm`.
+pub fn scan_csv(sim: &Sim, scan: &Scan) -> String {
+    let spec = sim.spec();
+    let truth = sim.last_truth();
+    let mut out = String::from("step,angle_rad,range_mm,label,true_range_mm\n");
+    for (i, r) in scan.ranges_mm.iter().enumerate() {
+        let step = scan.step(i);
+        let _ = writeln!(
+            out,
+            "{step},{:.6},{r},{},{}",
+            spec.angle_rad(step),
+            truth.labels[i].as_str(),
+            truth.true_ranges_mm[i]
+        );
+    }
+    out
+}
+
+/// The arena (walls and objects in dark gray), the scan points (red; mixed pixels orange) placed
+/// with the true pose of each beam, and the robot (green).
+pub fn scan_picture(sim: &Sim, scan: &Scan) -> Canvas {
+    let arena = &sim.config().world.arena;
+    let t = arena.wall_thickness_m;
+    let min = Point2::new(-t - 0.05, -t - 0.05);
+    let max = Point2::new(arena.width_m + t + 0.05, arena.height_m + t + 0.05);
+    let mut canvas = Canvas::fit(min, max, 900);
+    draw_world(&mut canvas, sim, min, max);
+    let spec = sim.spec().clone();
+    let truth = sim.last_truth();
+    for (i, r) in scan.ranges_mm.iter().enumerate() {
+        if *r < spec.dmin_mm {
+            continue;
+        }
+        let step = scan.step(i);
+        let pose = truth.pose_at(scan.step_stamp_s(&spec, step));
+        let a = spec.angle_rad(step);
+        let r_m = f64::from(*r) / 1000.0;
+        let p = pose.transform_point(&Point2::new(r_m * a.cos(), r_m * a.sin()));
+        let c = if truth.labels[i] == BeamLabel::MixedPixel {
+            colour::ORANGE
+        } else {
+            colour::RED
+        };
+        canvas.dot(p, 1, c);
+    }
+    let pose = truth.pose_at_start();
+    canvas.dot(pose.position(), 4, colour::GREEN);
+    let ahead = pose.transform_point(&Point2::new(0.12, 0.0));
+    canvas.thick_line(pose.position(), ahead, 1, colour::GREEN);
+    canvas
+}
+
+/// Fills every pixel whose centre lies inside a wall or an object.
+pub fn draw_world(canvas: &mut Canvas, sim: &Sim, min: Point2<f64>, max: Point2<f64>) {
+    let dark = image::Rgb([90, 90, 90]);
+    let step = 1.0 / canvas.px_per_m();
+    let mut y = min.y + 0.5 * step;
+    while y < max.y {
+        let mut x = min.x + 0.5 * step;
+        while x < max.x {
+            if sim.obstacle_at([x, y]) {
+                canvas.dot(Point2::new(x, y), 0, dark);
+            }
+            x += step;
+        }
+        y += step;
+    }
+}
+
+/// Drives open loop and prints the final true pose and the contacts.
+pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
+    if !(args.seconds.is_finite() && args.seconds >= 0.0) {
+        anyhow::bail!(
+            "--seconds must be a non-negative number, got {}",
+            args.seconds
+        );
+    }
+    let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
+    let start = sim.true_pose();
+    sim.command(WheelCmd::new(args.left, args.right))?;
+    sim.advance(args.seconds);
+    sim.stop()?;
+    let c = sim.contacts();
+    println!("{}: drove {:.3} s simulated", scenario.name, sim.time_s());
+    println!("start pose: {start}");
+    println!("final pose: {}", sim.true_pose());
+    println!(
+        "contacts: {} (steps in contact {}, touching now: {})",
+        c.events,
+        c.steps_in_contact,
+        if c.touching { "yes" } else { "no" }
+    );
+    Ok(())
+}
