@@ -6,11 +6,12 @@
 //! a label and the noise-free range per beam.
 
 use crate::config::LaserConfig;
+use crate::raycast::{RayHit as Hit, SweepScene};
 use odoless_robot::{Pose2, RangeCode, Scan};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use rapier2d::prelude::*;
+use rapier2d::prelude::Vector;
 use serde::Serialize;
 
 /// What happened to one beam (ground truth, simulator only).
@@ -90,13 +91,6 @@ pub(crate) fn interpolate(a: &Pose2, b: &Pose2, u: f64) -> Pose2 {
     )
 }
 
-/// A beam's centre-line hit: distance, metres, and |cos| of the incidence angle.
-#[derive(Clone, Copy)]
-struct Hit {
-    range_m: f32,
-    cos_incidence: f32,
-}
-
 /// The laser model with its own seeded random stream and scratch buffers.
 pub struct SimLaser {
     cfg: LaserConfig,
@@ -136,27 +130,21 @@ impl SimLaser {
         self.hits.clear();
     }
 
-    /// Casts the next beam of the sweep from the laser pose `pose` (the pose at that beam's
-    /// time) through `query`.
-    pub fn cast_next(&mut self, query: &QueryPipeline<'_>, pose: &Pose2) {
+    /// Casts the next beam of the sweep from the laser at `(x_m, y_m)` with heading
+    /// `heading_rad` (the true pose at that beam's time).
+    pub fn cast_next(&mut self, scene: &SweepScene<'_>, x_m: f64, y_m: f64, heading_rad: f64) {
         let step = self.cfg.spec.amin + self.hits.len() as u32;
-        let angle = (pose.theta() + self.cfg.spec.angle_rad(step)) as f32;
-        let origin = Vector::new(pose.x() as f32, pose.y() as f32);
-        let hit = self.cast(query, origin, angle);
+        let angle = (heading_rad + self.cfg.spec.angle_rad(step)) as f32;
+        let origin = Vector::new(x_m as f32, y_m as f32);
+        let hit = self.cast(scene, origin, angle);
         self.origins.push(origin);
         self.angles.push(angle);
         self.hits.push(hit);
     }
 
-    fn cast(&self, query: &QueryPipeline<'_>, origin: Vector, angle: f32) -> Option<Hit> {
+    fn cast(&self, scene: &SweepScene<'_>, origin: Vector, angle: f32) -> Option<Hit> {
         let (s, c) = angle.sin_cos();
-        let dir = Vector::new(c, s);
-        let ray = Ray::new(origin, dir);
-        let (_, hit) = query.cast_ray_and_get_normal(&ray, self.cfg.max_range_m as f32, true)?;
-        Some(Hit {
-            range_m: hit.time_of_impact,
-            cos_incidence: dir.dot(hit.normal).abs().min(1.0),
-        })
+        scene.cast(origin, Vector::new(c, s), self.cfg.max_range_m as f32)
     }
 
     /// Completes the sweep: applies the error model to the centre-line hits (casting the beam
@@ -164,7 +152,7 @@ impl SimLaser {
     /// and its truth labels and noise-free ranges.
     pub fn finish_sweep(
         &mut self,
-        query: &QueryPipeline<'_>,
+        scene: &SweepScene<'_>,
         stamp_s: f64,
     ) -> (Scan, Vec<BeamLabel>, Vec<u32>) {
         let n = self.hits.len();
@@ -192,7 +180,7 @@ impl SimLaser {
                 (RangeCode::NoObject.value_mm(), BeamLabel::NoReturn)
             } else if self.rng.random::<f64>() < self.cfg.dropout_rate {
                 (RangeCode::MeasurementError.value_mm(), BeamLabel::Dropout)
-            } else if let Some(mixed_m) = self.mixed_range(query, i) {
+            } else if let Some(mixed_m) = self.mixed_range(scene, i) {
                 ((mixed_m * 1000.0).round() as u32, BeamLabel::MixedPixel)
             } else {
                 let sigma_mm = self.sigma_mm(r_m, f64::from(hit.cos_incidence));
@@ -204,9 +192,7 @@ impl SimLaser {
                 };
                 ((r_m * 1000.0 + sigma_mm * z).round().max(0.0) as u32, label)
             };
-            let (range_mm, label) = if range_mm < spec.dmin_mm && range_mm >= 1 {
-                (RangeCode::TooNear.value_mm(), BeamLabel::NoReturn)
-            } else if range_mm == 0 {
+            let (range_mm, label) = if range_mm < spec.dmin_mm && !is_code(label) {
                 (RangeCode::TooNear.value_mm(), BeamLabel::NoReturn)
             } else if range_mm > spec.dmax_mm {
                 (RangeCode::NoObject.value_mm(), BeamLabel::NoReturn)
@@ -241,7 +227,7 @@ impl SimLaser {
 
     /// A mixed range for beam `i`, when its footprint straddles a depth discontinuity and the
     /// mixed-pixel draw says so. Only beams whose neighbours see a depth jump are examined.
-    fn mixed_range(&mut self, query: &QueryPipeline<'_>, i: usize) -> Option<f64> {
+    fn mixed_range(&mut self, scene: &SweepScene<'_>, i: usize) -> Option<f64> {
         let jump = self.cfg.mixed_pixel_min_jump_m as f32;
         let r = self.hits[i]?.range_m;
         let far = |h: Option<Hit>| h.map_or(f32::INFINITY, |h| h.range_m);
@@ -255,8 +241,8 @@ impl SimLaser {
             return None;
         }
         let half = (0.5e-3 * self.cfg.beam_divergence_mrad) as f32;
-        let a = self.cast(query, self.origins[i], self.angles[i] - half)?;
-        let b = self.cast(query, self.origins[i], self.angles[i] + half)?;
+        let a = self.cast(scene, self.origins[i], self.angles[i] - half)?;
+        let b = self.cast(scene, self.origins[i], self.angles[i] + half)?;
         let (near, far) = if a.range_m < b.range_m {
             (a.range_m, b.range_m)
         } else {
@@ -268,6 +254,11 @@ impl SimLaser {
         let u: f64 = self.rng.random_range(0.05..0.95);
         Some(f64::from(near) + u * f64::from(far - near))
     }
+}
+
+/// Whether a label goes with an error code rather than a distance.
+fn is_code(label: BeamLabel) -> bool {
+    matches!(label, BeamLabel::NoReturn | BeamLabel::Dropout)
 }
 
 /// A plausible return intensity: strongest at short range and normal incidence.

@@ -9,6 +9,7 @@
 mod config;
 mod error;
 mod laser;
+mod raycast;
 mod sim;
 mod skid_steer;
 mod world;
@@ -18,5 +19,6 @@ pub use config::{
 };
 pub use error::SimError;
 pub use laser::{BeamLabel, ScanTruth, SimLaser};
+pub use raycast::{RayHit, SweepScene};
 pub use sim::{ContactStats, Sim};
 pub use skid_steer::SkidSteer;

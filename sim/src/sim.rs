@@ -2,7 +2,8 @@
 
 use crate::SimError;
 use crate::config::SimConfig;
-use crate::laser::{ScanTruth, SimLaser, interpolate};
+use crate::laser::{ScanTruth, SimLaser};
+use crate::raycast::SweepScene;
 use crate::skid_steer::SkidSteer;
 use crate::world::{build_static_world, vec2};
 use odoless_robot::{DeviceError, Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};
@@ -225,29 +226,33 @@ impl Sim {
         self.laser.begin_sweep();
         let mut keyframes = Vec::with_capacity(self.steps_per_scan + 1);
         keyframes.push((self.time_s, self.true_pose()));
-        let filter = QueryFilter::default().exclude_rigid_body(self.robot_body);
         for _ in 0..self.steps_per_scan {
             let (ta, pa) = *keyframes.last().expect("keyframes start non-empty");
             self.step_physics();
             let (tb, pb) = (self.time_s, self.true_pose());
             keyframes.push((tb, pb));
-            let query = self.physics.query_pipeline_with_filter(filter);
+            // Interpolate the pose linearly over the step (exact for constant velocities).
+            let (xa, ya, tha) = (pa.x(), pa.y(), pa.theta());
+            let (dx, dy, dth) = (pb.x() - xa, pb.y() - ya, pa.between(&pb).theta());
+            let scene = SweepScene::new(&self.physics.colliders, self.robot_collider);
             while self.laser.beams_cast() < n {
                 let t = stamp + self.laser.beams_cast() as f64 * step_time;
                 if t >= tb {
                     break;
                 }
-                let pose = interpolate(&pa, &pb, (t - ta) / (tb - ta));
-                self.laser.cast_next(&query, &pose);
+                let u = (t - ta) / (tb - ta);
+                self.laser
+                    .cast_next(&scene, xa + dx * u, ya + dy * u, tha + dth * u);
             }
         }
         // A sweep longer than the period (not the UTM-30LX) finishes at the last pose.
-        let query = self.physics.query_pipeline_with_filter(filter);
+        let scene = SweepScene::new(&self.physics.colliders, self.robot_collider);
         let last = keyframes.last().expect("keyframes start non-empty").1;
         while self.laser.beams_cast() < n {
-            self.laser.cast_next(&query, &last);
+            self.laser
+                .cast_next(&scene, last.x(), last.y(), last.theta());
         }
-        let (scan, labels, true_ranges_mm) = self.laser.finish_sweep(&query, stamp);
+        let (scan, labels, true_ranges_mm) = self.laser.finish_sweep(&scene, stamp);
         self.truth = ScanTruth {
             stamp_s: stamp,
             keyframes,
