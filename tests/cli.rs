@@ -1,0 +1,96 @@
+//! The command line as a user runs it.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn odoless() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_odoless"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("odoless-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn sim_scan_writes_csv_and_png() {
+    let out = temp_dir("scan");
+    let o = odoless()
+        .args(["sim", "scan", "scenarios/paper-arena.toml", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(out.join("scan.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("step,angle_rad,range_mm,label,true_range_mm")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 1081);
+    assert_eq!(rows[540][0], "540");
+    assert_eq!(rows[540][1], "0.000000");
+    assert!(rows.iter().all(|r| r.len() == 5));
+    let png = image::open(out.join("scan.png")).unwrap();
+    assert!(png.width() > 500 && png.height() > 500);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn sim_drive_prints_pose_and_contacts() {
+    let o = odoless()
+        .args([
+            "sim",
+            "drive",
+            "scenarios/paper-arena.toml",
+            "--left",
+            "-0.2",
+            "--right",
+            "0.2",
+            "--seconds",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("final pose: x 1.0000 m, y 0.1500 m"),
+        "{text}"
+    );
+    assert!(text.contains("contacts: 0"), "{text}");
+}
+
+#[test]
+fn a_bad_scenario_is_a_clear_error_and_a_failing_exit() {
+    let dir = temp_dir("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bad.toml");
+    std::fs::write(&file, "name = \"x\"\n[world.arena]\nwidth = 2\n").unwrap();
+    let o = odoless().args(["sim", "scan"]).arg(&file).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.toml:3:1"), "{err}");
+    assert!(err.contains("width"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for args in [
+        vec!["--help"],
+        vec!["sim", "--help"],
+        vec!["sim", "scan", "--help"],
+        vec!["sim", "drive", "--help"],
+        vec!["bench", "--help"],
+        vec!["bench", "sim", "--help"],
+    ] {
+        let o = odoless().args(&args).output().unwrap();
+        assert!(o.status.success(), "{args:?}");
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(text.contains("Usage:"), "{args:?}: {text}");
+    }
+}
