@@ -14,6 +14,64 @@ pub struct WorldConfig {
     /// Static objects (boxes, cylinders, convex polygons), world coordinates.
     #[serde(default)]
     pub objects: Vec<ObjectConfig>,
+    /// Moving obstacles: cylinders on a path (kinematic bodies).
+    #[serde(default)]
+    pub movers: Vec<MoverConfig>,
+}
+
+/// A cylinder moving at constant speed along a polyline (a person, another robot). It is a
+/// kinematic body: it pushes the robot aside and the laser sees it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoverConfig {
+    /// Radius, metres.
+    pub radius_m: f64,
+    /// The path, metres; the mover starts at the first point.
+    pub waypoints_m: Vec<[f64; 2]>,
+    /// Speed along the path, m/s.
+    pub speed_mps: f64,
+    /// Time before it starts moving, seconds. Default 0.
+    #[serde(default)]
+    pub start_delay_s: f64,
+    /// After the last waypoint: walk the path back (true) or stop there (false). Default false.
+    #[serde(default)]
+    pub back_and_forth: bool,
+}
+
+impl MoverConfig {
+    /// The mover's position at simulated time `t_s`.
+    pub fn position_at(&self, t_s: f64) -> [f64; 2] {
+        let w = &self.waypoints_m;
+        let Some(first) = w.first() else {
+            return [0.0, 0.0];
+        };
+        let legs: Vec<f64> = w
+            .windows(2)
+            .map(|p| (p[1][0] - p[0][0]).hypot(p[1][1] - p[0][1]))
+            .collect();
+        let total: f64 = legs.iter().sum();
+        if total <= 0.0 || self.speed_mps <= 0.0 {
+            return *first;
+        }
+        let mut d = ((t_s - self.start_delay_s).max(0.0)) * self.speed_mps;
+        if self.back_and_forth {
+            d %= 2.0 * total;
+            if d > total {
+                d = 2.0 * total - d;
+            }
+        } else {
+            d = d.min(total);
+        }
+        for (i, len) in legs.iter().enumerate() {
+            if d <= *len || i == legs.len() - 1 {
+                let u = if *len > 0.0 { (d / len).min(1.0) } else { 0.0 };
+                let (a, b) = (w[i], w[i + 1]);
+                return [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])];
+            }
+            d -= len;
+        }
+        *first
+    }
 }
 
 /// A rectangle of walls around `[0, width_m] × [0, height_m]`.
@@ -225,6 +283,17 @@ impl SimConfig {
                         ));
                     }
                 }
+            }
+        }
+        for (i, m) in self.world.movers.iter().enumerate() {
+            positive(&format!("world.movers[{i}].radius_m"), m.radius_m)?;
+            if m.waypoints_m.is_empty() {
+                return Err(format!(
+                    "world.movers[{i}].waypoints_m needs at least one point"
+                ));
+            }
+            if !(m.speed_mps.is_finite() && m.speed_mps >= 0.0) {
+                return Err(format!("world.movers[{i}].speed_mps must not be negative"));
             }
         }
         let r = &self.robot;

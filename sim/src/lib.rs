@@ -15,7 +15,8 @@ mod skid_steer;
 mod world;
 
 pub use config::{
-    ArenaConfig, LaserConfig, ObjectConfig, PhysicsConfig, RobotConfig, SimConfig, WorldConfig,
+    ArenaConfig, LaserConfig, MoverConfig, ObjectConfig, PhysicsConfig, RobotConfig, SimConfig,
+    WorldConfig,
 };
 pub use error::SimError;
 pub use laser::{BeamLabel, ScanTruth, SimLaser};

@@ -5,7 +5,7 @@ use crate::config::SimConfig;
 use crate::laser::{ScanTruth, SimLaser};
 use crate::raycast::SweepScene;
 use crate::skid_steer::SkidSteer;
-use crate::world::{build_static_world, vec2};
+use crate::world::{build_movers, build_static_world, vec2};
 use odoless_robot::{DeviceError, Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -38,6 +38,8 @@ pub struct Sim {
     pub robot_collider: ColliderHandle,
     /// The fixed colliders: the four walls, then the objects in scenario order.
     pub static_colliders: Vec<ColliderHandle>,
+    /// The moving obstacles' kinematic bodies, in scenario order.
+    pub movers: Vec<RigidBodyHandle>,
     cfg: SimConfig,
     wheels: SkidSteer,
     cmd: WheelCmd,
@@ -93,6 +95,7 @@ impl Sim {
                 });
             }
         }
+        let movers = build_movers(&mut physics, &cfg.world);
         physics.detect_collisions(&(), &());
 
         let laser_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6c61_7365_725f_7631);
@@ -101,6 +104,7 @@ impl Sim {
             robot_body,
             robot_collider,
             static_colliders,
+            movers,
             wheels: SkidSteer::new(&cfg.robot),
             cmd: WheelCmd::STOP,
             laser: SimLaser::new(&cfg.laser, laser_rng),
@@ -154,6 +158,17 @@ impl Sim {
         self.contacts
     }
 
+    /// Positions of the moving obstacles now, metres.
+    pub fn mover_positions(&self) -> Vec<[f64; 2]> {
+        self.movers
+            .iter()
+            .map(|h| {
+                let t = self.physics.bodies[*h].translation();
+                [f64::from(t.x), f64::from(t.y)]
+            })
+            .collect()
+    }
+
     /// Whether the world point `p_m` lies inside a wall or a static object (for pictures).
     pub fn obstacle_at(&self, p_m: [f64; 2]) -> bool {
         let p = vec2(p_m);
@@ -179,6 +194,11 @@ impl Sim {
         let (s, c) = heading.sin_cos();
         body.set_linvel(Vector::new(c, s) * v as f32, true);
         body.set_angvel(omega as f32, true);
+        let t_next = self.time_s + self.dt_s;
+        for (m, h) in self.cfg.world.movers.iter().zip(&self.movers) {
+            let p = vec2(m.position_at(t_next));
+            self.physics.bodies[*h].set_next_kinematic_position(Pose::from_translation(p));
+        }
         self.physics.step();
         self.time_s += self.dt_s;
         self.update_contacts();

@@ -54,3 +54,17 @@ pub fn build_static_world(
     }
     Ok(handles)
 }
+
+/// Inserts the moving obstacles as kinematic bodies; returns their body handles in order.
+pub fn build_movers(physics: &mut PhysicsWorld, cfg: &WorldConfig) -> Vec<RigidBodyHandle> {
+    cfg.movers
+        .iter()
+        .map(|m| {
+            let body =
+                RigidBodyBuilder::kinematic_position_based().translation(vec2(m.position_at(0.0)));
+            physics
+                .insert(body, ColliderBuilder::ball(m.radius_m as f32))
+                .0
+        })
+        .collect()
+}

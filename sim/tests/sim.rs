@@ -9,6 +9,7 @@ fn world(objects: Vec<ObjectConfig>) -> WorldConfig {
     WorldConfig {
         arena: ArenaConfig::default(),
         objects,
+        movers: vec![],
     }
 }
 
@@ -334,4 +335,32 @@ fn the_sweep_scene_finds_the_same_first_hit_as_every_collider() {
         let all = scene.cast_exhaustive(o, dir, 30.0).map(|h| h.range_m);
         assert_eq!(fast, all, "ray {k} from {o:?} at {a}");
     }
+}
+
+#[test]
+fn a_moving_obstacle_follows_its_path_and_the_laser_sees_it() {
+    let mut cfg = config(vec![], [1.0, 0.3, 90.0], true);
+    cfg.world.movers.push(odoless_sim::MoverConfig {
+        radius_m: 0.1,
+        waypoints_m: vec![[0.3, 1.2], [1.7, 1.2]],
+        speed_mps: 0.5,
+        start_delay_s: 0.0,
+        back_and_forth: true,
+    });
+    let mut sim = Sim::new(&cfg, 1).unwrap();
+    let mut ahead = Vec::new();
+    for _ in 0..240 {
+        let scan = sim.next_scan().unwrap();
+        ahead.push(scan.ranges_mm[540]);
+    }
+    // 6 s at 0.5 m/s on a 1.4 m path walked back and forth: 3 m → back at x = 0.3 + 0.2.
+    let p = sim.mover_positions()[0];
+    assert!(
+        (p[0] - 0.5).abs() < 0.01 && (p[1] - 1.2).abs() < 1e-6,
+        "mover at {p:?}"
+    );
+    // Straight ahead the laser sees the top wall (1.7 m) or, while the mover crosses, its
+    // near side (0.8 m).
+    assert!(ahead.iter().any(|r| *r == 1700));
+    assert!(ahead.iter().any(|r| (795..=805).contains(r)), "{ahead:?}");
 }
