@@ -361,6 +361,6 @@ fn a_moving_obstacle_follows_its_path_and_the_laser_sees_it() {
     );
     // Straight ahead the laser sees the top wall (1.7 m) or, while the mover crosses, its
     // near side (0.8 m).
-    assert!(ahead.iter().any(|r| *r == 1700));
+    assert!(ahead.contains(&1700));
     assert!(ahead.iter().any(|r| (795..=805).contains(r)), "{ahead:?}");
 }
