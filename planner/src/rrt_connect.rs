@@ -1,0 +1,105 @@
+//! RRT-Connect (Kuffner & LaValle 2000), beyond the paper: one tree from the start and one from
+//! the goal. Each iteration extends one tree a step towards q_rand (as in the paper's RRT, §5)
+//! and then greedily grows the other tree towards the new node — first by one straight edge
+//! when `connect_goal` is on, otherwise (or when that edge is blocked) step by step — until it
+//! reaches it or is blocked. Then the trees swap roles.
+
+use crate::error::PlanError;
+use crate::nearest::NearestIndex;
+use crate::search::{Found, Setup, steer};
+use crate::tree::Tree;
+use odoless_robot::nalgebra::Point2;
+use rand_chacha::ChaCha8Rng;
+
+struct Side {
+    tree: Tree,
+    nn: NearestIndex,
+}
+
+impl Side {
+    fn new(root: Point2<f64>, s: &Setup<'_>) -> Self {
+        let (lo, hi) = s.region_corners();
+        let mut nn = NearestIndex::new(lo, hi);
+        nn.insert(root);
+        Self {
+            tree: Tree::new(root),
+            nn,
+        }
+    }
+
+    fn add(&mut self, p: Point2<f64>, parent: usize) -> usize {
+        self.nn.insert(p);
+        self.tree.add(p, parent)
+    }
+
+    /// One RRT step towards `q`; the new node's index, if the edge was free.
+    fn extend(&mut self, s: &Setup<'_>, q: Point2<f64>) -> Option<usize> {
+        let (near, q_new) = s.extend(&self.nn, &self.tree.nodes, q)?;
+        Some(self.add(q_new, near))
+    }
+
+    /// Grows towards `q` until it is reached (returns the node at `q`) or blocked.
+    fn connect(&mut self, s: &Setup<'_>, q: Point2<f64>) -> Option<usize> {
+        let (mut near, d2) = self.nn.nearest(q)?;
+        if s.params.connect_goal
+            && d2 > s.step_m * s.step_m
+            && s.occ.segment_free(q, self.tree.nodes[near])
+        {
+            return Some(self.add(q, near));
+        }
+        loop {
+            let q_near = self.tree.nodes[near];
+            if q_near == q {
+                return Some(near);
+            }
+            let q_new = steer(q_near, q, s.step_m);
+            if !s.occ.segment_free(q_new, q_near) {
+                return None;
+            }
+            near = self.add(q_new, near);
+        }
+    }
+}
+
+/// Grows the two trees until they meet (see the module docs).
+pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanError> {
+    if s.occ.segment_free(s.start, s.goal) {
+        let mut tree = Tree::new(s.start);
+        tree.add(s.goal, 0);
+        return Ok(Found {
+            path: vec![s.start, s.goal],
+            trees: vec![tree, Tree::new(s.goal)],
+            iterations: 0,
+        });
+    }
+    let mut a = Side::new(s.start, s);
+    let mut b = Side::new(s.goal, s);
+    let mut a_is_start = true;
+    for it in 1..=s.params.max_iterations {
+        let q_rand = s.sample(rng);
+        if let Some(i) = a.extend(s, q_rand) {
+            let q = a.tree.nodes[i];
+            if let Some(j) = b.connect(s, q) {
+                let (start_side, i_s, goal_side, i_g) = if a_is_start {
+                    (a, i, b, j)
+                } else {
+                    (b, j, a, i)
+                };
+                let mut path = start_side.tree.path_from_root(i_s);
+                let mut tail = goal_side.tree.path_from_root(i_g);
+                tail.reverse();
+                path.extend(tail.into_iter().skip(1));
+                return Ok(Found {
+                    path,
+                    trees: vec![start_side.tree, goal_side.tree],
+                    iterations: it,
+                });
+            }
+        }
+        std::mem::swap(&mut a, &mut b);
+        a_is_start = !a_is_start;
+    }
+    Err(PlanError::IterationLimit {
+        iterations: s.params.max_iterations,
+    })
+}
