@@ -1,0 +1,321 @@
+//! The fast exact matcher: branch and bound over the max-pooled score pyramid (Olson 2009,
+//! "Real-time correlative scan matching"; Hess et al. 2016, Cartographer's
+//! `FastCorrelativeScanMatcher2D`). It returns exactly the brute force's optimum — the same
+//! Data_fit (eq. 3) and the same z under the tie-break of [`WindowIndex::tie_key`] — for every
+//! input, because
+//! - both score the same cells (the scan is rotated once per angle by
+//!   [`crate::discrete::rotated_cells`], then moved by whole cells),
+//! - a node of level h covers the translations `[x0, x0 + 2^h) × [y0, y0 + 2^h)` of one angle,
+//!   and its bound Σ pool_h(cell + (x0, y0)) is at least the score of each of them,
+//! - a node is dropped only when its bound is below the best score found, or equal to it while
+//!   no candidate inside it can have a smaller tie key than the best one.
+
+use crate::brute_force::{WindowOptimum, better};
+use crate::discrete::{RotatedScans, ScaledPoints};
+use crate::{ScoreGrid, SearchWindow, WindowIndex};
+use odoless_robot::Pose2;
+use odoless_robot::nalgebra::Point2;
+
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    angle: usize,
+    x0: i32,
+    y0: i32,
+    level: u32,
+    bound: u32,
+}
+
+struct Search<'a> {
+    grid: &'a ScoreGrid,
+    scans: RotatedScans,
+    window: SearchWindow,
+    best: Option<(u32, WindowIndex)>,
+    lookups: u64,
+}
+
+/// Smallest square over the integers in `[a, b]`.
+fn min_sq(a: i32, b: i32) -> i64 {
+    if a <= 0 && 0 <= b {
+        0
+    } else {
+        let m = i64::from(a.abs().min(b.abs()));
+        m * m
+    }
+}
+
+impl Search<'_> {
+    fn da(&self, angle: usize) -> i32 {
+        angle as i32 - self.window.angular_steps
+    }
+
+    /// A key no candidate of the node can beat (see [`WindowIndex::tie_key`]).
+    fn lower_key(&self, n: &Node) -> (i64, i32, i32, i32) {
+        let w = self.window.linear_cells;
+        let size = 1i32 << n.level;
+        let da = self.da(n.angle);
+        let sq = min_sq(n.x0, (n.x0 + size - 1).min(w)) + min_sq(n.y0, (n.y0 + size - 1).min(w));
+        (sq + i64::from(da) * i64::from(da), da, n.x0, n.y0)
+    }
+
+    fn prunable(&self, n: &Node) -> bool {
+        match self.best {
+            None => false,
+            Some((s, z)) => n.bound < s || (n.bound == s && self.lower_key(n) >= z.tie_key()),
+        }
+    }
+
+    fn descend(&mut self, n: Node) {
+        if n.level == 0 {
+            let z = WindowIndex {
+                dx: n.x0,
+                dy: n.y0,
+                da: self.da(n.angle),
+            };
+            if better(n.bound, z, self.best) {
+                self.best = Some((n.bound, z));
+            }
+            return;
+        }
+        let level = n.level - 1;
+        let half = 1i32 << level;
+        let w = self.window.linear_cells;
+        // The children inside the window, scored in one pass over the points.
+        let (x1, y1) = (n.x0 + half, n.y0 + half);
+        let (wide, tall) = (x1 <= w, y1 <= w);
+        let grid = self.grid.level(level);
+        let scans = &self.scans;
+        let (offsets, bounds): ([(i32, i32); 4], [u32; 4]) = match (wide, tall) {
+            (true, true) => {
+                let o = [(n.x0, n.y0), (x1, n.y0), (n.x0, y1), (x1, y1)];
+                (o, scans.scores(n.angle, grid, o, half))
+            }
+            (true, false) => {
+                let o = [(n.x0, n.y0), (x1, n.y0)];
+                let [a, b] = scans.scores(n.angle, grid, o, half);
+                ([o[0], o[1], o[0], o[0]], [a, b, 0, 0])
+            }
+            (false, true) => {
+                let o = [(n.x0, n.y0), (n.x0, y1)];
+                let [a, b] = scans.scores(n.angle, grid, o, half);
+                ([o[0], o[1], o[0], o[0]], [a, b, 0, 0])
+            }
+            (false, false) => {
+                let [a] = scans.scores(n.angle, grid, [(n.x0, n.y0)], half);
+                ([(n.x0, n.y0); 4], [a, 0, 0, 0])
+            }
+        };
+        let count = 1 + usize::from(wide) + usize::from(tall) + usize::from(wide && tall);
+        self.lookups += (count * self.scans.len(n.angle)) as u64;
+        let mut children = [n; 4];
+        for k in 0..count {
+            children[k] = Node {
+                angle: n.angle,
+                x0: offsets[k].0,
+                y0: offsets[k].1,
+                level,
+                bound: bounds[k],
+            };
+        }
+        let children = &mut children[..count];
+        self.order(children);
+        for &c in children.iter() {
+            if !self.prunable(&c) {
+                self.descend(c);
+            }
+        }
+    }
+
+    /// Most promising first: highest bound, then smallest lower key.
+    fn order(&self, nodes: &mut [Node]) {
+        nodes.sort_unstable_by(|a, b| {
+            b.bound
+                .cmp(&a.bound)
+                .then_with(|| self.lower_key(a).cmp(&self.lower_key(b)))
+        });
+    }
+}
+
+/// The number of pyramid levels worth using for `window` on `grid`: enough for one top node to
+/// cover the whole translation range, but no more than the grid has.
+pub fn top_level(grid: &ScoreGrid, window: &SearchWindow) -> u32 {
+    let span = (2 * window.linear_cells + 1) as u32;
+    let needed = u32::BITS - (span - 1).leading_zeros();
+    needed.min(grid.pyramid_levels())
+}
+
+/// Branch and bound over the window; the same optimum as
+/// [`crate::brute_force::brute_force_match`]. `max_level` caps the pyramid levels used
+/// (`None`: [`top_level`]).
+pub fn fast_match(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    window: &SearchWindow,
+    max_level: Option<u32>,
+) -> WindowOptimum {
+    let top = max_level.map_or_else(
+        || top_level(grid, window),
+        |m| m.min(top_level(grid, window)),
+    );
+    let size = 1i32 << top;
+    let w = window.linear_cells;
+    let g = grid.geometry();
+    let scaled = ScaledPoints::new(points, g);
+    let scans = RotatedScans::new(&scaled, guess, window, g, w, w + size - 1);
+    let mut search = Search {
+        grid,
+        scans,
+        window: *window,
+        best: None,
+        lookups: 0,
+    };
+    let mut roots = Vec::new();
+    for angle in 0..window.angular_count() {
+        let mut y0 = -w;
+        while y0 <= w {
+            let mut x0 = -w;
+            while x0 <= w {
+                let [bound] = search
+                    .scans
+                    .scores(angle, grid.level(top), [(x0, y0)], size);
+                search.lookups += search.scans.len(angle) as u64;
+                roots.push(Node {
+                    angle,
+                    x0,
+                    y0,
+                    level: top,
+                    bound,
+                });
+                x0 += size;
+            }
+            y0 += size;
+        }
+    }
+    search.order(&mut roots);
+    for n in roots {
+        if !search.prunable(&n) {
+            search.descend(n);
+        }
+    }
+    let (score, z) = search.best.unwrap_or((0, WindowIndex::default()));
+    WindowOptimum {
+        z,
+        score,
+        lookups: search.lookups,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::brute_force::brute_force_match;
+    use odoless_robot::GridGeometry;
+    use proptest::prelude::*;
+
+    /// A random map: walls, blobs and noise of random values (binary or 0..=255), so that
+    /// plateaus and exact ties are common.
+    fn map_strategy() -> impl Strategy<Value = (GridGeometry, Vec<u8>, u32)> {
+        (
+            20u32..90,
+            20u32..90,
+            any::<u64>(),
+            prop_oneof![Just(1u8), Just(3u8), Just(255u8)],
+            0.0..0.4f64,
+            0u32..7,
+        )
+            .prop_map(|(w, h, seed, top, density, levels)| {
+                let geometry = GridGeometry {
+                    origin_m: [-0.3, -0.25],
+                    resolution_m: 0.01,
+                    width: w,
+                    height: h,
+                };
+                let mut s = seed;
+                let mut next = move || {
+                    s ^= s << 13;
+                    s ^= s >> 7;
+                    s ^= s << 17;
+                    s
+                };
+                let mut values = vec![0u8; geometry.len()];
+                // A few straight walls.
+                for _ in 0..(next() % 4) {
+                    let horizontal = next() % 2 == 0;
+                    let at = (next() % u64::from(if horizontal { h } else { w })) as usize;
+                    let v = 1 + (next() % u64::from(top)) as u8;
+                    let v = v.min(top);
+                    for k in 0..(if horizontal { w } else { h }) as usize {
+                        let i = if horizontal {
+                            at * w as usize + k
+                        } else {
+                            k * w as usize + at
+                        };
+                        values[i] = v;
+                    }
+                }
+                // Random cells.
+                for v in values.iter_mut() {
+                    if (next() % 1000) as f64 / 1000.0 < density {
+                        *v = (1 + next() % u64::from(top)) as u8;
+                    }
+                }
+                (geometry, values, levels)
+            })
+    }
+
+    fn points_strategy() -> impl Strategy<Value = Vec<Point2<f64>>> {
+        prop::collection::vec((-0.8..0.8f64, -0.8..0.8f64), 0..60)
+            .prop_map(|v| v.into_iter().map(|(x, y)| Point2::new(x, y)).collect())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+
+        /// The key correctness proof: on any map, scan, guess and window the fast matcher finds
+        /// the brute force's optimum — the same score and the same z.
+        #[test]
+        fn fast_equals_brute_force(
+            (geometry, values, levels) in map_strategy(),
+            points in points_strategy(),
+            gx in 0.0..0.7f64,
+            gy in 0.0..0.6f64,
+            gt in -3.2..3.2f64,
+            linear_cells in 0i32..9,
+            angular_steps in 0i32..8,
+            step_deg in 0.05..3.0f64,
+        ) {
+            let grid = ScoreGrid::from_values(geometry, values, levels);
+            let window = SearchWindow {
+                linear_cells,
+                angular_steps,
+                angular_step_rad: step_deg.to_radians(),
+            };
+            let guess = Pose2::new(gx - 0.3, gy - 0.25, gt);
+            let brute = brute_force_match(&grid, &points, &guess, &window);
+            let fast = fast_match(&grid, &points, &guess, &window, None);
+            prop_assert_eq!((fast.score, fast.z), (brute.score, brute.z));
+            // And with every possible cap on the pyramid.
+            for cap in 0..=levels {
+                let f = fast_match(&grid, &points, &guess, &window, Some(cap));
+                prop_assert_eq!((f.score, f.z), (brute.score, brute.z), "cap {}", cap);
+            }
+        }
+    }
+
+    #[test]
+    fn an_empty_scan_or_empty_map_gives_the_guess() {
+        let geometry = GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.01,
+            width: 30,
+            height: 30,
+        };
+        let grid = ScoreGrid::from_values(geometry, vec![0; 900], 3);
+        let w = SearchWindow::paper();
+        let p = [Point2::new(0.1, 0.1)];
+        for pts in [&p[..], &[]] {
+            let f = fast_match(&grid, pts, &Pose2::new(0.15, 0.15, 0.0), &w, None);
+            assert_eq!((f.score, f.z), (0, WindowIndex::default()));
+        }
+    }
+}

@@ -1,0 +1,225 @@
+//! Data_valid of paper eq. 2: which beams of a scan may be used at all (paper §3, Fig. 12–13).
+//!
+//! Knows the device's error codes, the range limits and the geometry of mixed pixels; does not
+//! know the pose or the map.
+
+use crate::SlamParams;
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{LaserSpec, Scan};
+
+/// Why a beam was kept or dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BeamClass {
+    /// A usable point.
+    Valid,
+    /// The device sent an error code (a value below DMIN) instead of a distance.
+    ErrorCode,
+    /// Nearer than `min_range_m` (paper: 15 cm).
+    TooNear,
+    /// Farther than `max_range_m`.
+    TooFar,
+    /// A mixed pixel: the point lies between its two neighbours across a depth jump, i.e. the
+    /// beam straddled an edge and the device averaged the foreground and the background.
+    MixedPixel,
+}
+
+/// One valid point of a scan, in the sensor frame at the time of its own step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ScanPoint {
+    /// Position in the sensor frame, m (x ahead, y left).
+    pub local: Point2<f64>,
+    /// The laser step that measured it.
+    pub step: u32,
+    /// Time of the step after the scan's first step, s (0 to 18.8 ms on the UTM-30LX).
+    pub dt_s: f64,
+    /// Measured range, m.
+    pub range_m: f64,
+}
+
+/// The valid points of one scan and what became of every beam.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FilteredScan {
+    /// The valid points, in step order.
+    pub points: Vec<ScanPoint>,
+    /// One class per beam of the scan (`classes[i]` for `ranges_mm[i]`).
+    pub classes: Vec<BeamClass>,
+}
+
+impl FilteredScan {
+    /// How many beams got class `class`.
+    pub fn count(&self, class: BeamClass) -> usize {
+        self.classes.iter().filter(|c| **c == class).count()
+    }
+}
+
+/// Classifies every beam of `scan` (the Data_valid test of paper eq. 2).
+///
+/// Mixed pixels: beam i with neighbours a = r(i−1), b = r(i+1) is a mixed pixel when the
+/// neighbours are separated by a depth jump, |a − b| > `mixed_pixel_jump_m` +
+/// `mixed_pixel_jump_ratio`·r(i), and r(i) lies inside the jump by more than a margin from both.
+/// The margin is `mixed_pixel_margin_m` plus the range slope of the surfaces on either side
+/// (|r(i−1) − r(i−2)| and |r(i+2) − r(i+1)|; a beam without both second neighbours is kept), so that a point on a surface seen at grazing
+/// incidence, whose range changes steadily from beam to beam, is not mistaken for one.
+pub fn classify(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Vec<BeamClass> {
+    let min_mm = params.min_range_m * 1000.0;
+    let max_mm = params.max_range_m * 1000.0;
+    let ranged = |r: u32| r >= spec.dmin_mm;
+    let mut classes: Vec<BeamClass> = scan
+        .ranges_mm
+        .iter()
+        .map(|&r| {
+            let rf = f64::from(r);
+            if !ranged(r) {
+                BeamClass::ErrorCode
+            } else if rf < min_mm {
+                BeamClass::TooNear
+            } else if rf > max_mm {
+                BeamClass::TooFar
+            } else {
+                BeamClass::Valid
+            }
+        })
+        .collect();
+    if !params.mixed_pixel_filter {
+        return classes;
+    }
+    let r = &scan.ranges_mm;
+    // A neighbour's range in metres, if it is a distance at all.
+    let at = |i: isize| -> Option<f64> {
+        usize::try_from(i)
+            .ok()
+            .and_then(|i| r.get(i))
+            .filter(|v| ranged(**v))
+            .map(|v| f64::from(*v) / 1000.0)
+    };
+    let mut mixed = Vec::new();
+    for (i, class) in classes.iter().enumerate() {
+        if *class != BeamClass::Valid {
+            continue;
+        }
+        let i = i as isize;
+        let (Some(ri), Some(a), Some(b)) = (at(i), at(i - 1), at(i + 1)) else {
+            continue;
+        };
+        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+        if hi - lo <= params.mixed_pixel_jump_m + params.mixed_pixel_jump_ratio * ri {
+            continue;
+        }
+        // The surfaces' own slopes; without a second neighbour the beam cannot be judged.
+        let (Some(a2), Some(b2)) = (at(i - 2), at(i + 2)) else {
+            continue;
+        };
+        let slope_a = (a2 - a).abs();
+        let slope_b = (b2 - b).abs();
+        let margin_lo = params.mixed_pixel_margin_m + if a < b { slope_a } else { slope_b };
+        let margin_hi = params.mixed_pixel_margin_m + if a < b { slope_b } else { slope_a };
+        if ri > lo + margin_lo && ri < hi - margin_hi {
+            mixed.push(i as usize);
+        }
+    }
+    for i in mixed {
+        classes[i] = BeamClass::MixedPixel;
+    }
+    classes
+}
+
+/// The valid points of `scan` in the sensor frame, with their step times.
+pub fn filter_scan(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> FilteredScan {
+    let classes = classify(scan, spec, params);
+    let points = classes
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c == BeamClass::Valid)
+        .map(|(i, _)| {
+            let step = scan.step(i);
+            let range_m = f64::from(scan.ranges_mm[i]) / 1000.0;
+            let (s, c) = spec.angle_rad(step).sin_cos();
+            ScanPoint {
+                local: Point2::new(range_m * c, range_m * s),
+                step,
+                dt_s: scan.step_stamp_s(spec, step) - scan.stamp_s,
+                range_m,
+            }
+        })
+        .collect();
+    FilteredScan { points, classes }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scan(ranges_mm: Vec<u32>) -> Scan {
+        Scan {
+            stamp_s: 1.0,
+            first_step: 0,
+            ranges_mm,
+            intensities: None,
+        }
+    }
+
+    #[test]
+    fn error_codes_and_range_limits() {
+        let spec = LaserSpec::default();
+        let p = SlamParams::default();
+        let s = scan(vec![1, 3, 22, 100, 149, 150, 2000, 30_001, 2000]);
+        let f = filter_scan(&s, &spec, &p);
+        use BeamClass::*;
+        assert_eq!(
+            f.classes,
+            vec![
+                ErrorCode, ErrorCode, ErrorCode, TooNear, TooNear, Valid, Valid, TooFar, Valid
+            ]
+        );
+        assert_eq!(f.points.len(), 3);
+        assert_eq!(f.points[0].step, 5);
+        assert!((f.points[1].dt_s - 6.0 * spec.step_time_s()).abs() < 1e-12);
+        // Step 6 points at (6 − 540)·0.25° in the sensor frame.
+        let a = spec.angle_rad(6);
+        assert!((f.points[1].local.x - 2.0 * a.cos()).abs() < 1e-12);
+        assert!((f.points[1].local.y - 2.0 * a.sin()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn mixed_pixels_between_an_edge_and_the_background_are_dropped() {
+        let spec = LaserSpec::default();
+        let p = SlamParams::default();
+        // Foreground at 1.0 m, background at 1.6 m; beam 5 averaged them (1.3 m), beam 11 is
+        // closer to the background (1.5 m). Beam 8 is a clean foreground point of a second edge.
+        let mut r = vec![
+            1000, 1003, 998, 1001, 999, 1300, 1600, 1602, 1000, 1001, 999, 1500, 1600,
+        ];
+        r.extend([1598, 1601]);
+        let f = filter_scan(&scan(r), &spec, &p);
+        let mixed: Vec<usize> = (0..f.classes.len())
+            .filter(|i| f.classes[*i] == BeamClass::MixedPixel)
+            .collect();
+        assert_eq!(mixed, vec![5, 11]);
+    }
+
+    #[test]
+    fn a_wall_at_grazing_incidence_is_not_a_mixed_pixel() {
+        let spec = LaserSpec::default();
+        let p = SlamParams::default();
+        // A wall 0.3 m to the side seen at a grazing angle: the range grows steadily.
+        let d = 0.3;
+        let r: Vec<u32> = (0..40)
+            .map(|i| {
+                let a = 0.05 + 0.25f64.to_radians() * f64::from(i);
+                (d / a.sin() * 1000.0).round() as u32
+            })
+            .collect();
+        let f = filter_scan(&scan(r), &spec, &p);
+        assert_eq!(f.count(BeamClass::MixedPixel), 0, "{:?}", f.classes);
+    }
+
+    #[test]
+    fn degenerate_scans() {
+        let spec = LaserSpec::default();
+        let p = SlamParams::default();
+        assert!(filter_scan(&scan(vec![]), &spec, &p).points.is_empty());
+        let f = filter_scan(&scan(vec![1; 1081]), &spec, &p);
+        assert!(f.points.is_empty());
+        assert_eq!(f.count(BeamClass::ErrorCode), 1081);
+    }
+}

@@ -1,0 +1,232 @@
+//! The pure scan-to-map matcher (style point 5): a function of borrowed inputs that returns a
+//! result struct. It minimises f(z) = 1 − Data_fit(z)/Data_valid (paper eq. 2) over the search
+//! window around `guess` (Fig. 5), by brute force or by the fast exact search, and optionally
+//! refines the winner below one cell.
+
+use crate::brute_force::{WindowOptimum, brute_force_match};
+use crate::fast::fast_match;
+use crate::refine::refine;
+use crate::{MatcherKind, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
+use odoless_robot::Pose2;
+use odoless_robot::nalgebra::Point2;
+
+/// The outcome of one match.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MatchResult {
+    /// The estimated sensor pose: the window optimum, refined when refinement is on.
+    pub pose: Pose2,
+    /// The window optimum itself (guess moved by `z`).
+    pub window_pose: Pose2,
+    /// The winning correction z of eq. 2, in window steps.
+    pub z: WindowIndex,
+    /// Data_fit(z) (eq. 3) at the window optimum, in units of g.
+    pub score: u32,
+    /// Data_fit / (Data_valid · g_max) = 1 − f(z): 1 when every point lands on the best cell.
+    pub fit: f64,
+    /// Whether the optimum lies on the window's border.
+    pub on_border: bool,
+    /// Data_valid: the number of points matched.
+    pub points: usize,
+    /// Grid lookups made by the search.
+    pub lookups: u64,
+}
+
+/// Matches `points` (sensor frame) against `grid` in the window of `params` around `guess`.
+pub fn match_scan(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: Pose2,
+    params: &SlamParams,
+) -> MatchResult {
+    match_in_window(
+        grid,
+        points,
+        guess,
+        &SearchWindow::from_params(params),
+        params,
+    )
+}
+
+/// Matches in an explicit window (e.g. the wide relocalisation window); the matcher kind and
+/// refinement come from `params`.
+pub fn match_in_window(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+) -> MatchResult {
+    let opt: WindowOptimum = match params.matcher {
+        MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window),
+        MatcherKind::Fast => fast_match(grid, points, &guess, window, None),
+    };
+    let res = grid.geometry().resolution_m;
+    let window_pose = window.pose_of(&guess, opt.z, res);
+    let pose = if params.refine {
+        refine(grid, points, &window_pose, res, window.angular_step_rad)
+    } else {
+        window_pose
+    };
+    let full = points.len() as f64 * f64::from(grid.max_value());
+    MatchResult {
+        pose,
+        window_pose,
+        z: opt.z,
+        score: opt.score,
+        fit: if full > 0.0 {
+            f64::from(opt.score) / full
+        } else {
+            0.0
+        },
+        on_border: window.on_border(opt.z),
+        points: points.len(),
+        lookups: opt.lookups,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::World;
+    use crate::{Map, filter_scan};
+    use odoless_robot::LaserSpec;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A random pose in the arena from which no beam is shorter than 20 cm.
+    fn free_pose(world: &World, rng: &mut ChaCha8Rng) -> Pose2 {
+        loop {
+            let p = Pose2::new(
+                rng.random_range(0.25..1.75),
+                rng.random_range(0.25..1.75),
+                rng.random_range(-3.1..3.1),
+            );
+            let clear = (0..72).all(|k| {
+                let a = f64::from(k) * 5f64.to_radians();
+                world
+                    .range(
+                        p.position(),
+                        odoless_robot::nalgebra::Vector2::new(a.cos(), a.sin()),
+                    )
+                    .is_some_and(|r| r > 0.2)
+            });
+            if clear {
+                return p;
+            }
+        }
+    }
+
+    fn points_of(
+        world: &World,
+        pose: &Pose2,
+        noise: f64,
+        seed: u64,
+        p: &SlamParams,
+    ) -> Vec<Point2<f64>> {
+        let spec = LaserSpec::default();
+        let scan = world.scan(pose, &spec, noise, seed, 0.0, Pose2::identity());
+        filter_scan(&scan, &spec, p)
+            .points
+            .iter()
+            .map(|q| q.local)
+            .collect()
+    }
+
+    /// Cartographer-style round trip: a scan inserted at a seeded random true pose, matched from
+    /// a perturbed guess inside the window, comes back within one cell and 0.2°.
+    fn round_trip(params: &SlamParams, noise_m: f64, seeds: std::ops::Range<u64>) {
+        let world = World::arena();
+        for seed in seeds {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let truth = free_pose(&world, &mut rng);
+            let mut map = Map::new(params);
+            map.insert(&truth, &points_of(&world, &truth, noise_m, seed, params));
+            let grid = ScoreGrid::build(&map, params);
+            let guess = Pose2::new(
+                truth.x() + rng.random_range(-0.04..0.04),
+                truth.y() + rng.random_range(-0.04..0.04),
+                truth.theta() + rng.random_range(-4.0..4.0f64).to_radians(),
+            );
+            let all = points_of(&world, &truth, noise_m, seed + 1000, params);
+            let pts: Vec<_> = all
+                .iter()
+                .step_by(params.localisation_stride)
+                .copied()
+                .collect();
+            let m = match_scan(&grid, &pts, guess, params);
+            let dx = (m.pose.x() - truth.x()).abs();
+            let dy = (m.pose.y() - truth.y()).abs();
+            let dth = m.pose.heading_error_rad(&truth).to_degrees();
+            assert!(
+                dx <= params.resolution_m && dy <= params.resolution_m && dth <= 0.2,
+                "seed {seed}: true {truth}, guess {guess}, found {} (fit {:.3}, z {:?})",
+                m.pose,
+                m.fit,
+                m.z
+            );
+        }
+    }
+
+    /// The paper's matcher and score (brute force, binary g) on all points of an exact scan.
+    /// (With every 20th point, N = 20, the binary score has plateaus wider than 0.2°: the tie
+    /// goes to the smallest |z| and the error reaches a few tenths of a degree.)
+    #[test]
+    fn round_trip_paper_matcher_exact_scan() {
+        let params = SlamParams {
+            localisation_stride: 1,
+            ..SlamParams::paper()
+        };
+        round_trip(&params, 0.0, 0..40);
+    }
+
+    #[test]
+    fn round_trip_default_settings_noisy_scan() {
+        round_trip(&SlamParams::default(), 0.01, 0..40);
+    }
+
+    #[test]
+    fn fast_equals_brute_force_on_real_maps() {
+        let world = World::arena();
+        for score in [
+            crate::ScoreKind::Binary,
+            crate::ScoreKind::Dilated,
+            crate::ScoreKind::Likelihood,
+        ] {
+            let params = SlamParams {
+                score,
+                refine: false,
+                ..SlamParams::default()
+            };
+            for seed in 0..6 {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let truth = free_pose(&world, &mut rng);
+                let mut map = Map::new(&params);
+                map.insert(&truth, &points_of(&world, &truth, 0.01, seed, &params));
+                let grid = ScoreGrid::build(&map, &params);
+                let guess = Pose2::new(truth.x() + 0.02, truth.y() - 0.03, truth.theta() + 0.03);
+                let pts = points_of(&world, &truth, 0.01, seed + 7, &params);
+                let fast = match_scan(&grid, &pts, guess, &params);
+                let brute = match_scan(
+                    &grid,
+                    &pts,
+                    guess,
+                    &SlamParams {
+                        matcher: MatcherKind::BruteForce,
+                        ..params.clone()
+                    },
+                );
+                assert_eq!(
+                    (fast.score, fast.z),
+                    (brute.score, brute.z),
+                    "{score:?} seed {seed}"
+                );
+                assert!(
+                    fast.lookups < brute.lookups,
+                    "{} vs {}",
+                    fast.lookups,
+                    brute.lookups
+                );
+            }
+        }
+    }
+}

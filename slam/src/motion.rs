@@ -1,0 +1,81 @@
+//! Motion without odometry: a constant-velocity estimate from the last two poses, used to
+//! centre the search (the prior) and to undo the motion during the 18.8 ms sweep (deskewing).
+
+use odoless_robot::Pose2;
+use odoless_robot::nalgebra::Point2;
+
+/// The sensor's velocity in its own frame.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Velocity {
+    /// Forward speed, m/s.
+    pub vx_mps: f64,
+    /// Leftward speed, m/s.
+    pub vy_mps: f64,
+    /// Turn rate, rad/s, counter-clockwise positive.
+    pub omega_radps: f64,
+}
+
+impl Velocity {
+    /// The velocity that takes `from` to `to` in `dt_s` seconds; `None` for a non-positive or
+    /// non-finite interval.
+    pub fn between(from: &Pose2, to: &Pose2, dt_s: f64) -> Option<Velocity> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return None;
+        }
+        let d = from.between(to);
+        let v = Velocity {
+            vx_mps: d.x() / dt_s,
+            vy_mps: d.y() / dt_s,
+            omega_radps: d.theta() / dt_s,
+        };
+        [v.vx_mps, v.vy_mps, v.omega_radps]
+            .iter()
+            .all(|x| x.is_finite())
+            .then_some(v)
+    }
+
+    /// The motion over `dt_s` seconds, in the sensor's frame at its start.
+    pub fn motion(&self, dt_s: f64) -> Pose2 {
+        Pose2::new(
+            self.vx_mps * dt_s,
+            self.vy_mps * dt_s,
+            self.omega_radps * dt_s,
+        )
+    }
+
+    /// Constant-velocity prediction (style point 4: `last_pose * last_delta`).
+    pub fn predict(&self, last: &Pose2, dt_s: f64) -> Pose2 {
+        last.compose(&self.motion(dt_s))
+    }
+
+    /// A point measured `dt_s` after the scan's start, in the sensor frame of that moment,
+    /// expressed in the sensor frame at the scan's start (deskewing).
+    pub fn deskew(&self, p: &Point2<f64>, dt_s: f64) -> Point2<f64> {
+        self.motion(dt_s).transform_point(p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prediction_extrapolates_and_deskew_undoes_the_sweep() {
+        let a = Pose2::new(0.0, 0.0, 0.0);
+        let b = Pose2::new(0.0125, 0.0, 0.025);
+        let v = Velocity::between(&a, &b, 0.025).unwrap();
+        assert!((v.vx_mps - 0.5).abs() < 1e-9 && (v.omega_radps - 1.0).abs() < 1e-9);
+        let c = v.predict(&b, 0.025);
+        assert!((c.theta() - 0.05).abs() < 1e-9);
+        // A robot turning at 1 rad/s sees a point straight ahead at 1 m; 10 ms later that point
+        // appears rotated by −0.01 rad. Deskewing puts it back.
+        let turn = Velocity {
+            omega_radps: 1.0,
+            ..Velocity::default()
+        };
+        let seen = Point2::new(0.01f64.cos(), -0.01f64.sin());
+        let fixed = turn.deskew(&seen, 0.01);
+        assert!((fixed - Point2::new(1.0, 0.0)).norm() < 1e-9);
+        assert!(Velocity::between(&a, &b, 0.0).is_none());
+    }
+}

@@ -1,0 +1,345 @@
+//! The crate's one parameter struct, [`SlamParams`].
+//!
+//! [`SlamParams::paper`] reproduces the paper's method exactly (§3, §7): binary score, every 20th
+//! point for localisation, the ±5 cm / 1 cm, ±5° / 0.2° window, no motion prior, no deskewing, no
+//! sub-cell refinement, the bag-of-hits map. [`SlamParams::default`] keeps the paper's window and
+//! filter values but switches on the improvements whose benefit was measured in the simulator
+//! (see the crate README figures in the issue report).
+
+use crate::SlamError;
+use serde::{Deserialize, Serialize};
+
+/// Which map the scans are written into.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MapKind {
+    /// The paper's map: the set of cells that ever received a hit.
+    Hits,
+    /// Log-odds occupancy with free-space updates along each beam (Hector SLAM, Cartographer).
+    LogOdds,
+}
+
+/// Which per-cell value g(i) the matcher sums (paper eq. 3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScoreKind {
+    /// The paper's g(i): 1 on an occupied cell, 0 elsewhere.
+    Binary,
+    /// 1 within `score_radius_m` of an occupied cell, 0 elsewhere (a dilated map).
+    Dilated,
+    /// A distance-transform likelihood: `round(255·exp(−d²/2σ²))` for d ≤ `score_radius_m`.
+    Likelihood,
+}
+
+/// Which search finds the minimum of f(z) (paper eq. 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MatcherKind {
+    /// The paper's exhaustive search over every pose of the window (Fig. 5).
+    BruteForce,
+    /// Branch and bound over a max-pooled grid pyramid: the same optimum, far fewer lookups.
+    Fast,
+}
+
+/// Every tunable of the SLAM. Lengths in metres, angles in radians, unit in each name.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlamParams {
+    /// Points nearer than this are dropped (paper §3), m. Default 0.15.
+    pub min_range_m: f64,
+    /// Points farther than this are dropped (the UTM-30LX's usable range), m. Default 30.
+    pub max_range_m: f64,
+    /// Whether to drop mixed pixels (paper §3, Fig. 12–13). Default true.
+    pub mixed_pixel_filter: bool,
+    /// A point is a mixed-pixel candidate only when its two neighbours differ in range by more
+    /// than this plus `mixed_pixel_jump_ratio`·range, m. Default 0.03.
+    pub mixed_pixel_jump_m: f64,
+    /// Range-proportional part of the depth-jump threshold, dimensionless. Default 0.01.
+    pub mixed_pixel_jump_ratio: f64,
+    /// A candidate is a mixed pixel when it lies inside the jump by more than this from both
+    /// neighbours (plus the neighbouring surfaces' own range slope), m. Default 0.015.
+    pub mixed_pixel_margin_m: f64,
+
+    /// Map cell side, m (paper: 1 cm). Default 0.01. The linear search step equals it.
+    pub resolution_m: f64,
+    /// The map. Default `log_odds` (paper: `hits`).
+    pub map_kind: MapKind,
+    /// Log-odds added to a cell hit by a beam end. Default 0.85.
+    pub log_odds_hit: f32,
+    /// Log-odds added (negative) to a cell a beam passed through. Default −0.4.
+    pub log_odds_miss: f32,
+    /// Log-odds clamp, both signs. Default 3.5.
+    pub log_odds_clamp: f32,
+    /// A log-odds cell counts as occupied above this value. Default 0.5.
+    pub log_odds_occupied: f32,
+    /// Insert a scan only when the pose moved at least this far since the last insertion, m
+    /// (Fig. 3: "if the location has changed"). Default 0.0 (any change).
+    pub insert_min_translation_m: f64,
+    /// Insert also when the heading changed at least this much since the last insertion, rad.
+    /// Default 0.0 (any change).
+    pub insert_min_rotation_rad: f64,
+
+    /// Use every N-th valid point for localisation, all of them for mapping (paper §7: 20).
+    /// Default 1.
+    pub localisation_stride: usize,
+    /// Half-width of the translational search window, m (paper: 0.05). Default 0.05.
+    pub window_linear_m: f64,
+    /// Half-width of the rotational search window, rad (paper: 5°). Default 5°.
+    pub window_angular_rad: f64,
+    /// Rotational search step, rad (paper: 0.2°). Default 0.2°.
+    pub angular_step_rad: f64,
+    /// The search algorithm. Default `fast` (same optimum as `brute_force`).
+    pub matcher: MatcherKind,
+    /// The per-cell score g(i). Default `likelihood` (paper: `binary`).
+    pub score: ScoreKind,
+    /// Reach of the dilated or likelihood score, m. Default 0.03.
+    pub score_radius_m: f64,
+    /// σ of the likelihood score, m. Default 0.012.
+    pub likelihood_sigma_m: f64,
+    /// Levels of the max-pooled pyramid of the fast matcher above the map itself. Default 3.
+    pub pyramid_levels: u32,
+    /// Refine the best window pose below one cell / one angle step (Gauss–Newton on the
+    /// interpolated likelihood). Default true (paper: false).
+    pub refine: bool,
+    /// Centre the search on the constant-velocity prediction from the last two poses.
+    /// Default true (paper: false, the previous pose).
+    pub motion_prior: bool,
+    /// Correct every point for the motion during the sweep, using the velocity estimate.
+    /// Default true (paper: false).
+    pub deskew: bool,
+
+    /// Quality gate: a match whose normalised fit Data_fit/(Data_valid·g_max) is below this is
+    /// uncertain and not inserted. Default 0.3 (paper: 0, no gate).
+    pub min_fit: f64,
+    /// Quality gate: an optimum on the window's border is uncertain and not inserted.
+    /// Default true (paper: false).
+    pub reject_on_border: bool,
+    /// Quality gate: smallest ratio of the weakest to the strongest direction constrained by
+    /// the scan's surface normals; below it (e.g. a single wall) the pose is uncertain and the
+    /// scan not inserted. Default 0.02 (paper: 0).
+    pub min_constraint_ratio: f64,
+    /// Quality gate: fewer valid points than this make the estimate uncertain. Default 10.
+    pub min_points: usize,
+    /// When the normal window fails the gate, search the wide window around the last pose.
+    /// Default true (paper: false).
+    pub relocalise: bool,
+    /// Half-width of the wide (relocalisation) window, m. Default 0.5.
+    pub wide_window_linear_m: f64,
+    /// Half-width of the wide window's rotation, rad. Default 20°.
+    pub wide_window_angular_rad: f64,
+}
+
+impl Default for SlamParams {
+    fn default() -> Self {
+        Self {
+            min_range_m: 0.15,
+            max_range_m: 30.0,
+            mixed_pixel_filter: true,
+            mixed_pixel_jump_m: 0.03,
+            mixed_pixel_jump_ratio: 0.01,
+            mixed_pixel_margin_m: 0.015,
+            resolution_m: 0.01,
+            map_kind: MapKind::LogOdds,
+            log_odds_hit: 0.85,
+            log_odds_miss: -0.4,
+            log_odds_clamp: 3.5,
+            log_odds_occupied: 0.5,
+            insert_min_translation_m: 0.0,
+            insert_min_rotation_rad: 0.0,
+            localisation_stride: 1,
+            window_linear_m: 0.05,
+            window_angular_rad: 5f64.to_radians(),
+            angular_step_rad: 0.2f64.to_radians(),
+            matcher: MatcherKind::Fast,
+            score: ScoreKind::Likelihood,
+            score_radius_m: 0.03,
+            likelihood_sigma_m: 0.012,
+            pyramid_levels: 3,
+            refine: true,
+            motion_prior: true,
+            deskew: true,
+            min_fit: 0.3,
+            reject_on_border: true,
+            min_constraint_ratio: 0.02,
+            min_points: 10,
+            relocalise: true,
+            wide_window_linear_m: 0.5,
+            wide_window_angular_rad: 20f64.to_radians(),
+        }
+    }
+}
+
+impl SlamParams {
+    /// The paper's exact method: binary score on the bag-of-hits map, N = 20, the previous pose
+    /// as the search centre, no deskewing, no refinement, no quality gate, brute force search.
+    pub fn paper() -> Self {
+        Self {
+            map_kind: MapKind::Hits,
+            localisation_stride: 20,
+            matcher: MatcherKind::BruteForce,
+            score: ScoreKind::Binary,
+            refine: false,
+            motion_prior: false,
+            deskew: false,
+            min_fit: 0.0,
+            reject_on_border: false,
+            min_constraint_ratio: 0.0,
+            min_points: 1,
+            relocalise: false,
+            ..Self::default()
+        }
+    }
+
+    /// Rejects nonsense; the error names the field.
+    pub fn validate(&self) -> Result<(), SlamError> {
+        fn bad(field: &'static str, reason: impl Into<String>) -> Result<(), SlamError> {
+            Err(SlamError::InvalidParam {
+                field,
+                reason: reason.into(),
+            })
+        }
+        let positive = [
+            ("resolution_m", self.resolution_m),
+            ("max_range_m", self.max_range_m),
+            ("angular_step_rad", self.angular_step_rad),
+            ("likelihood_sigma_m", self.likelihood_sigma_m),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("must be finite and positive, got {v}"));
+            }
+        }
+        let non_negative = [
+            ("min_range_m", self.min_range_m),
+            ("mixed_pixel_jump_m", self.mixed_pixel_jump_m),
+            ("mixed_pixel_jump_ratio", self.mixed_pixel_jump_ratio),
+            ("mixed_pixel_margin_m", self.mixed_pixel_margin_m),
+            ("insert_min_translation_m", self.insert_min_translation_m),
+            ("insert_min_rotation_rad", self.insert_min_rotation_rad),
+            ("window_linear_m", self.window_linear_m),
+            ("window_angular_rad", self.window_angular_rad),
+            ("score_radius_m", self.score_radius_m),
+            ("min_fit", self.min_fit),
+            ("min_constraint_ratio", self.min_constraint_ratio),
+            ("wide_window_linear_m", self.wide_window_linear_m),
+            ("wide_window_angular_rad", self.wide_window_angular_rad),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, format!("must be finite and ≥ 0, got {v}"));
+            }
+        }
+        if self.min_range_m >= self.max_range_m {
+            return bad("min_range_m", "must be less than max_range_m");
+        }
+        if self.resolution_m < 1e-4 {
+            return bad("resolution_m", "must be at least 0.1 mm");
+        }
+        if self.localisation_stride == 0 {
+            return bad("localisation_stride", "must be at least 1");
+        }
+        if self.min_fit > 1.0 {
+            return bad("min_fit", "is a fraction, must be ≤ 1");
+        }
+        if self.min_constraint_ratio > 1.0 {
+            return bad("min_constraint_ratio", "is a ratio, must be ≤ 1");
+        }
+        if self.pyramid_levels > 8 {
+            return bad("pyramid_levels", "must be at most 8");
+        }
+        let cells = |m: f64| m / self.resolution_m;
+        for (field, m) in [
+            ("window_linear_m", self.window_linear_m),
+            ("wide_window_linear_m", self.wide_window_linear_m),
+        ] {
+            if cells(m) > 1000.0 {
+                return bad(field, "must span at most 1000 cells");
+            }
+        }
+        for (field, a) in [
+            ("window_angular_rad", self.window_angular_rad),
+            ("wide_window_angular_rad", self.wide_window_angular_rad),
+        ] {
+            if a > std::f64::consts::PI {
+                return bad(field, "must be at most π");
+            }
+            if a / self.angular_step_rad > 10_000.0 {
+                return bad(field, "must span at most 10000 angle steps");
+            }
+        }
+        let finite_f32 = [
+            ("log_odds_hit", self.log_odds_hit),
+            ("log_odds_miss", self.log_odds_miss),
+            ("log_odds_clamp", self.log_odds_clamp),
+            ("log_odds_occupied", self.log_odds_occupied),
+        ];
+        for (field, v) in finite_f32 {
+            if !v.is_finite() {
+                return bad(field, "must be finite");
+            }
+        }
+        if self.log_odds_hit <= 0.0 {
+            return bad("log_odds_hit", "must be positive");
+        }
+        if self.log_odds_miss > 0.0 {
+            return bad("log_odds_miss", "must be ≤ 0");
+        }
+        if self.log_odds_clamp <= self.log_odds_occupied.abs() {
+            return bad("log_odds_clamp", "must exceed |log_odds_occupied|");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_and_paper_are_valid() {
+        assert_eq!(SlamParams::default().validate(), Ok(()));
+        assert_eq!(SlamParams::paper().validate(), Ok(()));
+    }
+
+    #[test]
+    fn paper_keeps_the_papers_numbers() {
+        let p = SlamParams::paper();
+        assert_eq!(p.localisation_stride, 20);
+        assert_eq!(p.score, ScoreKind::Binary);
+        assert_eq!(p.map_kind, MapKind::Hits);
+        assert!(!p.motion_prior && !p.deskew && !p.refine);
+        assert!((p.window_linear_m - 0.05).abs() < 1e-12);
+        assert!((p.resolution_m - 0.01).abs() < 1e-12);
+        assert!((p.window_angular_rad.to_degrees() - 5.0).abs() < 1e-9);
+        assert!((p.angular_step_rad.to_degrees() - 0.2).abs() < 1e-9);
+        assert!((p.min_range_m - 0.15).abs() < 1e-12);
+    }
+
+    #[test]
+    fn validate_names_the_field() {
+        let p = SlamParams {
+            localisation_stride: 0,
+            ..SlamParams::default()
+        };
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("localisation_stride"), "{e}");
+        let p = SlamParams {
+            resolution_m: f64::NAN,
+            ..SlamParams::default()
+        };
+        assert!(
+            p.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("resolution_m")
+        );
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_and_missing_keys_default() {
+        let p: SlamParams = serde_json::from_str(r#"{"localisation_stride": 20}"#).unwrap();
+        assert_eq!(p.localisation_stride, 20);
+        assert_eq!(p.score, SlamParams::default().score);
+        assert!(serde_json::from_str::<SlamParams>(r#"{"stride": 20}"#).is_err());
+    }
+}

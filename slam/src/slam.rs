@@ -1,0 +1,335 @@
+//! The mapper: one [`Slam::update`] per scan, as the paper's Fig. 3 flowchart.
+
+use crate::filter::{ScanPoint, filter_scan};
+use crate::gate::{Uncertainty, constraint_ratio};
+use crate::matcher::{MatchResult, match_in_window};
+use crate::motion::Velocity;
+use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{LaserSpec, Pose2, Scan};
+
+/// What one update concluded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// The scan's stamp (its first step), s.
+    pub stamp_s: f64,
+    /// The sensor pose at the scan's first step.
+    pub pose: Pose2,
+    /// Data_fit of the match (eq. 3), in units of g (0 when nothing was matched).
+    pub score: u32,
+    /// 1 − f(z) of the match (eq. 2).
+    pub fit: f64,
+    /// Whether the pose is not to be trusted; `reason` says why.
+    pub uncertain: bool,
+    /// Why the estimate is uncertain.
+    pub reason: Option<Uncertainty>,
+    /// Whether the scan was written into the map.
+    pub inserted: bool,
+    /// Whether the wide window was needed.
+    pub relocalised: bool,
+    /// Data_valid: valid points in the scan (all of them, before taking every N-th).
+    pub valid_points: usize,
+    /// Grid lookups of the matches made.
+    pub lookups: u64,
+}
+
+impl Estimate {
+    /// An uncertain estimate at `pose` that matched and inserted nothing (the state before a
+    /// match, or what a caller reports when it has no scan).
+    pub fn uncertain(stamp_s: f64, pose: Pose2, reason: Option<Uncertainty>) -> Self {
+        Self {
+            stamp_s,
+            pose,
+            score: 0,
+            fit: 0.0,
+            uncertain: true,
+            reason,
+            inserted: false,
+            relocalised: false,
+            valid_points: 0,
+            lookups: 0,
+        }
+    }
+}
+
+/// One entry of the trajectory.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajectoryPoint {
+    /// Scan stamp, s.
+    pub stamp_s: f64,
+    /// Estimated sensor pose at that time.
+    pub pose: Pose2,
+    /// Whether it was flagged uncertain.
+    pub uncertain: bool,
+}
+
+/// Odometry-free SLAM: keeps the map and the pose history.
+#[derive(Clone, Debug)]
+pub struct Slam {
+    params: SlamParams,
+    spec: LaserSpec,
+    start: Pose2,
+    map: Map,
+    grid: ScoreGrid,
+    trajectory: Vec<TrajectoryPoint>,
+    velocity: Velocity,
+    last_inserted: Option<Pose2>,
+}
+
+impl Slam {
+    /// A SLAM whose map frame puts the sensor at `start` for the first scan.
+    pub fn new(params: SlamParams, spec: LaserSpec, start: Pose2) -> Result<Self, SlamError> {
+        params.validate()?;
+        spec.validate().map_err(|reason| SlamError::InvalidParam {
+            field: "laser",
+            reason,
+        })?;
+        let map = Map::new(&params);
+        let grid = ScoreGrid::build(&map, &params);
+        Ok(Self {
+            params,
+            spec,
+            start,
+            map,
+            grid,
+            trajectory: Vec::new(),
+            velocity: Velocity::default(),
+            last_inserted: None,
+        })
+    }
+
+    /// The effective parameters.
+    pub fn params(&self) -> &SlamParams {
+        &self.params
+    }
+
+    /// The map (obstacle cells in world metres via [`Map::obstacle_points_m`]).
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// The score grid the matcher uses (g of eq. 3 and its pyramid).
+    pub fn score_grid(&self) -> &ScoreGrid {
+        &self.grid
+    }
+
+    /// Every estimate so far, in order.
+    pub fn trajectory(&self) -> &[TrajectoryPoint] {
+        &self.trajectory
+    }
+
+    /// The latest pose (the start pose before the first scan).
+    pub fn pose(&self) -> Pose2 {
+        self.trajectory.last().map_or(self.start, |t| t.pose)
+    }
+
+    /// The current velocity estimate.
+    pub fn velocity(&self) -> Velocity {
+        self.velocity
+    }
+
+    /// Processes one scan (paper Fig. 3).
+    pub fn update(&mut self, scan: &Scan) -> Estimate {
+        // 1. Data_valid: drop error codes, near and far points, mixed pixels.
+        let valid = filter_scan(scan, &self.spec, &self.params).points;
+        // 2. Predict: constant velocity from the last two poses, or the previous pose.
+        let dt = self.trajectory.last().map(|t| scan.stamp_s - t.stamp_s);
+        if dt.is_some_and(|dt| !(dt > 0.0 && dt < 1.0)) {
+            self.velocity = Velocity::default();
+        }
+        let guess = match dt {
+            Some(dt) if self.params.motion_prior && dt > 0.0 && dt < 1.0 => {
+                self.velocity.predict(&self.pose(), dt)
+            }
+            _ => self.pose(),
+        };
+        // 3. Deskew with the velocity estimate.
+        let points = self.deskewed(&valid);
+        let mut estimate = Estimate {
+            valid_points: valid.len(),
+            ..Estimate::uncertain(scan.stamp_s, guess, None)
+        };
+        let degenerate = constraint_ratio(&valid) < self.params.min_constraint_ratio;
+        if valid.len() < self.params.min_points.max(1) {
+            estimate.reason = Some(Uncertainty::TooFewPoints);
+        } else if self.map.is_empty() {
+            // 4. The first scan is written at the start pose.
+            estimate.pose = self.start;
+            estimate.fit = 1.0;
+            estimate.uncertain = degenerate;
+            estimate.reason = degenerate.then_some(Uncertainty::Degenerate);
+            self.insert(&self.start.clone(), &points);
+            estimate.inserted = true;
+        } else {
+            // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
+            let sparse: Vec<Point2<f64>> = points
+                .iter()
+                .step_by(self.params.localisation_stride)
+                .copied()
+                .collect();
+            let window = SearchWindow::from_params(&self.params);
+            let mut m = match_in_window(&self.grid, &sparse, guess, &window, &self.params);
+            estimate.lookups = m.lookups;
+            // 6. Gate; when the normal window fails, search the wide one.
+            if self.params.relocalise && self.gate(&m).is_some() {
+                let wide = SearchWindow::wide_from_params(&self.params);
+                let w = match_in_window(&self.grid, &sparse, guess, &wide, &self.params);
+                estimate.lookups += w.lookups;
+                estimate.relocalised = true;
+                if self.gate(&w).is_none() || w.fit > m.fit {
+                    m = w;
+                }
+            }
+            estimate.pose = m.pose;
+            estimate.score = m.score;
+            estimate.fit = m.fit;
+            estimate.reason = self
+                .gate(&m)
+                .or(degenerate.then_some(Uncertainty::Degenerate));
+            estimate.uncertain = estimate.reason.is_some();
+            // 7. Map update only when the location changed (Fig. 3) and the match is trusted.
+            if !estimate.uncertain && self.moved_since_insert(&m.pose) {
+                self.insert(&m.pose, &points);
+                estimate.inserted = true;
+            }
+        }
+        // 8. Velocity and trajectory.
+        if let (Some(dt), Some(last)) = (dt, self.trajectory.last())
+            && estimate.reason != Some(Uncertainty::TooFewPoints)
+            && let Some(v) = Velocity::between(&last.pose, &estimate.pose, dt)
+        {
+            self.velocity = v;
+        }
+        self.trajectory.push(TrajectoryPoint {
+            stamp_s: scan.stamp_s,
+            pose: estimate.pose,
+            uncertain: estimate.uncertain,
+        });
+        estimate
+    }
+
+    fn deskewed(&self, valid: &[ScanPoint]) -> Vec<Point2<f64>> {
+        if self.params.deskew {
+            valid
+                .iter()
+                .map(|p| self.velocity.deskew(&p.local, p.dt_s))
+                .collect()
+        } else {
+            valid.iter().map(|p| p.local).collect()
+        }
+    }
+
+    fn gate(&self, m: &MatchResult) -> Option<Uncertainty> {
+        if m.fit < self.params.min_fit {
+            Some(Uncertainty::PoorFit)
+        } else if self.params.reject_on_border && m.on_border {
+            Some(Uncertainty::OnBorder)
+        } else {
+            None
+        }
+    }
+
+    fn moved_since_insert(&self, pose: &Pose2) -> bool {
+        self.last_inserted.is_none_or(|last| {
+            let moved = last.distance_m(pose);
+            let turned = last.heading_error_rad(pose);
+            let (t, r) = (
+                self.params.insert_min_translation_m,
+                self.params.insert_min_rotation_rad,
+            );
+            if t == 0.0 && r == 0.0 {
+                moved > 0.0 || turned > 0.0
+            } else {
+                (t > 0.0 && moved >= t) || (r > 0.0 && turned >= r)
+            }
+        })
+    }
+
+    fn insert(&mut self, pose: &Pose2, points: &[Point2<f64>]) {
+        self.map.insert(pose, points);
+        self.grid.update(&mut self.map);
+        self.last_inserted = Some(*pose);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::World;
+
+    fn scan(ranges_mm: Vec<u32>, stamp_s: f64) -> Scan {
+        Scan {
+            stamp_s,
+            first_step: 0,
+            ranges_mm,
+            intensities: None,
+        }
+    }
+
+    #[test]
+    fn degenerate_scans_are_uncertain_never_a_panic() {
+        let spec = LaserSpec::default();
+        let wall =
+            World::one_wall().scan(&Pose2::identity(), &spec, 0.01, 1, 0.0, Pose2::identity());
+        let good = World::arena().scan(
+            &Pose2::new(1.0, 0.9, 0.3),
+            &spec,
+            0.01,
+            2,
+            0.0,
+            Pose2::identity(),
+        );
+        for params in [SlamParams::default(), SlamParams::paper()] {
+            // Before any map exists.
+            let mut slam = Slam::new(params.clone(), spec.clone(), Pose2::identity()).unwrap();
+            let e = slam.update(&scan(vec![], 0.0));
+            assert!(e.uncertain && !e.inserted && e.reason == Some(Uncertainty::TooFewPoints));
+            let e = slam.update(&scan(vec![1; 1081], 0.025));
+            assert!(e.uncertain && !e.inserted);
+            assert!(slam.map().is_empty());
+            // After a good first scan.
+            let mut slam =
+                Slam::new(params.clone(), spec.clone(), Pose2::new(1.0, 0.9, 0.3)).unwrap();
+            assert!(!slam.update(&good).uncertain);
+            for (i, s) in [
+                scan(vec![], 0.025),
+                scan(vec![4; 1081], 0.05),
+                scan(vec![2; 7], 0.075),
+            ]
+            .iter()
+            .enumerate()
+            {
+                let e = slam.update(s);
+                assert!(e.uncertain && !e.inserted, "case {i}: {e:?}");
+                assert!(e.pose.x().is_finite());
+            }
+            // Odd stamps (repeated, going backwards, NaN) do not break it.
+            let mut s = good.clone();
+            for stamp in [0.075, 0.0, f64::NAN, 0.1] {
+                s.stamp_s = stamp;
+                assert!(slam.update(&s).pose.x().is_finite());
+            }
+        }
+        // A scan of nothing but one wall: with the default gate it is uncertain, first or not.
+        let mut slam = Slam::new(SlamParams::default(), spec.clone(), Pose2::identity()).unwrap();
+        let e = slam.update(&wall);
+        assert!(
+            e.uncertain && e.reason == Some(Uncertainty::Degenerate),
+            "{e:?}"
+        );
+        let mut w2 = wall.clone();
+        w2.stamp_s = 0.025;
+        let e = slam.update(&w2);
+        assert!(e.uncertain && !e.inserted, "{e:?}");
+    }
+
+    #[test]
+    fn invalid_params_are_an_error() {
+        let p = SlamParams {
+            angular_step_rad: 0.0,
+            ..SlamParams::default()
+        };
+        let e = Slam::new(p, LaserSpec::default(), Pose2::identity()).unwrap_err();
+        assert!(e.to_string().contains("angular_step_rad"));
+    }
+}

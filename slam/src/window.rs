@@ -1,0 +1,195 @@
+//! The search window of paper Fig. 5, shared by every matcher.
+
+use crate::SlamParams;
+use odoless_robot::Pose2;
+
+/// The set of candidate corrections z = (δx, δy, δφ) around a guess (paper Fig. 5): δx and δy
+/// are whole map cells in `[−linear_cells, linear_cells]` (the paper: −5..5 cm every 1 cm, the
+/// map resolution), δφ is `k·angular_step_rad` for k in `[−angular_steps, angular_steps]`
+/// (the paper: −5..5° every 0.2°). The paper's window holds 11 × 11 × 51 = 6171 poses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SearchWindow {
+    /// Half-width in cells of the translational search, in both x and y.
+    pub linear_cells: i32,
+    /// Half-width in angle steps of the rotational search.
+    pub angular_steps: i32,
+    /// One angle step, rad.
+    pub angular_step_rad: f64,
+}
+
+/// One candidate of a [`SearchWindow`], as integer offsets: δx = `dx`·resolution, δy =
+/// `dy`·resolution (world axes), δφ = `da`·angular step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub struct WindowIndex {
+    /// x offset, cells.
+    pub dx: i32,
+    /// y offset, cells.
+    pub dy: i32,
+    /// Rotation offset, angle steps.
+    pub da: i32,
+}
+
+impl WindowIndex {
+    /// The deterministic tie-break shared by all matchers: among candidates with the same
+    /// score, the one with the smallest key wins. The key is `(dx² + dy² + da², da, dx, dy)`,
+    /// compared lexicographically: the correction of smallest |z| (in window steps), then the
+    /// smallest rotation, x and y offset.
+    pub fn tie_key(&self) -> (i64, i32, i32, i32) {
+        let sq = |v: i32| i64::from(v) * i64::from(v);
+        (
+            sq(self.dx) + sq(self.dy) + sq(self.da),
+            self.da,
+            self.dx,
+            self.dy,
+        )
+    }
+}
+
+impl SearchWindow {
+    /// The window of the paper's parameters: `params.window_linear_m` rounded to whole cells,
+    /// `params.window_angular_rad` rounded to whole `params.angular_step_rad`.
+    pub fn from_params(params: &SlamParams) -> Self {
+        Self::new(
+            params.window_linear_m,
+            params.window_angular_rad,
+            params.angular_step_rad,
+            params.resolution_m,
+        )
+    }
+
+    /// The relocalisation window (`params.wide_window_*`, e.g. ±0.5 m, ±20°).
+    pub fn wide_from_params(params: &SlamParams) -> Self {
+        Self::new(
+            params.wide_window_linear_m,
+            params.wide_window_angular_rad,
+            params.angular_step_rad,
+            params.resolution_m,
+        )
+    }
+
+    /// A window of half-widths `linear_m` and `angular_rad` on a grid of `resolution_m`.
+    /// Non-finite or non-positive inputs give the single-pose window.
+    pub fn new(linear_m: f64, angular_rad: f64, angular_step_rad: f64, resolution_m: f64) -> Self {
+        let steps = |a: f64, s: f64| {
+            let v = (a / s).round();
+            if v.is_finite() && v > 0.0 {
+                v.min(1e6) as i32
+            } else {
+                0
+            }
+        };
+        Self {
+            linear_cells: steps(linear_m, resolution_m),
+            angular_steps: steps(angular_rad, angular_step_rad),
+            angular_step_rad: if angular_step_rad.is_finite() && angular_step_rad > 0.0 {
+                angular_step_rad
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// The paper's window on a 1 cm grid: ±5 cells, ±25 steps of 0.2°.
+    pub fn paper() -> Self {
+        Self::new(0.05, 5f64.to_radians(), 0.2f64.to_radians(), 0.01)
+    }
+
+    /// Number of translational offsets along one axis (11 for the paper).
+    pub fn linear_count(&self) -> usize {
+        (2 * self.linear_cells + 1) as usize
+    }
+
+    /// Number of rotations (51 for the paper).
+    pub fn angular_count(&self) -> usize {
+        (2 * self.angular_steps + 1) as usize
+    }
+
+    /// Number of candidate poses (6171 for the paper).
+    pub fn len(&self) -> usize {
+        self.linear_count() * self.linear_count() * self.angular_count()
+    }
+
+    /// A window always holds at least the guess itself.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Whether `z` lies on the window's border in any of its three coordinates (a quality-gate
+    /// signal: the true optimum may lie outside). A zero-width axis has no border.
+    pub fn on_border(&self, z: WindowIndex) -> bool {
+        (self.linear_cells > 0
+            && (z.dx.abs() == self.linear_cells || z.dy.abs() == self.linear_cells))
+            || (self.angular_steps > 0 && z.da.abs() == self.angular_steps)
+    }
+
+    /// The rotation of offset `da`, rad.
+    pub fn angle_of(&self, da: i32) -> f64 {
+        f64::from(da) * self.angular_step_rad
+    }
+
+    /// The candidate pose of `z` around `guess`: translation by whole cells in the world frame,
+    /// rotation about the sensor (z = [δx, δy, δφ]ᵀ of paper eq. 2).
+    pub fn pose_of(&self, guess: &Pose2, z: WindowIndex, resolution_m: f64) -> Pose2 {
+        Pose2::new(
+            guess.x() + f64::from(z.dx) * resolution_m,
+            guess.y() + f64::from(z.dy) * resolution_m,
+            guess.theta() + self.angle_of(z.da),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_papers_window_has_6171_poses() {
+        let w = SearchWindow::paper();
+        assert_eq!((w.linear_cells, w.angular_steps), (5, 25));
+        assert_eq!(w.len(), 6171);
+        assert_eq!(SearchWindow::from_params(&SlamParams::paper()), w);
+        let wide = SearchWindow::wide_from_params(&SlamParams::default());
+        assert_eq!((wide.linear_cells, wide.angular_steps), (50, 100));
+    }
+
+    #[test]
+    fn border_and_tie_key() {
+        let w = SearchWindow::paper();
+        assert!(w.on_border(WindowIndex {
+            dx: 5,
+            dy: 0,
+            da: 0
+        }));
+        assert!(w.on_border(WindowIndex {
+            dx: 0,
+            dy: 0,
+            da: -25
+        }));
+        assert!(!w.on_border(WindowIndex {
+            dx: 4,
+            dy: -4,
+            da: 24
+        }));
+        let zero = WindowIndex::default();
+        let a = WindowIndex {
+            dx: 1,
+            dy: 0,
+            da: 0,
+        };
+        let b = WindowIndex {
+            dx: 0,
+            dy: 0,
+            da: -1,
+        };
+        assert!(zero.tie_key() < a.tie_key());
+        // Same |z|: the smaller rotation offset (−1 < 0) wins.
+        assert!(b.tie_key() < a.tie_key());
+    }
+
+    #[test]
+    fn degenerate_inputs_give_the_single_pose_window() {
+        let w = SearchWindow::new(f64::NAN, -1.0, 0.0, 0.01);
+        assert_eq!(w.len(), 1);
+        assert!(!w.on_border(WindowIndex::default()));
+    }
+}
