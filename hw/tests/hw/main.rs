@@ -1,0 +1,6 @@
+//! The hw crate against recorded bytes of a real UTM-30LX, against its own virtual device over a
+//! real pty and TCP, and against corrupt streams.
+
+mod common;
+mod recorded;
+mod virtual_device;
