@@ -19,9 +19,13 @@ pub enum Command {
     /// Use the simulator directly: one scan, or open-loop driving.
     #[command(subcommand)]
     Sim(SimCommand),
+    /// Run scenarios closed loop in the simulator: the robot maps, plans and drives itself.
+    Run(crate::run_cmd::RunArgs),
     /// Benchmarks: side-by-side figures from one run (use a release build).
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Plan once on a PGM map with RRT and smoothing; draw it as the paper's Figs. 15–16.
+    Plan(crate::plan::PlanArgs),
 }
 
 /// `odoless sim …`
@@ -38,6 +42,10 @@ pub enum SimCommand {
 pub enum BenchCommand {
     /// The simulator: µs per scan, µs per physics step, real-time factor of open-loop driving.
     Sim(crate::bench::sim::SimBenchArgs),
+    /// The planners on the benchmark maps, beside OMPL's reference figures.
+    Planner(crate::bench::planner::PlannerBenchArgs),
+    /// The scan matchers: the paper's brute force beside the fast exact one, on recorded scans.
+    Matcher(crate::bench::matcher::MatcherBenchArgs),
 }
 
 /// Parses the command line, runs it, prints any error with its causes.
@@ -55,9 +63,13 @@ pub fn main() -> ExitCode {
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Run(a) => return crate::run_cmd::run(&a),
         Command::Sim(SimCommand::Scan(a)) => crate::sim_cmd::scan(&a)?,
         Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::bench::sim::run(&a)?,
+        Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
+        Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,
+        Command::Plan(a) => crate::plan::run(&a)?,
     }
     Ok(ExitCode::SUCCESS)
 }

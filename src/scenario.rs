@@ -18,11 +18,26 @@
 //! [robot]                          # start = [x_m, y_m, heading_deg], footprint_m, track_m, slip, …
 //! [laser]                          # noise model; [laser.spec] the PP values
 //! [physics]                        # rate_hz
+//! [clutter]                        # optional: objects placed by seed (count, sizes, gaps)
+//! [slam]                           # odoless_slam::SlamParams (paper mode: see slam docs)
+//! [planner]                        # odoless_planner::PlannerParams
+//! [follower]                       # odoless_planner::follower::FollowerParams
+//! [nav]                            # odoless::nav::NavParams
 //! [[goals]]
 //! position_m = [1.0, 1.8]
+//! [expect]                         # what must hold at the end (see `Expectations`)
+//! outcome = "reached"
+//! max_ate_rmse_m = 0.01
 //! ```
+//!
+//! `odoless run --set key=value` overrides any key by its dotted path (`slam.window_linear_m`).
 
-use odoless_sim::{LaserConfig, PhysicsConfig, RobotConfig, SimConfig, WorldConfig};
+use crate::nav::{NavParams, Outcome};
+use odoless_planner::PlannerParams;
+use odoless_planner::follower::FollowerParams;
+use odoless_sim::{LaserConfig, ObjectConfig, PhysicsConfig, RobotConfig, SimConfig, WorldConfig};
+use odoless_slam::SlamParams;
+use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -63,9 +78,102 @@ pub struct Scenario {
     /// Physics settings.
     #[serde(default)]
     pub physics: PhysicsConfig,
+    /// Objects placed by seed, added to `world.objects`.
+    #[serde(default)]
+    pub clutter: Option<ClutterConfig>,
+    /// SLAM parameters.
+    #[serde(default)]
+    pub slam: SlamParams,
+    /// Occupancy matrix and planner parameters.
+    #[serde(default)]
+    pub planner: PlannerParams,
+    /// Path follower parameters.
+    #[serde(default)]
+    pub follower: FollowerParams,
+    /// Loop parameters.
+    #[serde(default)]
+    pub nav: NavParams,
     /// Goals, visited in order.
     #[serde(default)]
     pub goals: Vec<Goal>,
+    /// What must hold at the end of the run.
+    #[serde(default)]
+    pub expect: Expectations,
+}
+
+/// What a run of the scenario must show. A scenario that cannot hold its expectations yet
+/// keeps them and says so in `known_failure`; it is reported, not deleted or loosened.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Expectations {
+    /// The outcome. Default `reached`.
+    pub outcome: Outcome,
+    /// Goals reached; default: all of them when the outcome is `reached`.
+    pub goals_reached: Option<usize>,
+    /// Contacts with obstacles allowed. Default 0.
+    pub max_collisions: u64,
+    /// Bound on the SLAM's absolute trajectory error (RMSE), metres. Default 0.03.
+    pub max_ate_rmse_m: Option<f64>,
+    /// Bound on the heading error (RMSE), degrees. Default none.
+    pub max_heading_rmse_deg: Option<f64>,
+    /// Smallest distance between the robot's footprint and any obstacle, metres. Default none.
+    pub min_clearance_m: Option<f64>,
+    /// Replans that must have happened. Default 0.
+    pub min_replans: u64,
+    /// The run must end within this much simulated time, seconds. Default none.
+    pub max_sim_time_s: Option<f64>,
+    /// When set, the scenario is a known failure: the reason, reported with the result.
+    pub known_failure: Option<String>,
+}
+
+impl Default for Expectations {
+    fn default() -> Self {
+        Self {
+            outcome: Outcome::Reached,
+            goals_reached: None,
+            max_collisions: 0,
+            max_ate_rmse_m: Some(0.03),
+            max_heading_rmse_deg: None,
+            min_clearance_m: None,
+            min_replans: 0,
+            max_sim_time_s: None,
+            known_failure: None,
+        }
+    }
+}
+
+/// Objects scattered by seed: cylinders and boxes inside the arena, each at least `min_gap_m`
+/// from the others (so the passages between them stay wider than the safety zone) and at least
+/// `keep_clear_m` from the start and every goal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClutterConfig {
+    /// Number of objects. Default 10.
+    pub count: usize,
+    /// Seed of the placement (independent of the run's seed). Default 0.
+    pub seed: u64,
+    /// Smallest and largest object radius (half the box side), metres. Default [0.04, 0.1].
+    pub size_m: [f64; 2],
+    /// Smallest distance between two objects' surfaces, metres. Default 0.4.
+    pub min_gap_m: f64,
+    /// Smallest distance from an object's surface to the start and to each goal, metres.
+    /// Default 0.3.
+    pub keep_clear_m: f64,
+    /// Smallest distance from an object's surface to the walls, metres. Default 0.05.
+    pub wall_gap_m: f64,
+}
+
+impl Default for ClutterConfig {
+    fn default() -> Self {
+        Self {
+            count: 10,
+            seed: 0,
+            size_m: [0.04, 0.1],
+            min_gap_m: 0.4,
+            keep_clear_m: 0.3,
+            wall_gap_m: 0.05,
+        }
+    }
 }
 
 fn default_time_limit_s() -> f64 {
@@ -142,6 +250,9 @@ impl Scenario {
     /// Rejects impossible values, naming the key.
     pub fn validate(&self) -> Result<(), String> {
         self.sim_config().validate()?;
+        self.slam.validate().map_err(|e| format!("slam: {e}"))?;
+        self.planner.validate().map_err(|e| format!("planner: {e}"))?;
+        self.follower.validate()?;
         if !(self.time_limit_s.is_finite() && self.time_limit_s > 0.0) {
             return Err(format!(
                 "time_limit_s must be positive, got {}",
@@ -160,13 +271,86 @@ impl Scenario {
         Ok(())
     }
 
-    /// The simulator's part of the scenario.
+    /// The simulator's part of the scenario (with the clutter placed).
     pub fn sim_config(&self) -> SimConfig {
+        let mut world = self.world.clone();
+        if let Some(c) = &self.clutter {
+            world.objects.extend(self.place_clutter(c));
+        }
         SimConfig {
-            world: self.world.clone(),
+            world,
             robot: self.robot.clone(),
             laser: self.laser.clone(),
             physics: self.physics.clone(),
+        }
+    }
+}
+
+impl Scenario {
+    /// Places the clutter: rejection sampling with a fixed-algorithm RNG, so the same seed gives
+    /// the same objects on every machine. Gives up on an object after 2000 tries.
+    fn place_clutter(&self, c: &ClutterConfig) -> Vec<ObjectConfig> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(c.seed);
+        let a = &self.world.arena;
+        let mut keep: Vec<[f64; 2]> = vec![[self.robot.start[0], self.robot.start[1]]];
+        keep.extend(self.goals.iter().map(|g| g.position_m));
+        // Existing objects, approximated by their bounding circles.
+        let mut placed: Vec<([f64; 2], f64)> = self.world.objects.iter().map(bounding_circle).collect();
+        let mut out = Vec::new();
+        for k in 0..c.count {
+            for _ in 0..2000 {
+                let r = rng.random_range(c.size_m[0]..=c.size_m[1]);
+                let m = r + c.wall_gap_m;
+                if a.width_m <= 2.0 * m || a.height_m <= 2.0 * m {
+                    break;
+                }
+                let p = [rng.random_range(m..a.width_m - m), rng.random_range(m..a.height_m - m)];
+                let box_shape = k % 2 == 1;
+                // A box of half side r reaches r·√2 at its corners.
+                let reach = if box_shape { r * std::f64::consts::SQRT_2 } else { r };
+                let d = |q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
+                if keep.iter().any(|q| d(*q) < reach + c.keep_clear_m) {
+                    continue;
+                }
+                if placed.iter().any(|(q, rq)| d(*q) < reach + rq + c.min_gap_m) {
+                    continue;
+                }
+                placed.push((p, reach));
+                out.push(if box_shape {
+                    ObjectConfig::Box {
+                        center_m: p,
+                        size_m: [2.0 * r, 2.0 * r],
+                        angle_deg: rng.random_range(0.0..90.0),
+                    }
+                } else {
+                    ObjectConfig::Cylinder {
+                        center_m: p,
+                        radius_m: r,
+                    }
+                });
+                break;
+            }
+        }
+        out
+    }
+}
+
+/// Centre and radius of a circle around an object.
+fn bounding_circle(o: &ObjectConfig) -> ([f64; 2], f64) {
+    match o {
+        ObjectConfig::Box { center_m, size_m, .. } => (*center_m, 0.5 * size_m[0].hypot(size_m[1])),
+        ObjectConfig::Cylinder { center_m, radius_m } => (*center_m, *radius_m),
+        ObjectConfig::Polygon { points_m } => {
+            let n = points_m.len().max(1) as f64;
+            let c = [
+                points_m.iter().map(|p| p[0]).sum::<f64>() / n,
+                points_m.iter().map(|p| p[1]).sum::<f64>() / n,
+            ];
+            let r = points_m
+                .iter()
+                .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
+                .fold(0.0, f64::max);
+            (c, r)
         }
     }
 }

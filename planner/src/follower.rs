@@ -143,6 +143,11 @@ impl Follower {
         }
     }
 
+    /// Index of the path segment the robot was last projected onto.
+    pub fn progress(&self) -> usize {
+        self.progress
+    }
+
     /// Forgets the progress along the path (call after replanning).
     pub fn reset_path(&mut self) {
         self.progress = 0;

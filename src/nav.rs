@@ -1,0 +1,601 @@
+//! The closed loop: one iteration per scan, the same on the simulator and on the real robot.
+//!
+//! Per scan (design.md, "The closed loop"): scan → SLAM update (filter, match, insert; paper
+//! Fig. 3) → occupancy update (paper §4) → plan when there is no path or newly seen obstacles
+//! block it (paper §5) → follow → command the wheels. The loop is generic over
+//! `robot::Laser + robot::Drive` and knows nothing of the backend behind them: time comes with
+//! the scans, and every error path stops the wheels.
+
+use odoless_planner::follower::{Follower, FollowerParams, SkidSteerLimits};
+use odoless_planner::{Occupancy, PlanError, PlannerParams, plan};
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{Cell, DeviceError, Drive, GridGeometry, Laser, Pose2, WheelCmd};
+use odoless_slam::{Estimate, Slam, SlamParams};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of the loop itself.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NavParams {
+    /// How close the robot centre must come to a goal, metres. Default 0.05.
+    pub goal_tolerance_m: f64,
+    /// Scans taken standing still before the first plan (the map of the start pose). Default 4.
+    pub settle_scans: u32,
+    /// Consecutive uncertain SLAM estimates after which the run is `lost`, scans. Default 80
+    /// (2 s): the robot stands still meanwhile while the SLAM re-acquires.
+    pub max_uncertain_scans: u32,
+    /// Consecutive scans on which the planner proves the goal unreachable before the run ends
+    /// `unreachable` (guards against one noisy map update). Default 8.
+    pub unreachable_confirm_scans: u32,
+    /// Failed planning attempts (iteration limit, blocked start) per goal before `unreachable`.
+    /// Default 40.
+    pub max_plan_failures: u32,
+    /// The area the robot may move in, `[min_x, min_y, max_x, max_y]` metres: the extent of the
+    /// occupancy matrix (the paper's 2 m × 2 m square). Default: the scenario's arena.
+    pub area_m: Option<[f64; 4]>,
+    /// Radius around the robot searched for the nearest mapped obstacle, metres (the follower
+    /// slows down near obstacles). Default 0.3.
+    pub clearance_search_m: f64,
+    /// Simulated or real time after which the run is a `timeout`, seconds. Set from the
+    /// scenario's `time_limit_s`. Default 120.
+    pub time_limit_s: f64,
+    /// Extra safety zone used when planning (not when checking the path), metres: paths keep
+    /// this much more room than the check needs, so one new noisy map point at the edge of the
+    /// zone does not force a replan. Falls back to the nominal zone when a passage is too
+    /// narrow for it. Default 0.03.
+    pub plan_extra_margin_m: f64,
+    /// With a map whose cells can become free again (log-odds), rebuild the occupancy matrices
+    /// from the whole map every this many map insertions, so that moved objects fade from them
+    /// too. Default 20.
+    pub rebuild_every_inserts: u32,
+}
+
+impl Default for NavParams {
+    fn default() -> Self {
+        Self {
+            goal_tolerance_m: 0.05,
+            settle_scans: 4,
+            max_uncertain_scans: 80,
+            unreachable_confirm_scans: 8,
+            max_plan_failures: 40,
+            area_m: None,
+            clearance_search_m: 0.3,
+            time_limit_s: 120.0,
+            plan_extra_margin_m: 0.03,
+            rebuild_every_inserts: 20,
+        }
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Every goal reached.
+    Reached,
+    /// The planner proved a goal unreachable.
+    Unreachable,
+    /// The time limit passed.
+    Timeout,
+    /// The robot touched an obstacle (known only to a backend with ground truth).
+    Collision,
+    /// The SLAM could not re-acquire the pose.
+    Lost,
+    /// A device or configuration error.
+    Error,
+}
+
+impl Outcome {
+    /// The name used in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Reached => "reached",
+            Outcome::Unreachable => "unreachable",
+            Outcome::Timeout => "timeout",
+            Outcome::Collision => "collision",
+            Outcome::Lost => "lost",
+            Outcome::Error => "error",
+        }
+    }
+}
+
+/// The named stages of one iteration, for profiling.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Stage {
+    /// Waiting for the scan (in simulation: physics and ray casts).
+    Scan,
+    /// SLAM update.
+    Slam,
+    /// Occupancy matrix update.
+    Occupancy,
+    /// Planning and path checks.
+    Plan,
+    /// Path following and the wheel command.
+    Follow,
+}
+
+impl Stage {
+    /// All stages, in loop order.
+    pub const ALL: [Stage; 5] = [Stage::Scan, Stage::Slam, Stage::Occupancy, Stage::Plan, Stage::Follow];
+
+    /// The name used in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Stage::Scan => "scan",
+            Stage::Slam => "slam",
+            Stage::Occupancy => "occupancy",
+            Stage::Plan => "plan",
+            Stage::Follow => "follow",
+        }
+    }
+}
+
+/// Receives stage boundaries. The loop never reads a clock; a caller that wants per-stage
+/// timings passes a profiler that does.
+pub trait Profiler {
+    /// Stage `stage` begins.
+    fn begin(&mut self, stage: Stage);
+    /// Stage `stage` ends.
+    fn end(&mut self, stage: Stage);
+}
+
+/// A profiler that records nothing.
+pub struct NoProfiler;
+
+impl Profiler for NoProfiler {
+    fn begin(&mut self, _: Stage) {}
+    fn end(&mut self, _: Stage) {}
+}
+
+/// Everything the loop needs besides the robot.
+#[derive(Clone, Debug)]
+pub struct NavConfig {
+    /// The loop's own parameters.
+    pub nav: NavParams,
+    /// SLAM parameters.
+    pub slam: SlamParams,
+    /// Occupancy and planner parameters.
+    pub planner: PlannerParams,
+    /// Path follower parameters.
+    pub follower: FollowerParams,
+    /// The robot's kinematics.
+    pub limits: SkidSteerLimits,
+    /// The robot's start pose: the map frame's origin pose for the first scan.
+    pub start: Pose2,
+    /// The goals, visited in order, each with its tolerance in metres.
+    pub goals: Vec<(Point2<f64>, f64)>,
+}
+
+/// What one iteration did.
+#[derive(Clone, Debug)]
+pub struct StepInfo {
+    /// The SLAM's estimate for this scan.
+    pub estimate: Estimate,
+    /// The wheel command sent.
+    pub cmd: WheelCmd,
+    /// A new path was planned on this scan.
+    pub planned: bool,
+    /// The new plan replaced a path that newly seen obstacles blocked.
+    pub replanned: bool,
+    /// The run ended on this scan.
+    pub finished: Option<Outcome>,
+    /// Why it ended, for people.
+    pub message: Option<String>,
+}
+
+/// Counters of a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct NavStats {
+    /// Scans processed.
+    pub scans: u64,
+    /// Paths planned (first plans and replans).
+    pub plans: u64,
+    /// Plans made because the current path became blocked.
+    pub replans: u64,
+    /// Goals reached.
+    pub goals_reached: usize,
+    /// Scans on which the SLAM flagged its estimate uncertain.
+    pub uncertain_scans: u64,
+    /// Failed planning attempts.
+    pub plan_failures: u64,
+}
+
+/// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
+pub struct Navigator {
+    cfg: NavConfig,
+    slam: Slam,
+    /// The matrix paths are checked against (safety zone = robot radius + margin).
+    occupancy: Occupancy,
+    /// The same obstacles with the extra planning margin.
+    plan_occupancy: Occupancy,
+    inserts: u32,
+    follower: Follower,
+    /// The path being followed (smoothed), if any.
+    path: Option<Vec<Point2<f64>>>,
+    /// The last plan's raw path and tree, for pictures.
+    last_plan: Option<odoless_planner::Plan>,
+    goal: usize,
+    stats: NavStats,
+    uncertain_run: u32,
+    unreachable_run: u32,
+    failures_this_goal: u32,
+    finished: Option<Outcome>,
+    first_stamp_s: Option<f64>,
+    last_stamp_s: Option<f64>,
+}
+
+/// Why a navigator could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum NavError {
+    /// A parameter set is invalid.
+    #[error("{0}")]
+    Config(String),
+}
+
+impl Navigator {
+    /// A navigator at `cfg.start` with an empty map; `spec` is the laser's.
+    pub fn new(cfg: NavConfig, spec: odoless_robot::LaserSpec) -> Result<Self, NavError> {
+        cfg.follower.validate().map_err(NavError::Config)?;
+        let slam = Slam::new(cfg.slam.clone(), spec, cfg.start)
+            .map_err(|e| NavError::Config(format!("slam: {e}")))?;
+        let area = cfg.nav.area_m.ok_or_else(|| {
+            NavError::Config("nav.area_m: the area the robot may move in is not set".into())
+        })?;
+        if !(area[2] > area[0] && area[3] > area[1]) {
+            return Err(NavError::Config(format!("nav.area_m {area:?} is empty")));
+        }
+        let geometry = GridGeometry::covering(
+            Point2::new(area[0], area[1]),
+            Point2::new(area[2], area[3]),
+            cfg.slam.resolution_m,
+        );
+        let occupancy = Occupancy::with_params(geometry, &cfg.planner)
+            .map_err(|e| NavError::Config(format!("planner: {e}")))?;
+        let plan_occupancy = Occupancy::new(
+            geometry,
+            occupancy.inflation_m() + cfg.nav.plan_extra_margin_m.max(0.0),
+            cfg.planner.unknown_blocked,
+        )
+        .map_err(|e| NavError::Config(format!("planner: {e}")))?;
+        let follower = Follower::new(cfg.follower.clone(), cfg.limits);
+        Ok(Self {
+            cfg,
+            slam,
+            occupancy,
+            plan_occupancy,
+            inserts: 0,
+            follower,
+            path: None,
+            last_plan: None,
+            goal: 0,
+            stats: NavStats::default(),
+            uncertain_run: 0,
+            unreachable_run: 0,
+            failures_this_goal: 0,
+            finished: None,
+            first_stamp_s: None,
+            last_stamp_s: None,
+        })
+    }
+
+    /// The SLAM (map, trajectory).
+    pub fn slam(&self) -> &Slam {
+        &self.slam
+    }
+
+    /// The occupancy matrix.
+    pub fn occupancy(&self) -> &Occupancy {
+        &self.occupancy
+    }
+
+    /// The path being followed.
+    pub fn path(&self) -> Option<&[Point2<f64>]> {
+        self.path.as_deref()
+    }
+
+    /// The last plan (raw path, smoothed path, trees).
+    pub fn last_plan(&self) -> Option<&odoless_planner::Plan> {
+        self.last_plan.as_ref()
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> &NavStats {
+        &self.stats
+    }
+
+    /// How the run ended, once it has.
+    pub fn finished(&self) -> Option<Outcome> {
+        self.finished
+    }
+
+    /// Runs the loop until it finishes; returns the outcome and a message.
+    pub fn run<R: Laser + Drive>(
+        &mut self,
+        robot: &mut R,
+        profiler: &mut dyn Profiler,
+    ) -> (Outcome, String) {
+        loop {
+            let info = self.step(robot, profiler);
+            if let Some(outcome) = info.finished {
+                return (outcome, info.message.unwrap_or_default());
+            }
+        }
+    }
+
+    /// One iteration of the loop (one scan).
+    pub fn step<R: Laser + Drive>(&mut self, robot: &mut R, profiler: &mut dyn Profiler) -> StepInfo {
+        // 1. The scan.
+        profiler.begin(Stage::Scan);
+        let scan = robot.next_scan();
+        profiler.end(Stage::Scan);
+        let scan = match scan {
+            Ok(s) => s,
+            Err(e) => return self.fail(robot, Outcome::Error, device_message("laser", &e), None),
+        };
+        self.stats.scans += 1;
+        let t0 = *self.first_stamp_s.get_or_insert(scan.stamp_s);
+        let dt_s = self
+            .last_stamp_s
+            .map_or(robot.spec().period_s(), |t| (scan.stamp_s - t).max(0.0));
+        self.last_stamp_s = Some(scan.stamp_s);
+
+        // 2. SLAM: filter, match, insert (paper Fig. 3).
+        profiler.begin(Stage::Slam);
+        let estimate = self.slam.update(&scan);
+        profiler.end(Stage::Slam);
+
+        // 3. Occupancy: the map's new obstacle cells, inflated (paper §4).
+        profiler.begin(Stage::Occupancy);
+        if estimate.inserted {
+            self.update_occupancy();
+        }
+        profiler.end(Stage::Occupancy);
+
+        if scan.stamp_s - t0 > self.cfg.nav.time_limit_s {
+            let msg = format!("time limit of {} s passed", self.cfg.nav.time_limit_s);
+            return self.fail(robot, Outcome::Timeout, msg, Some(estimate));
+        }
+
+        // Safety: never drive on an uncertain pose; stand still while the SLAM re-acquires.
+        if estimate.uncertain {
+            self.stats.uncertain_scans += 1;
+            self.uncertain_run += 1;
+            if self.uncertain_run > self.cfg.nav.max_uncertain_scans {
+                let msg = format!(
+                    "SLAM uncertain for {} scans in a row ({:?})",
+                    self.uncertain_run, estimate.reason
+                );
+                return self.fail(robot, Outcome::Lost, msg, Some(estimate));
+            }
+            return self.hold(robot, estimate);
+        }
+        self.uncertain_run = 0;
+        if self.stats.scans <= u64::from(self.cfg.nav.settle_scans) {
+            return self.hold(robot, estimate);
+        }
+        let pose = estimate.pose;
+
+        // 4. Plan when there is no path or the path is blocked.
+        profiler.begin(Stage::Plan);
+        let Some(&(goal, tolerance)) = self.cfg.goals.get(self.goal) else {
+            profiler.end(Stage::Plan);
+            return self.finish(robot, Outcome::Reached, "no goals".into(), estimate);
+        };
+        let mut planned = false;
+        let mut replanned = false;
+        let blocked = self.path.as_ref().map(|p| self.path_blocked(p, &pose));
+        if blocked != Some(false) {
+            match self.plan_to(pose.position(), goal) {
+                Ok(p) => {
+                    planned = true;
+                    replanned = blocked == Some(true);
+                    self.stats.plans += 1;
+                    if replanned {
+                        self.stats.replans += 1;
+                    }
+                    self.path = Some(p.smoothed.clone());
+                    self.last_plan = Some(p);
+                    self.follower.reset_path();
+                    self.unreachable_run = 0;
+                }
+                Err(e) => {
+                    profiler.end(Stage::Plan);
+                    return self.plan_failed(robot, e, estimate);
+                }
+            }
+        }
+        profiler.end(Stage::Plan);
+
+        // 5. Follow and command the wheels.
+        profiler.begin(Stage::Follow);
+        let path = self.path.as_deref().unwrap_or_default();
+        let clearance = self.clearance_m(&pose);
+        let step = self.follower.step(&pose, path, tolerance, clearance, dt_s);
+        let mut cmd = step.cmd;
+        if step.at_goal {
+            self.stats.goals_reached += 1;
+            self.goal += 1;
+            self.path = None;
+            self.failures_this_goal = 0;
+            if self.goal >= self.cfg.goals.len() {
+                profiler.end(Stage::Follow);
+                let msg = format!("reached all {} goals", self.cfg.goals.len());
+                return self.finish(robot, Outcome::Reached, msg, estimate);
+            }
+            cmd = WheelCmd::STOP;
+            self.follower.stopped();
+        }
+        let sent = robot.command(cmd);
+        profiler.end(Stage::Follow);
+        if let Err(e) = sent {
+            return self.fail(robot, Outcome::Error, device_message("drive", &e), Some(estimate));
+        }
+        StepInfo {
+            estimate,
+            cmd,
+            planned,
+            replanned,
+            finished: None,
+            message: None,
+        }
+    }
+
+    /// Adds the map's obstacle cells to the occupancy matrices (cells already there cost one
+    /// lookup each; only new ones touch their safety-zone disc). A log-odds map is re-read in
+    /// full every `rebuild_every_inserts` insertions, so freed cells leave the matrices too.
+    fn update_occupancy(&mut self) {
+        self.inserts += 1;
+        let points = self.slam.map().obstacle_points_m();
+        let fading = self.slam.map().kind() == odoless_slam::MapKind::LogOdds;
+        let every = self.cfg.nav.rebuild_every_inserts.max(1);
+        if fading && self.inserts % every == 0 {
+            for occ in [&mut self.occupancy, &mut self.plan_occupancy] {
+                if let Ok(o) = Occupancy::from_points(
+                    *occ.geometry(),
+                    &points,
+                    occ.inflation_m(),
+                    occ.unknown_blocked(),
+                ) {
+                    *occ = o;
+                }
+            }
+        } else {
+            self.occupancy.add_points(&points);
+            self.plan_occupancy.add_points(&points);
+        }
+    }
+
+    /// Whether the part of `path` still ahead of the robot crosses a blocked cell.
+    fn path_blocked(&self, path: &[Point2<f64>], pose: &Pose2) -> bool {
+        let ahead = self.follower.progress().min(path.len().saturating_sub(1));
+        let rest = &path[ahead..];
+        if rest.len() < 2 {
+            return false;
+        }
+        // The segment the robot is on is checked from its end only when the robot itself sits in
+        // the safety zone (after a map update); the rest must be exactly free.
+        let here = pose.position();
+        if self.occupancy.point_free(here) {
+            let mut p = vec![here];
+            p.extend_from_slice(&rest[1..]);
+            !self.occupancy.path_is_free(&p)
+        } else {
+            !self.occupancy.path_is_free(&rest[1..])
+        }
+    }
+
+    /// Plans with the extra margin first, then with the nominal safety zone; the path must be
+    /// free in the nominal matrix either way.
+    fn plan_to(&self, from: Point2<f64>, goal: Point2<f64>) -> Result<odoless_planner::Plan, PlanError> {
+        let mut params = self.cfg.planner.clone();
+        // A new seed per attempt, derived deterministically from the scenario seed.
+        params.seed = params.seed.wrapping_add(self.stats.plans + self.stats.plan_failures);
+        if self.cfg.nav.plan_extra_margin_m > 0.0
+            && let Ok(p) = plan(&self.plan_occupancy, from, goal, &params)
+            && self.occupancy.path_is_free(&p.smoothed[usize::from(p.escaped_to.is_some())..])
+        {
+            return Ok(p);
+        }
+        plan(&self.occupancy, from, goal, &params)
+    }
+
+    fn plan_failed<R: Drive>(&mut self, robot: &mut R, e: PlanError, estimate: Estimate) -> StepInfo {
+        self.stats.plan_failures += 1;
+        self.path = None;
+        let proven = matches!(e, PlanError::Unreachable | PlanError::GoalBlocked { .. });
+        if proven {
+            self.unreachable_run += 1;
+            if self.unreachable_run >= self.cfg.nav.unreachable_confirm_scans {
+                return self.fail(robot, Outcome::Unreachable, e.to_string(), Some(estimate));
+            }
+        } else {
+            self.failures_this_goal += 1;
+            if self.failures_this_goal >= self.cfg.nav.max_plan_failures {
+                let msg = format!("{} planning attempts failed: {e}", self.failures_this_goal);
+                return self.fail(robot, Outcome::Unreachable, msg, Some(estimate));
+            }
+        }
+        self.hold(robot, estimate)
+    }
+
+    /// Distance from the robot to the nearest mapped obstacle within the search radius.
+    fn clearance_m(&self, pose: &Pose2) -> f64 {
+        let map = self.slam.map();
+        let g = map.geometry();
+        let r = self.cfg.nav.clearance_search_m;
+        let here = pose.position();
+        let lo = g.cell_of(here - odoless_robot::nalgebra::Vector2::new(r, r));
+        let hi = g.cell_of(here + odoless_robot::nalgebra::Vector2::new(r, r));
+        let mut best = r;
+        for iy in lo.iy..=hi.iy {
+            for ix in lo.ix..=hi.ix {
+                let c = Cell::new(ix, iy);
+                if map.is_occupied(c) {
+                    best = best.min((g.center_of(c) - here).norm());
+                }
+            }
+        }
+        best
+    }
+
+    /// Stops and waits this scan.
+    fn hold<R: Drive>(&mut self, robot: &mut R, estimate: Estimate) -> StepInfo {
+        self.follower.stopped();
+        if let Err(e) = robot.stop() {
+            return self.fail(robot, Outcome::Error, device_message("drive", &e), Some(estimate));
+        }
+        StepInfo {
+            estimate,
+            cmd: WheelCmd::STOP,
+            planned: false,
+            replanned: false,
+            finished: None,
+            message: None,
+        }
+    }
+
+    fn finish<R: Drive>(&mut self, robot: &mut R, outcome: Outcome, msg: String, estimate: Estimate) -> StepInfo {
+        self.fail(robot, outcome, msg, Some(estimate))
+    }
+
+    /// Ends the run: the wheels stop whatever the outcome.
+    fn fail<R: Drive>(
+        &mut self,
+        robot: &mut R,
+        outcome: Outcome,
+        message: String,
+        estimate: Option<Estimate>,
+    ) -> StepInfo {
+        let _ = robot.stop();
+        self.follower.stopped();
+        self.finished = Some(outcome);
+        let estimate = estimate.unwrap_or_else(|| empty_estimate(self.slam.pose()));
+        StepInfo {
+            estimate,
+            cmd: WheelCmd::STOP,
+            planned: false,
+            replanned: false,
+            finished: Some(outcome),
+            message: Some(message),
+        }
+    }
+}
+
+fn device_message(which: &str, e: &DeviceError) -> String {
+    format!("{which}: {e}")
+}
+
+fn empty_estimate(pose: Pose2) -> Estimate {
+    Estimate {
+        stamp_s: 0.0,
+        pose,
+        score: 0,
+        fit: 0.0,
+        uncertain: true,
+        reason: None,
+        inserted: false,
+        relocalised: false,
+        valid_points: 0,
+        lookups: 0,
+    }
+}

@@ -1,0 +1,305 @@
+//! What a run writes: `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`, and the
+//! JUnit XML of a suite.
+
+use crate::nav::Outcome;
+use crate::picture::{Canvas, colour};
+use crate::run::RunArtifacts;
+use crate::scenario::Scenario;
+use odoless_planner::CellClass;
+use odoless_robot::Cell;
+use odoless_robot::nalgebra::Point2;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Mean wall-clock milliseconds per scan of each stage of the loop.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct StageTimes {
+    /// Scan (simulation: physics and ray casts).
+    pub scan: f64,
+    /// SLAM update.
+    pub slam: f64,
+    /// Occupancy update.
+    pub occupancy: f64,
+    /// Planning and path checks.
+    pub plan: f64,
+    /// Following and commanding.
+    pub follow: f64,
+}
+
+/// One expectation and whether it held.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Check {
+    /// What was checked.
+    pub name: String,
+    /// Whether it held.
+    pub ok: bool,
+    /// The measured value against the expectation.
+    pub detail: String,
+}
+
+impl Check {
+    /// A check result.
+    pub fn new(name: &str, ok: bool, detail: String) -> Self {
+        Self {
+            name: name.to_string(),
+            ok,
+            detail,
+        }
+    }
+}
+
+/// The report of one run (`report.json`).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct RunReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Scenario file.
+    pub file: String,
+    /// Seed.
+    pub seed: u64,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Why, for people.
+    pub message: String,
+    /// Goals reached.
+    pub goals_reached: usize,
+    /// Goals in the scenario.
+    pub goals_total: usize,
+    /// Simulated time, s.
+    pub sim_time_s: f64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+    /// Simulated seconds per wall second.
+    pub realtime_factor: f64,
+    /// Contacts with obstacles.
+    pub collisions: u64,
+    /// Plans made because the path became blocked.
+    pub replans: u64,
+    /// Plans made in all.
+    pub plans: u64,
+    /// Distance the robot actually drove, m.
+    pub path_length_m: f64,
+    /// Smallest true distance between the footprint and an obstacle, m.
+    pub min_clearance_m: f64,
+    /// SLAM absolute trajectory error against the truth, RMSE, m.
+    pub ate_rmse_m: f64,
+    /// SLAM absolute trajectory error, max, m.
+    pub ate_max_m: f64,
+    /// Heading error, RMSE, degrees.
+    pub heading_rmse_deg: f64,
+    /// Scans processed.
+    pub scans: u64,
+    /// Scans the SLAM flagged uncertain.
+    pub uncertain_scans: u64,
+    /// Mean time per scan of each stage, ms.
+    pub stage_ms_per_scan: StageTimes,
+    /// The expectations and whether they held.
+    pub checks: Vec<Check>,
+    /// Whether every expectation held.
+    pub passed: bool,
+    /// Set when the scenario is a known failure.
+    pub known_failure: Option<String>,
+}
+
+impl RunReport {
+    /// The report without its wall-clock figures (for determinism comparisons).
+    pub fn without_wall_time(&self) -> RunReport {
+        RunReport {
+            wall_time_s: 0.0,
+            realtime_factor: 0.0,
+            stage_ms_per_scan: StageTimes::default(),
+            ..self.clone()
+        }
+    }
+
+    /// A one-line verdict: PASS, FAIL, KNOWN FAILURE or FIXED (a known failure that passed).
+    pub fn verdict(&self) -> &'static str {
+        match (self.passed, self.known_failure.is_some()) {
+            (true, false) => "PASS",
+            (false, false) => "FAIL",
+            (false, true) => "KNOWN FAILURE",
+            (true, true) => "FIXED",
+        }
+    }
+
+    /// Whether this run should fail a suite: an expectation failed and it is not a known failure.
+    pub fn fails_suite(&self) -> bool {
+        !self.passed && self.known_failure.is_none()
+    }
+
+    /// A short summary for people.
+    pub fn summary(&self) -> String {
+        let mut s = format!(
+            "{}: {} — {} ({}/{} goals) in {:.1} s simulated, {:.2} s wall ({:.0}× real time)\n",
+            self.scenario,
+            self.verdict(),
+            self.outcome.as_str(),
+            self.goals_reached,
+            self.goals_total,
+            self.sim_time_s,
+            self.wall_time_s,
+            self.realtime_factor
+        );
+        let _ = writeln!(
+            s,
+            "  SLAM ATE RMSE {:.2} cm (max {:.2} cm), heading RMSE {:.3}°; collisions {}; replans {}; min clearance {:.3} m; driven {:.2} m",
+            self.ate_rmse_m * 100.0,
+            self.ate_max_m * 100.0,
+            self.heading_rmse_deg,
+            self.collisions,
+            self.replans,
+            self.min_clearance_m,
+            self.path_length_m
+        );
+        if !self.message.is_empty() {
+            let _ = writeln!(s, "  {}", self.message);
+        }
+        for c in self.checks.iter().filter(|c| !c.ok) {
+            let _ = writeln!(s, "  expectation failed: {}: {}", c.name, c.detail);
+        }
+        if let Some(k) = &self.known_failure {
+            let _ = writeln!(s, "  known failure: {k}");
+        }
+        s
+    }
+}
+
+/// Writes `report.json`, `config.toml`, `map.png`, `map.pgm` and `map.yaml` into `dir`.
+pub fn write_run(dir: &Path, scenario: &Scenario, report: &RunReport, art: &RunArtifacts) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("report.json"), json + "\n")?;
+    let config = toml::to_string(scenario).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("config.toml"), config)?;
+    map_picture(art)
+        .save(&dir.join("map.png"))
+        .map_err(std::io::Error::other)?;
+    write_ros_map(dir, art)?;
+    Ok(())
+}
+
+/// The paper's Figs. 14–16 in one picture: the safety zone (gray), the map points (black), the
+/// RRT tree (light gray), the smoothed path (blue), the true (green) and estimated (red)
+/// trajectories and the goals.
+pub fn map_picture(art: &RunArtifacts) -> Canvas {
+    let occ = art.navigator.occupancy();
+    let g = *occ.geometry();
+    let margin = 0.05;
+    let min = Point2::new(g.origin_m[0] - margin, g.origin_m[1] - margin);
+    let max = g.max_m() + odoless_robot::nalgebra::Vector2::new(margin, margin);
+    let mut c = Canvas::fit(min, max, 1000);
+    let half = 0.5 * g.resolution_m;
+    for (i, class) in occ.classes().iter().enumerate() {
+        let colour = match class {
+            CellClass::Safety => colour::GRAY,
+            CellClass::Unknown => colour::LIGHT_GRAY,
+            CellClass::Obstacle => image::Rgb([60, 60, 60]),
+            _ => continue,
+        };
+        let p = g.center_of(g.cell_at(i));
+        c.rect(
+            p - odoless_robot::nalgebra::Vector2::new(half, half),
+            p + odoless_robot::nalgebra::Vector2::new(half, half),
+            colour,
+        );
+    }
+    if let Some(plan) = art.navigator.last_plan() {
+        for tree in &plan.trees {
+            for (a, b) in tree.edges() {
+                c.line(a, b, image::Rgb([150, 150, 150]));
+            }
+        }
+        c.polyline(&plan.smoothed, 1, colour::BLUE);
+    }
+    for p in art.navigator.slam().map().obstacle_points_m() {
+        c.dot(p, 0, colour::BLACK);
+    }
+    let truth: Vec<Point2<f64>> = art.truth.iter().map(|t| t.1.position()).collect();
+    let est: Vec<Point2<f64>> = art.estimate.iter().map(|t| t.1.position()).collect();
+    c.polyline(&truth, 1, colour::GREEN);
+    c.polyline(&est, 0, colour::RED);
+    if let Some(s) = truth.first() {
+        c.dot(*s, 4, colour::GREEN);
+    }
+    for goal in &art.goals {
+        c.dot(*goal, 4, colour::ORANGE);
+    }
+    c
+}
+
+/// The SLAM map in ROS map_server form: `map.pgm` (0 occupied, 254 free, 205 unknown) and
+/// `map.yaml`.
+pub fn write_ros_map(dir: &Path, art: &RunArtifacts) -> std::io::Result<()> {
+    let map = art.navigator.slam().map();
+    let g = *map.geometry();
+    let (w, h) = (g.width as usize, g.height as usize);
+    let mut pgm = format!("P5\n{w} {h}\n255\n").into_bytes();
+    // PGM row 0 is the top of the map.
+    for row in (0..h).rev() {
+        for col in 0..w {
+            let cell = Cell::new(col as i32, row as i32);
+            let v = if map.is_occupied(cell) {
+                0
+            } else if map.value(cell) < 0.0 {
+                254
+            } else {
+                205
+            };
+            pgm.push(v);
+        }
+    }
+    std::fs::write(dir.join("map.pgm"), pgm)?;
+    let yaml = format!(
+        "image: map.pgm\nresolution: {}\norigin: [{}, {}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        g.resolution_m, g.origin_m[0], g.origin_m[1]
+    );
+    std::fs::write(dir.join("map.yaml"), yaml)
+}
+
+/// JUnit XML for a suite: one test case per scenario; known failures are reported as skipped
+/// with their reason, failures with the failed expectations.
+pub fn junit_xml(reports: &[RunReport]) -> String {
+    let esc = |s: &str| {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+            .replace('"', "&quot;")
+    };
+    let failures = reports.iter().filter(|r| r.fails_suite()).count();
+    let skipped = reports.iter().filter(|r| !r.passed && r.known_failure.is_some()).count();
+    let time: f64 = reports.iter().map(|r| r.wall_time_s).sum();
+    let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
+    let _ = writeln!(
+        x,
+        "<testsuite name=\"odoless scenarios\" tests=\"{}\" failures=\"{failures}\" skipped=\"{skipped}\" time=\"{time:.3}\">",
+        reports.len()
+    );
+    for r in reports {
+        let _ = write!(
+            x,
+            "  <testcase classname=\"scenarios\" name=\"{}\" time=\"{:.3}\">",
+            esc(&r.scenario),
+            r.wall_time_s
+        );
+        if r.fails_suite() {
+            let failed: Vec<String> = r
+                .checks
+                .iter()
+                .filter(|c| !c.ok)
+                .map(|c| format!("{}: {}", c.name, c.detail))
+                .collect();
+            let _ = write!(
+                x,
+                "<failure message=\"{}\">{}</failure>",
+                esc(&failed.join("; ")),
+                esc(&r.summary())
+            );
+        } else if let (false, Some(k)) = (r.passed, &r.known_failure) {
+            let _ = write!(x, "<skipped message=\"known failure: {}\"/>", esc(k));
+        }
+        let _ = writeln!(x, "<system-out>{}</system-out></testcase>", esc(&r.summary()));
+    }
+    x.push_str("</testsuite>\n");
+    x
+}

@@ -1,0 +1,339 @@
+//! `run_scenario()`: one scenario in the simulator, closed loop, measured against the truth.
+//! The CLI (`odoless run`), the test suite and the parameter sweeps all call it.
+
+use crate::nav::{NavConfig, Navigator, Outcome, Profiler, Stage};
+use crate::report::{Check, RunReport, StageTimes};
+use crate::scenario::{Scenario, ScenarioError};
+use odoless_planner::follower::SkidSteerLimits;
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{Laser, Pose2};
+use odoless_sim::Sim;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Why a scenario could not be run at all (as opposed to a run that failed its expectations).
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The scenario file or an override is bad.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// The simulator refused the world.
+    #[error("{path}: {source}")]
+    Sim {
+        /// The scenario file.
+        path: PathBuf,
+        /// What the simulator said.
+        #[source]
+        source: odoless_sim::SimError,
+    },
+    /// The loop refused its parameters.
+    #[error("{path}: {message}")]
+    Nav {
+        /// The scenario file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// An output file could not be written.
+    #[error("cannot write {path}: {message}")]
+    Output {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Loads a scenario and applies `key=value` overrides by dotted path (`slam.window_linear_m`).
+/// A value is read as TOML (numbers, booleans, arrays, quoted strings) or else as a bare string.
+pub fn load_with_overrides(path: &Path, sets: &[String]) -> Result<Scenario, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if sets.is_empty() {
+        return Scenario::from_toml(&text, path);
+    }
+    // Check the file itself first, so its errors carry its own line numbers.
+    Scenario::from_toml(&text, path)?;
+    let mut doc: toml::Table = toml::from_str(&text).map_err(|e| ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    for set in sets {
+        apply_override(&mut doc, set).map_err(|message| ScenarioError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        })?;
+    }
+    let merged = toml::to_string(&doc).map_err(|e| ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    Scenario::from_toml(&merged, &PathBuf::from(format!("{} (with --set)", path.display())))
+}
+
+/// Applies one `a.b.c=value` to a TOML table.
+pub fn apply_override(doc: &mut toml::Table, set: &str) -> Result<(), String> {
+    let (key, value) = set
+        .split_once('=')
+        .ok_or_else(|| format!("--set {set:?}: expected key=value"))?;
+    let key = key.trim();
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(format!("--set {set:?}: empty key part"));
+    }
+    let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {}", value.trim()))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.trim().to_string()));
+    let mut table = doc;
+    for p in &parts[..parts.len() - 1] {
+        table = table
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| format!("--set {key}: `{p}` is not a table"))?;
+    }
+    table.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+/// Per-stage wall-clock accumulator.
+#[derive(Default)]
+struct WallProfiler {
+    started: BTreeMap<Stage, Instant>,
+    total_s: BTreeMap<Stage, f64>,
+}
+
+impl Profiler for WallProfiler {
+    fn begin(&mut self, stage: Stage) {
+        self.started.insert(stage, Instant::now());
+    }
+    fn end(&mut self, stage: Stage) {
+        if let Some(t) = self.started.remove(&stage) {
+            *self.total_s.entry(stage).or_default() += t.elapsed().as_secs_f64();
+        }
+    }
+}
+
+/// Everything a run leaves behind besides the report: for pictures and recordings.
+pub struct RunArtifacts {
+    /// The navigator at the end (map, occupancy, last plan).
+    pub navigator: Navigator,
+    /// The simulator at the end.
+    pub sim: Sim,
+    /// True pose at each scan's first step.
+    pub truth: Vec<(f64, Pose2)>,
+    /// Estimated pose of each scan.
+    pub estimate: Vec<(f64, Pose2)>,
+    /// The goals.
+    pub goals: Vec<Point2<f64>>,
+}
+
+/// Builds the loop's configuration from a scenario.
+pub fn nav_config(s: &Scenario) -> NavConfig {
+    let mut nav = s.nav.clone();
+    nav.time_limit_s = s.time_limit_s;
+    if nav.area_m.is_none() {
+        nav.area_m = Some([0.0, 0.0, s.world.arena.width_m, s.world.arena.height_m]);
+    }
+    let mut planner = s.planner.clone();
+    planner.seed = planner.seed.wrapping_add(s.seed);
+    NavConfig {
+        nav,
+        slam: s.slam.clone(),
+        planner,
+        follower: s.follower.clone(),
+        limits: SkidSteerLimits {
+            track_m: s.robot.track_m,
+            slip: s.robot.slip,
+            max_wheel_speed_mps: s.robot.max_wheel_speed_mps,
+            max_wheel_accel_mps2: s.robot.max_wheel_accel_mps2,
+        },
+        start: Pose2::new(s.robot.start[0], s.robot.start[1], s.robot.start[2].to_radians()),
+        goals: s
+            .goals
+            .iter()
+            .map(|g| {
+                let tol = g.tolerance_m.unwrap_or(s.nav.goal_tolerance_m);
+                (Point2::new(g.position_m[0], g.position_m[1]), tol)
+            })
+            .collect(),
+    }
+}
+
+/// Runs one scenario closed loop in the simulator and measures it against the truth.
+/// `progress` is called once per scan with the simulated time.
+pub fn run_scenario(
+    scenario: &Scenario,
+    path: &Path,
+    progress: &mut dyn FnMut(f64),
+) -> Result<(RunReport, RunArtifacts), RunError> {
+    let wall = Instant::now();
+    let mut sim = Sim::new(&scenario.sim_config(), scenario.seed).map_err(|source| RunError::Sim {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut nav = Navigator::new(nav_config(scenario), sim.spec().clone()).map_err(|e| RunError::Nav {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut profiler = WallProfiler::default();
+    let mut truth = Vec::new();
+    let mut estimate = Vec::new();
+    let mut min_clearance = f64::INFINITY;
+    let mut driven_m = 0.0;
+    let mut last_true: Option<Pose2> = None;
+    let (outcome, message) = loop {
+        let info = nav.step(&mut sim, &mut profiler);
+        let t = sim.last_truth();
+        truth.push((t.stamp_s, t.pose_at_start()));
+        estimate.push((info.estimate.stamp_s, info.estimate.pose));
+        let now = sim.true_pose();
+        if let Some(p) = last_true {
+            driven_m += p.distance_m(&now);
+        }
+        last_true = Some(now);
+        min_clearance = min_clearance.min(sim.clearance_m());
+        progress(sim.time_s());
+        if let Some(o) = info.finished {
+            break (o, info.message.unwrap_or_default());
+        }
+        if sim.contacts().events > 0 {
+            use odoless_robot::Drive;
+            let _ = sim.stop();
+            break (Outcome::Collision, format!("touched an obstacle at {now}"));
+        }
+    };
+    let wall_s = wall.elapsed().as_secs_f64();
+    let (ate_rmse, ate_max, heading_rmse) = trajectory_errors(&truth, &estimate);
+    let stats = nav.stats().clone();
+    let scans = stats.scans.max(1) as f64;
+    let stage = |s: Stage| profiler.total_s.get(&s).copied().unwrap_or(0.0) * 1e3 / scans;
+    let mut report = RunReport {
+        scenario: scenario.name.clone(),
+        file: path.display().to_string(),
+        seed: scenario.seed,
+        outcome,
+        message,
+        goals_reached: stats.goals_reached,
+        goals_total: scenario.goals.len(),
+        sim_time_s: sim.time_s(),
+        wall_time_s: wall_s,
+        realtime_factor: sim.time_s() / wall_s.max(1e-9),
+        collisions: sim.contacts().events,
+        replans: stats.replans,
+        plans: stats.plans,
+        path_length_m: driven_m,
+        min_clearance_m: if min_clearance.is_finite() { min_clearance } else { 0.0 },
+        ate_rmse_m: ate_rmse,
+        ate_max_m: ate_max,
+        heading_rmse_deg: heading_rmse.to_degrees(),
+        scans: stats.scans,
+        uncertain_scans: stats.uncertain_scans,
+        stage_ms_per_scan: StageTimes {
+            scan: stage(Stage::Scan),
+            slam: stage(Stage::Slam),
+            occupancy: stage(Stage::Occupancy),
+            plan: stage(Stage::Plan),
+            follow: stage(Stage::Follow),
+        },
+        checks: Vec::new(),
+        passed: false,
+        known_failure: scenario.expect.known_failure.clone(),
+    };
+    report.checks = check_expectations(scenario, &report);
+    report.passed = report.checks.iter().all(|c| c.ok);
+    Ok((
+        report,
+        RunArtifacts {
+            navigator: nav,
+            sim,
+            truth,
+            estimate,
+            goals: scenario
+                .goals
+                .iter()
+                .map(|g| Point2::new(g.position_m[0], g.position_m[1]))
+                .collect(),
+        },
+    ))
+}
+
+/// ATE RMSE and max (m) and heading RMSE (rad) of the estimate against the truth, scan by scan.
+pub fn trajectory_errors(truth: &[(f64, Pose2)], estimate: &[(f64, Pose2)]) -> (f64, f64, f64) {
+    let n = truth.len().min(estimate.len());
+    if n == 0 {
+        return (0.0, 0.0, 0.0);
+    }
+    let (mut se, mut max, mut sh) = (0.0, 0.0f64, 0.0);
+    for (t, e) in truth.iter().zip(estimate).take(n) {
+        let d = t.1.distance_m(&e.1);
+        se += d * d;
+        max = max.max(d);
+        let h = t.1.heading_error_rad(&e.1);
+        sh += h * h;
+    }
+    ((se / n as f64).sqrt(), max, (sh / n as f64).sqrt())
+}
+
+/// Compares a run with its scenario's expectations.
+pub fn check_expectations(s: &Scenario, r: &RunReport) -> Vec<Check> {
+    let e = &s.expect;
+    let mut checks = vec![Check::new(
+        "outcome",
+        r.outcome == e.outcome,
+        format!("{} (expected {})", r.outcome.as_str(), e.outcome.as_str()),
+    )];
+    let goals = e
+        .goals_reached
+        .unwrap_or(if e.outcome == Outcome::Reached { s.goals.len() } else { 0 });
+    checks.push(Check::new(
+        "goals_reached",
+        r.goals_reached >= goals,
+        format!("{} of {} (expected ≥ {goals})", r.goals_reached, r.goals_total),
+    ));
+    checks.push(Check::new(
+        "collisions",
+        r.collisions <= e.max_collisions,
+        format!("{} (allowed {})", r.collisions, e.max_collisions),
+    ));
+    if let Some(b) = e.max_ate_rmse_m {
+        checks.push(Check::new(
+            "ate_rmse_m",
+            r.ate_rmse_m <= b,
+            format!("{:.4} m (bound {b} m)", r.ate_rmse_m),
+        ));
+    }
+    if let Some(b) = e.max_heading_rmse_deg {
+        checks.push(Check::new(
+            "heading_rmse_deg",
+            r.heading_rmse_deg <= b,
+            format!("{:.3}° (bound {b}°)", r.heading_rmse_deg),
+        ));
+    }
+    if let Some(b) = e.min_clearance_m {
+        checks.push(Check::new(
+            "min_clearance_m",
+            r.min_clearance_m >= b,
+            format!("{:.4} m (at least {b} m)", r.min_clearance_m),
+        ));
+    }
+    if e.min_replans > 0 {
+        checks.push(Check::new(
+            "replans",
+            r.replans >= e.min_replans,
+            format!("{} (at least {})", r.replans, e.min_replans),
+        ));
+    }
+    if let Some(b) = e.max_sim_time_s {
+        checks.push(Check::new(
+            "sim_time_s",
+            r.sim_time_s <= b,
+            format!("{:.2} s (at most {b} s)", r.sim_time_s),
+        ));
+    }
+    checks
+}
