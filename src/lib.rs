@@ -4,6 +4,10 @@
 
 pub mod bench;
 pub mod cli;
+pub mod nav;
 pub mod picture;
+pub mod report;
+pub mod run;
+pub mod run_cmd;
 pub mod scenario;
 pub mod sim_cmd;

@@ -158,6 +158,21 @@ impl Sim {
         self.contacts
     }
 
+    /// Smallest distance between the robot's footprint and any other collider (walls, objects,
+    /// moving obstacles) now, metres; 0 when touching.
+    pub fn clearance_m(&self) -> f64 {
+        let me = &self.physics.colliders[self.robot_collider];
+        self.physics
+            .colliders
+            .iter()
+            .filter(|(h, _)| *h != self.robot_collider)
+            .filter_map(|(_, c)| {
+                parry2d::query::distance(me.position(), me.shape(), c.position(), c.shape()).ok()
+            })
+            .map(|d| f64::from(d.distance))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Positions of the moving obstacles now, metres.
     pub fn mover_positions(&self) -> Vec<[f64; 2]> {
         self.movers
