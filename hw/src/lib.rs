@@ -7,14 +7,18 @@
 
 pub mod pty;
 pub mod recording;
+pub mod roboclaw;
 pub mod scip;
 pub mod serve;
 pub mod transport;
 pub mod utm;
+pub mod virtual_roboclaw;
 pub mod virtual_utm;
 
 pub use pty::PtyDevice;
+pub use roboclaw::{Channel, RoboClaw, RoboClawParams, RoboClawStats};
 pub use serve::{ServeError, serve_pty, serve_tcp};
-pub use transport::{AnyLink, Connect, ConnectFn, Endpoint, Transport};
+pub use transport::{AnyLink, Connect, ConnectFn, Endpoint, Transport, open_serial};
 pub use utm::{DeviceIdentity, UtmLaser, UtmParams, UtmSession, UtmStats};
+pub use virtual_roboclaw::{RoboClawLog, VirtualRoboClaw, VirtualRoboClawPty};
 pub use virtual_utm::{ServeEnd, VirtualUtm, VirtualUtmConfig, VirtualUtmStats};

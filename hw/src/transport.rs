@@ -101,6 +101,18 @@ impl std::fmt::Display for Endpoint {
     }
 }
 
+/// Opens a serial device (or pty) in raw 8N1 at `baud`, exclusively, with stale input and
+/// output flushed.
+pub fn open_serial(path: &std::path::Path, baud: u32) -> io::Result<TTYPort> {
+    let name = path.to_string_lossy();
+    let port = serialport::new(name.as_ref(), baud)
+        .timeout(Duration::from_millis(100))
+        .open_native()
+        .map_err(|e| io::Error::other(format!("{}: {e}", path.display())))?;
+    port.clear(ClearBuffer::All).map_err(io::Error::from)?;
+    Ok(port)
+}
+
 /// A boxed link of either kind.
 pub type AnyLink = Box<dyn Transport + Send>;
 
@@ -112,17 +124,9 @@ impl Connect for Endpoint {
 
     fn connect(&mut self) -> io::Result<AnyLink> {
         match self {
-            Endpoint::Serial(path) => {
-                let path = path.to_string_lossy();
-                // The bit rate is meaningless over USB CDC-ACM (scip2.md §1); 115200 suits
-                // USB-serial adapters too.
-                let port = serialport::new(path.as_ref(), 115_200)
-                    .timeout(Duration::from_millis(100))
-                    .open_native()
-                    .map_err(io::Error::from)?;
-                port.clear(ClearBuffer::All).map_err(io::Error::from)?;
-                Ok(Box::new(port))
-            }
+            // The bit rate is meaningless over USB CDC-ACM (scip2.md §1); 115200 suits
+            // USB-serial adapters too.
+            Endpoint::Serial(path) => Ok(Box::new(open_serial(path, 115_200)?)),
             Endpoint::Tcp(addr) => {
                 use std::net::ToSocketAddrs;
                 let mut last = io::Error::new(io::ErrorKind::NotFound, "no address");

@@ -280,7 +280,7 @@ impl<T: Transport> UtmSession<T> {
                     continue;
                 }
             };
-            if !req.matches_scan_echo(&reply.echo) {
+            if !req.matches_scan_echo(&reply.echo) || !reply.status.is_well_formed() {
                 self.stats.corrupt += 1;
                 continue;
             }

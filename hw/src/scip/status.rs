@@ -43,6 +43,14 @@ impl Status {
         (a.is_ascii_digit() && b.is_ascii_digit()).then(|| (a - b'0') * 10 + (b - b'0'))
     }
 
+    /// Whether both characters are digits or capital letters, as every SCIP 2.0 status is. A
+    /// status line that is not is a corrupt frame, even if its checksum happens to match.
+    pub fn is_well_formed(&self) -> bool {
+        self.0
+            .iter()
+            .all(|c| c.is_ascii_digit() || c.is_ascii_uppercase())
+    }
+
     /// Whether this status accepts the command (`00`, or `99` for a scan block).
     pub fn is_ok(&self) -> bool {
         *self == Status::OK || *self == Status::STREAMING
@@ -140,5 +148,6 @@ mod tests {
         assert_eq!(Status::num(7).number(), Some(7));
         assert_eq!(Status::UNDEFINED.number(), None);
         assert!(Status::STREAMING.is_ok() && !Status::num(1).is_ok());
+        assert!(Status::UNDEFINED.is_well_formed() && !Status(*b"9y").is_well_formed());
     }
 }

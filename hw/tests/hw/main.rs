@@ -3,4 +3,6 @@
 
 mod common;
 mod recorded;
+mod roboclaw;
+mod scip_fuzz;
 mod virtual_device;
