@@ -21,11 +21,16 @@ pub enum Command {
     Sim(SimCommand),
     /// Run scenarios closed loop in the simulator: the robot maps, plans and drives itself.
     Run(crate::run_cmd::RunArgs),
+    /// Tune without hardware: run a grid of parameter values × scenarios × seeds in parallel
+    /// and rank the parameter sets.
+    Sweep(crate::sweep::SweepArgs),
     /// Benchmarks: side-by-side figures from one run (use a release build).
     #[command(subcommand)]
     Bench(BenchCommand),
     /// Plan once on a PGM map with RRT and smoothing; draw it as the paper's Figs. 15–16.
     Plan(crate::plan::PlanArgs),
+    /// The laser over SCIP 2.0 (/dev/ttyACM0 or tcp://HOST:PORT): identity and live statistics.
+    Scan(crate::scan_cmd::ScanArgs),
 }
 
 /// `odoless sim …`
@@ -35,6 +40,8 @@ pub enum SimCommand {
     Scan(crate::sim_cmd::ScanArgs),
     /// Drive open loop with fixed wheel speeds; print the final true pose and the contacts.
     Drive(crate::sim_cmd::DriveArgs),
+    /// Serve the simulated laser as a UTM-30LX over a pty (--pty PATH) or TCP (--tcp ADDR).
+    Laser(crate::sim_laser::SimLaserArgs),
 }
 
 /// `odoless bench …`
@@ -64,8 +71,11 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(a) => return crate::run_cmd::run(&a),
+        Command::Sweep(a) => crate::sweep::run(&a)?,
         Command::Sim(SimCommand::Scan(a)) => crate::sim_cmd::scan(&a)?,
         Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
+        Command::Sim(SimCommand::Laser(a)) => crate::sim_laser::run(&a)?,
+        Command::Scan(a) => crate::scan_cmd::run(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::bench::sim::run(&a)?,
         Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,

@@ -9,5 +9,8 @@ pub mod picture;
 pub mod report;
 pub mod run;
 pub mod run_cmd;
+pub mod scan_cmd;
 pub mod scenario;
 pub mod sim_cmd;
+pub mod sim_laser;
+pub mod sweep;

@@ -61,17 +61,35 @@ pub fn load_with_overrides(path: &Path, sets: &[String]) -> Result<Scenario, Sce
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
+    // Apply one override at a time, so an error names the override that caused it.
+    let mut scenario = None;
     for set in sets {
         apply_override(&mut doc, set).map_err(|message| ScenarioError::Invalid {
             path: path.to_path_buf(),
             message,
         })?;
+        let merged = toml::to_string(&doc).map_err(|e| ScenarioError::Invalid {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let parsed = Scenario::from_toml(&merged, path).map_err(|e| {
+            let message = match e {
+                ScenarioError::Parse { message, .. } | ScenarioError::Invalid { message, .. } => {
+                    message
+                }
+                other => other.to_string(),
+            };
+            ScenarioError::Invalid {
+                path: path.to_path_buf(),
+                message: format!("--set {set}: {message}"),
+            }
+        })?;
+        scenario = Some(parsed);
     }
-    let merged = toml::to_string(&doc).map_err(|e| ScenarioError::Invalid {
+    scenario.ok_or_else(|| ScenarioError::Invalid {
         path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    Scenario::from_toml(&merged, &PathBuf::from(format!("{} (with --set)", path.display())))
+        message: "no overrides".into(),
+    })
 }
 
 /// Applies one `a.b.c=value` to a TOML table.
@@ -152,7 +170,11 @@ pub fn nav_config(s: &Scenario) -> NavConfig {
             max_wheel_speed_mps: s.robot.max_wheel_speed_mps,
             max_wheel_accel_mps2: s.robot.max_wheel_accel_mps2,
         },
-        start: Pose2::new(s.robot.start[0], s.robot.start[1], s.robot.start[2].to_radians()),
+        start: Pose2::new(
+            s.robot.start[0],
+            s.robot.start[1],
+            s.robot.start[2].to_radians(),
+        ),
         goals: s
             .goals
             .iter()
@@ -172,14 +194,16 @@ pub fn run_scenario(
     progress: &mut dyn FnMut(f64),
 ) -> Result<(RunReport, RunArtifacts), RunError> {
     let wall = Instant::now();
-    let mut sim = Sim::new(&scenario.sim_config(), scenario.seed).map_err(|source| RunError::Sim {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut nav = Navigator::new(nav_config(scenario), sim.spec().clone()).map_err(|e| RunError::Nav {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    let mut sim =
+        Sim::new(&scenario.sim_config(), scenario.seed).map_err(|source| RunError::Sim {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    let mut nav =
+        Navigator::new(nav_config(scenario), sim.spec().clone()).map_err(|e| RunError::Nav {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
     let mut profiler = WallProfiler::default();
     let mut truth = Vec::new();
     let mut estimate = Vec::new();
@@ -227,7 +251,11 @@ pub fn run_scenario(
         replans: stats.replans,
         plans: stats.plans,
         path_length_m: driven_m,
-        min_clearance_m: if min_clearance.is_finite() { min_clearance } else { 0.0 },
+        min_clearance_m: if min_clearance.is_finite() {
+            min_clearance
+        } else {
+            0.0
+        },
         ate_rmse_m: ate_rmse,
         ate_max_m: ate_max,
         heading_rmse_deg: heading_rmse.to_degrees(),
@@ -287,13 +315,18 @@ pub fn check_expectations(s: &Scenario, r: &RunReport) -> Vec<Check> {
         r.outcome == e.outcome,
         format!("{} (expected {})", r.outcome.as_str(), e.outcome.as_str()),
     )];
-    let goals = e
-        .goals_reached
-        .unwrap_or(if e.outcome == Outcome::Reached { s.goals.len() } else { 0 });
+    let goals = e.goals_reached.unwrap_or(if e.outcome == Outcome::Reached {
+        s.goals.len()
+    } else {
+        0
+    });
     checks.push(Check::new(
         "goals_reached",
         r.goals_reached >= goals,
-        format!("{} of {} (expected ≥ {goals})", r.goals_reached, r.goals_total),
+        format!(
+            "{} of {} (expected ≥ {goals})",
+            r.goals_reached, r.goals_total
+        ),
     ));
     checks.push(Check::new(
         "collisions",

@@ -1,0 +1,300 @@
+//! `odoless sweep`: tuning without hardware. Runs the grid of parameter values × scenarios ×
+//! seeds in parallel, writes one JSON line per run plus a CSV, and ranks the parameter sets.
+
+use crate::report::RunReport;
+use crate::run::{load_with_overrides, run_scenario};
+use crate::run_cmd::scenario_files;
+use anyhow::Context;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Arguments of `odoless sweep`.
+#[derive(clap::Args, Debug)]
+pub struct SweepArgs {
+    /// Scenario files or folders of them.
+    #[arg(required = true)]
+    pub scenarios: Vec<PathBuf>,
+    /// A parameter and its values, `key=v1,v2,…` (dotted path as in `odoless run --set`).
+    /// Repeat for a grid.
+    #[arg(long = "param", value_name = "KEY=V1,V2,…")]
+    pub params: Vec<String>,
+    /// Seeds per scenario and parameter set: the scenario's seed, +1, +2, …
+    #[arg(long, default_value_t = 1)]
+    pub seeds: u64,
+    /// Run only the K-th of N deterministic slices of the grid (1-based), e.g. `2/4`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Parallel runs; default: all cores.
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output folder for runs.jsonl and runs.csv.
+    #[arg(long, default_value = "out/sweep")]
+    pub out: PathBuf,
+}
+
+/// One cell of the grid.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepRun {
+    /// Position in the full grid (stable across shards).
+    pub index: usize,
+    /// The scenario file.
+    pub file: PathBuf,
+    /// The parameter assignments, `key=value`.
+    pub params: Vec<String>,
+    /// The seed.
+    pub seed: u64,
+}
+
+/// One result line of `runs.jsonl`.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepResult {
+    /// The run.
+    #[serde(flatten)]
+    pub run: SweepRun,
+    /// Its report, or the error that prevented it.
+    pub report: Option<RunReport>,
+    /// Why the run could not happen.
+    pub error: Option<String>,
+}
+
+/// Parses `K/N` (1 ≤ K ≤ N).
+pub fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
+    let (k, n) = s
+        .split_once('/')
+        .ok_or_else(|| anyhow::anyhow!("--shard {s:?}: expected K/N, e.g. 1/4"))?;
+    let (k, n): (usize, usize) = (
+        k.trim()
+            .parse()
+            .with_context(|| format!("--shard {s:?}: K is not a number"))?,
+        n.trim()
+            .parse()
+            .with_context(|| format!("--shard {s:?}: N is not a number"))?,
+    );
+    if n == 0 || k == 0 || k > n {
+        anyhow::bail!("--shard {s:?}: need 1 ≤ K ≤ N");
+    }
+    Ok((k, n))
+}
+
+/// The full grid, in a fixed order: scenarios × parameter sets × seeds.
+pub fn grid(args: &SweepArgs) -> anyhow::Result<Vec<SweepRun>> {
+    let files = scenario_files(&args.scenarios)?;
+    let mut axes: Vec<(String, Vec<String>)> = Vec::new();
+    for p in &args.params {
+        let (key, values) = p
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("--param {p:?}: expected key=v1,v2,…"))?;
+        let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+        if values.iter().any(String::is_empty) {
+            anyhow::bail!("--param {p:?}: empty value");
+        }
+        axes.push((key.trim().to_string(), values));
+    }
+    let mut sets: Vec<Vec<String>> = vec![Vec::new()];
+    for (key, values) in &axes {
+        sets = sets
+            .iter()
+            .flat_map(|s| {
+                values.iter().map(move |v| {
+                    let mut s = s.clone();
+                    s.push(format!("{key}={v}"));
+                    s
+                })
+            })
+            .collect();
+    }
+    let mut runs = Vec::new();
+    for file in &files {
+        let base = load_with_overrides(file, &[])?.seed;
+        for set in &sets {
+            for k in 0..args.seeds.max(1) {
+                runs.push(SweepRun {
+                    index: runs.len(),
+                    file: file.clone(),
+                    params: set.clone(),
+                    seed: base.wrapping_add(k),
+                });
+            }
+        }
+    }
+    Ok(runs)
+}
+
+fn run_one(run: &SweepRun) -> SweepResult {
+    let mut sets = run.params.clone();
+    sets.push(format!("seed={}", run.seed));
+    let result = load_with_overrides(&run.file, &sets)
+        .map_err(|e| e.to_string())
+        .and_then(|s| {
+            run_scenario(&s, &run.file, &mut |_| {})
+                .map(|(r, _)| r)
+                .map_err(|e| e.to_string())
+        });
+    let (report, error) = match result {
+        Ok(r) => (Some(r), None),
+        Err(e) => (None, Some(e)),
+    };
+    SweepResult {
+        run: run.clone(),
+        report,
+        error,
+    }
+}
+
+/// Runs the sweep.
+pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
+    let all = grid(args)?;
+    let total = all.len();
+    let runs: Vec<SweepRun> = match &args.shard {
+        Some(s) => {
+            let (k, n) = parse_shard(s)?;
+            all.into_iter().filter(|r| r.index % n == k - 1).collect()
+        }
+        None => all,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs.unwrap_or(0))
+        .build()
+        .context("cannot start the worker threads")?;
+    let bar = if std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::new(runs.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let results: Vec<SweepResult> = pool.install(|| {
+        runs.par_iter()
+            .map(|r| {
+                let out = run_one(r);
+                bar.inc(1);
+                out
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut jsonl = String::new();
+    for r in &results {
+        jsonl.push_str(&serde_json::to_string(r)?);
+        jsonl.push('\n');
+    }
+    let jsonl_path = args.out.join("runs.jsonl");
+    std::fs::write(&jsonl_path, jsonl)
+        .with_context(|| format!("cannot write {}", jsonl_path.display()))?;
+    let csv_path = args.out.join("runs.csv");
+    std::fs::write(&csv_path, csv(&results))
+        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    println!(
+        "ran {} of {total} runs ({} failed to start); wrote {} and {}",
+        results.len(),
+        results.iter().filter(|r| r.error.is_some()).count(),
+        jsonl_path.display(),
+        csv_path.display()
+    );
+    print!("{}", ranking(&results));
+    Ok(())
+}
+
+/// The runs as CSV.
+pub fn csv(results: &[SweepResult]) -> String {
+    let mut s = String::from(
+        "index,scenario,params,seed,outcome,passed,goals_reached,ate_rmse_m,heading_rmse_deg,collisions,replans,sim_time_s,wall_time_s,error\n",
+    );
+    for r in results {
+        let params = r.run.params.join(" ");
+        match &r.report {
+            Some(p) => {
+                let _ = writeln!(
+                    s,
+                    "{},{},\"{}\",{},{},{},{},{:.5},{:.4},{},{},{:.3},{:.3},",
+                    r.run.index,
+                    p.scenario,
+                    params,
+                    r.run.seed,
+                    p.outcome.as_str(),
+                    p.passed,
+                    p.goals_reached,
+                    p.ate_rmse_m,
+                    p.heading_rmse_deg,
+                    p.collisions,
+                    p.replans,
+                    p.sim_time_s,
+                    p.wall_time_s
+                );
+            }
+            None => {
+                let err = r.error.clone().unwrap_or_default().replace('"', "'");
+                let _ = writeln!(
+                    s,
+                    "{},{},\"{}\",{},error,false,0,,,,,,,\"{err}\"",
+                    r.run.index,
+                    r.run.file.display(),
+                    params,
+                    r.run.seed
+                );
+            }
+        }
+    }
+    s
+}
+
+/// Parameter sets ranked by success rate (expectations held), then mean ATE, then mean wall
+/// time per run.
+pub fn ranking(results: &[SweepResult]) -> String {
+    #[derive(Default)]
+    struct Agg {
+        runs: usize,
+        passed: usize,
+        ate: f64,
+        wall: f64,
+    }
+    let mut by_set: BTreeMap<String, Agg> = BTreeMap::new();
+    for r in results {
+        let key = if r.run.params.is_empty() {
+            "(scenario defaults)".to_string()
+        } else {
+            r.run.params.join(" ")
+        };
+        let a = by_set.entry(key).or_default();
+        a.runs += 1;
+        if let Some(p) = &r.report {
+            a.passed += usize::from(p.passed);
+            a.ate += p.ate_rmse_m;
+            a.wall += p.wall_time_s;
+        } else {
+            a.ate += f64::INFINITY;
+        }
+    }
+    let mut rows: Vec<(String, f64, f64, f64, usize)> = by_set
+        .into_iter()
+        .map(|(k, a)| {
+            let n = a.runs.max(1) as f64;
+            (k, a.passed as f64 / n, a.ate / n, a.wall / n, a.runs)
+        })
+        .collect();
+    rows.sort_by(|a, b| {
+        b.1.total_cmp(&a.1)
+            .then(a.2.total_cmp(&b.2))
+            .then(a.3.total_cmp(&b.3))
+    });
+    let mut s = format!(
+        "{:>4}  {:>8}  {:>9}  {:>8}  {:>5}  parameters\n",
+        "rank", "success", "ATE cm", "wall s", "runs"
+    );
+    for (i, (k, ok, ate, wall, n)) in rows.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "{:>4}  {:>7.0}%  {:>9.2}  {:>8.2}  {:>5}  {k}",
+            i + 1,
+            ok * 100.0,
+            ate * 100.0,
+            wall,
+            n
+        );
+    }
+    s
+}

@@ -1,0 +1,207 @@
+//! The scenario suite with its expectations, a determinism check, and the `run` / `sweep`
+//! command lines. Each scenario is one test; a scenario marked `known_failure` is reported and
+//! does not fail the suite (but its report must still be produced).
+
+use odoless::run::{load_with_overrides, run_scenario};
+use std::path::Path;
+use std::process::Command;
+
+fn run(name: &str) -> odoless::report::RunReport {
+    let file = format!("scenarios/{name}.toml");
+    let scenario = load_with_overrides(Path::new(&file), &[]).unwrap();
+    let (report, _) = run_scenario(&scenario, Path::new(&file), &mut |_| {}).unwrap();
+    eprint!("{}", report.summary());
+    report
+}
+
+macro_rules! scenario_test {
+    ($test:ident, $name:literal) => {
+        #[test]
+        fn $test() {
+            let r = run($name);
+            assert_eq!(r.scenario, $name);
+            assert!(r.scans > 0);
+            assert!(!r.fails_suite(), "{}", r.summary());
+        }
+    };
+}
+
+scenario_test!(paper_arena, "paper-arena");
+scenario_test!(hidden_obstacle, "hidden-obstacle");
+scenario_test!(narrow_passage, "narrow-passage");
+scenario_test!(cluttered, "cluttered");
+scenario_test!(multi_goal, "multi-goal");
+scenario_test!(fast_turns, "fast-turns");
+scenario_test!(noisy_sensor, "noisy-sensor");
+scenario_test!(moving_obstacle, "moving-obstacle");
+scenario_test!(corridor, "corridor");
+scenario_test!(unreachable, "unreachable");
+
+#[test]
+fn every_scenario_file_has_a_test() {
+    let mut names: Vec<String> = std::fs::read_dir("scenarios")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().to_string())
+        .collect();
+    names.sort();
+    let source = include_str!("suite.rs");
+    for n in &names {
+        assert!(
+            source.contains(&format!("\"{n}\")")),
+            "scenario {n} has no test"
+        );
+    }
+    assert!(names.len() >= 10, "{names:?}");
+}
+
+#[test]
+fn same_scenario_and_seed_give_the_same_report() {
+    let a = run("unreachable").without_wall_time();
+    let b = run("unreachable").without_wall_time();
+    assert_eq!(a, b);
+    let file = Path::new("scenarios/hidden-obstacle.toml");
+    let s = load_with_overrides(file, &["time_limit_s=4".into()]).unwrap();
+    let (a, art_a) = run_scenario(&s, file, &mut |_| {}).unwrap();
+    let (b, art_b) = run_scenario(&s, file, &mut |_| {}).unwrap();
+    assert_eq!(a.without_wall_time(), b.without_wall_time());
+    assert_eq!(art_a.estimate, art_b.estimate);
+    assert_eq!(art_a.truth, art_b.truth);
+}
+
+#[test]
+fn overrides_reach_the_parameters_and_bad_ones_are_errors() {
+    let file = Path::new("scenarios/paper-arena.toml");
+    let s = load_with_overrides(
+        file,
+        &["slam.window_linear_m=0.08".into(), "seed=42".into()],
+    )
+    .unwrap();
+    assert_eq!(s.slam.window_linear_m, 0.08);
+    assert_eq!(s.seed, 42);
+    let err = load_with_overrides(file, &["slam.no_such_key=1".into()]).unwrap_err();
+    assert!(err.to_string().contains("no_such_key"), "{err}");
+    let err = load_with_overrides(file, &["slam.window_linear_m=\"wide\"".into()]).unwrap_err();
+    assert!(err.to_string().contains("window_linear_m"), "{err}");
+}
+
+fn odoless() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_odoless"))
+}
+
+#[test]
+fn cli_run_writes_the_outputs_and_the_exit_code_follows_the_expectations() {
+    let out = std::env::temp_dir().join(format!("odoless-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = odoless()
+        .args(["run", "scenarios/unreachable.toml", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("unreachable: PASS"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    for key in [
+        "collisions",
+        "ate_rmse_m",
+        "realtime_factor",
+        "outcome",
+        "seed",
+        "replans",
+    ] {
+        assert!(report.get(key).is_some(), "report.json lacks {key}");
+    }
+    assert_eq!(report["outcome"], "unreachable");
+    for f in ["config.toml", "map.png", "map.pgm", "map.yaml"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    // The effective config is itself a valid scenario.
+    odoless::scenario::Scenario::from_file(&out.join("config.toml")).unwrap();
+    // A failed expectation exits non-zero.
+    let o = odoless()
+        .args([
+            "run",
+            "scenarios/unreachable.toml",
+            "--set",
+            "expect.outcome=reached",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    // JUnit.
+    let junit = out.join("junit.xml");
+    let o = odoless()
+        .args(["run", "scenarios/unreachable.toml", "--junit"])
+        .arg(&junit)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert!(
+        xml.contains("<testcase classname=\"scenarios\" name=\"unreachable\""),
+        "{xml}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn cli_sweep_runs_the_grid_and_shards_it() {
+    let out = std::env::temp_dir().join(format!("odoless-sweep-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let sweep = |shard: Option<&str>, dir: &str| {
+        let mut c = odoless();
+        c.args([
+            "sweep",
+            "scenarios/unreachable.toml",
+            "--param",
+            "planner.safety_margin_m=0.02,0.03",
+            "--param",
+            "slam.localisation_stride=1,2",
+            "--seeds",
+            "2",
+            "--out",
+        ])
+        .arg(out.join(dir));
+        if let Some(s) = shard {
+            c.args(["--shard", s]);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        let lines = std::fs::read_to_string(out.join(dir).join("runs.jsonl")).unwrap();
+        (text, lines)
+    };
+    let (text, all) = sweep(None, "all");
+    assert_eq!(all.lines().count(), 8);
+    assert!(text.contains("rank"), "{text}");
+    assert!(
+        text.contains("planner.safety_margin_m=0.02 slam.localisation_stride=1"),
+        "{text}"
+    );
+    let (_, a) = sweep(Some("1/2"), "a");
+    let (_, b) = sweep(Some("2/2"), "b");
+    assert_eq!(a.lines().count() + b.lines().count(), 8);
+    let index = |l: &str| {
+        serde_json::from_str::<serde_json::Value>(l).unwrap()["index"]
+            .as_u64()
+            .unwrap()
+    };
+    let mut idx: Vec<u64> = a.lines().chain(b.lines()).map(index).collect();
+    idx.sort();
+    assert_eq!(idx, (0..8).collect::<Vec<_>>());
+    assert!(csv_has_header(&out.join("all").join("runs.csv")));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn csv_has_header(p: &Path) -> bool {
+    std::fs::read_to_string(p)
+        .map(|s| s.starts_with("index,scenario,params,seed,outcome"))
+        .unwrap_or(false)
+}
