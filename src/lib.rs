@@ -6,6 +6,7 @@ pub mod bench;
 pub mod cli;
 pub mod nav;
 pub mod picture;
+pub mod plan;
 pub mod report;
 pub mod run;
 pub mod run_cmd;

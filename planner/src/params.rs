@@ -84,8 +84,8 @@ pub struct PlannerParams {
     pub goal_bias: f64,
     /// A new node this close to the goal tries an edge to it, metres. Default 0.05.
     pub goal_tolerance_m: f64,
-    /// Whether every new node also tries a straight edge to the goal (or, in RRT-Connect, to the
-    /// other tree), whatever the distance. Beyond the paper. Default true.
+    /// Whether every new node of RRT and RRT* also tries a straight edge to the goal, whatever
+    /// the distance (RRT-Connect always connects greedily). Beyond the paper. Default true.
     pub connect_goal: bool,
     /// Sampling region `[min_x, min_y, max_x, max_y]`, metres (the paper limits it from below by
     /// the sensor's position, §7). Default `None`: the whole matrix.

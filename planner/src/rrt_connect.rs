@@ -1,8 +1,8 @@
 //! RRT-Connect (Kuffner & LaValle 2000), beyond the paper: one tree from the start and one from
 //! the goal. Each iteration extends one tree a step towards q_rand (as in the paper's RRT, §5)
-//! and then greedily grows the other tree towards the new node — first by one straight edge
-//! when `connect_goal` is on, otherwise (or when that edge is blocked) step by step — until it
-//! reaches it or is blocked. Then the trees swap roles.
+//! and then greedily grows the other tree towards the new node, step by step, until it reaches
+//! it or is blocked. Then the trees swap roles. (A first attempt at one straight edge, as
+//! `connect_goal` makes RRT do, measured slower here: the stepwise walk covers the same cells.)
 
 use crate::error::PlanError;
 use crate::nearest::NearestIndex;
@@ -38,15 +38,9 @@ impl Side {
         Some(self.add(q_new, near))
     }
 
-    /// Grows towards `q` until it is reached (returns the node at `q`) or blocked.
+    /// Grows towards `q` step by step until it is reached (returns the node at `q`) or blocked.
     fn connect(&mut self, s: &Setup<'_>, q: Point2<f64>) -> Option<usize> {
-        let (mut near, d2) = self.nn.nearest(q)?;
-        if s.params.connect_goal
-            && d2 > s.step_m * s.step_m
-            && s.occ.segment_free(q, self.tree.nodes[near])
-        {
-            return Some(self.add(q, near));
-        }
+        let (mut near, _) = self.nn.nearest(q)?;
         loop {
             let q_near = self.tree.nodes[near];
             if q_near == q {

@@ -1,0 +1,241 @@
+//! `odoless plan`: plan once on a PGM map and draw it as the paper's Figs. 15–16 — obstacles
+//! black, safety zone gray, the RRT tree in thin lines, the raw path thin, the smoothed path
+//! thick blue, start and goal marked — into `DIR/plan.png`, with the effective parameters and
+//! the paths in `DIR/plan.json`.
+
+use crate::picture::{Canvas, colour};
+use anyhow::{Context, bail};
+use odoless_planner::pgm::sidecar_path;
+use odoless_planner::{
+    CellClass, Occupancy, Plan, Planner, PlannerParams, load_map, path_length, plan,
+};
+use odoless_robot::nalgebra::Point2;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `odoless plan`.
+#[derive(clap::Args, Debug)]
+pub struct PlanArgs {
+    /// The map: a binary PGM (dark = blocked), with an optional JSON sidecar (resolution, start,
+    /// goal) beside it.
+    pub map: PathBuf,
+    /// Start `X,Y`, metres (default: the sidecar's).
+    #[arg(long, value_parser = parse_xy, allow_hyphen_values = true)]
+    pub start: Option<[f64; 2]>,
+    /// Goal `X,Y`, metres (default: the sidecar's).
+    #[arg(long, value_parser = parse_xy, allow_hyphen_values = true)]
+    pub goal: Option<[f64; 2]>,
+    /// Planner: rrt (the paper's), rrt_connect or rrt_star.
+    #[arg(long, default_value = "rrt")]
+    pub planner: String,
+    /// Seed of the planner's random generator.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Iteration limit (the library default is the paper's 500, enough for 2 m maps only).
+    #[arg(long, default_value_t = 20_000)]
+    pub max_iterations: u32,
+    /// Inflate the map's dark cells by this safety-zone radius, metres (for a raw, uninflated
+    /// map). Without it the map is taken as already inflated.
+    #[arg(long)]
+    pub inflate_m: Option<f64>,
+    /// Output folder.
+    #[arg(long, default_value = "out/plan")]
+    pub out: PathBuf,
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [x, y] = parts.as_slice() else {
+        return Err(format!("expected X,Y in metres, got {s:?}"));
+    };
+    let num = |v: &str| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{v:?} is not a finite number"))
+    };
+    Ok([num(x)?, num(y)?])
+}
+
+#[derive(Serialize)]
+struct Summary<'a> {
+    map: String,
+    start: [f64; 2],
+    goal: [f64; 2],
+    inflate_m: Option<f64>,
+    params: &'a PlannerParams,
+    iterations: u32,
+    tree_nodes: usize,
+    escaped_to: Option<[f64; 2]>,
+    raw_length_m: f64,
+    smoothed_length_m: f64,
+    raw: Vec<[f64; 2]>,
+    smoothed: Vec<[f64; 2]>,
+}
+
+fn xy(p: &Point2<f64>) -> [f64; 2] {
+    [p.x, p.y]
+}
+
+/// Plans, draws and summarises.
+pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
+    let map = load_map(&args.map)?;
+    let pick = |given: Option<[f64; 2]>, from_sidecar: Option<Point2<f64>>, which: &str| {
+        given
+            .map(|[x, y]| Point2::new(x, y))
+            .or(from_sidecar)
+            .with_context(|| format!("no --{which} given and no {which} in the map's sidecar"))
+    };
+    let start = pick(args.start, map.start, "start")?;
+    let goal = pick(args.goal, map.goal, "goal")?;
+    let planner: Planner = args.planner.parse()?;
+    let params = PlannerParams {
+        planner,
+        seed: args.seed,
+        max_iterations: args.max_iterations,
+        ..Default::default()
+    };
+    params.validate()?;
+    if let Some(r) = args.inflate_m
+        && !(r.is_finite() && r >= 0.0)
+    {
+        bail!("--inflate-m must be a finite number ≥ 0, got {r}");
+    }
+    let occ =
+        Occupancy::from_blocked_cells(map.geometry, &map.blocked, args.inflate_m.unwrap_or(0.0))?;
+    let result = plan(&occ, start, goal, &params)
+        .with_context(|| format!("planning on {}", args.map.display()))?;
+
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let png = args.out.join("plan.png");
+    draw(
+        &args.map,
+        args.inflate_m.is_some(),
+        &occ,
+        &result,
+        start,
+        goal,
+    )
+    .save(&png)
+    .with_context(|| format!("writing {}", png.display()))?;
+    let summary = Summary {
+        map: args.map.display().to_string(),
+        start: xy(&start),
+        goal: xy(&goal),
+        inflate_m: args.inflate_m,
+        params: &params,
+        iterations: result.iterations,
+        tree_nodes: result.trees.iter().map(|t| t.len()).sum(),
+        escaped_to: result.escaped_to.as_ref().map(xy),
+        raw_length_m: path_length(&result.raw),
+        smoothed_length_m: path_length(&result.smoothed),
+        raw: result.raw.iter().map(xy).collect(),
+        smoothed: result.smoothed.iter().map(xy).collect(),
+    };
+    let json = args.out.join("plan.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+
+    println!(
+        "{}: {} (seed {}) from ({:.3}, {:.3}) to ({:.3}, {:.3}) m",
+        map.name, planner, args.seed, start.x, start.y, goal.x, goal.y
+    );
+    if let Some(e) = result.escaped_to {
+        println!(
+            "start was in the safety zone: escaped to ({:.3}, {:.3}) m",
+            e.x, e.y
+        );
+    }
+    println!(
+        "{} iterations, {} tree nodes; raw path {} points {:.3} m; smoothed {} points {:.3} m",
+        summary.iterations,
+        summary.tree_nodes,
+        result.raw.len(),
+        summary.raw_length_m,
+        result.smoothed.len(),
+        summary.smoothed_length_m
+    );
+    println!("wrote {} and {}", png.display(), json.display());
+    Ok(())
+}
+
+/// The picture. Dark cells of the map are drawn black and the safety zone gray; for an already
+/// inflated map with a `.raw.pgm` twin, the twin's dark cells are the black obstacles and the
+/// rest of the blocked area is the gray zone.
+fn draw(
+    map_path: &Path,
+    inflated_here: bool,
+    occ: &Occupancy,
+    plan: &Plan,
+    start: Point2<f64>,
+    goal: Point2<f64>,
+) -> Canvas {
+    let g = *occ.geometry();
+    let raw_twin = (!inflated_here)
+        .then(|| raw_twin_of(map_path))
+        .flatten()
+        .and_then(|p| load_map(&p).ok())
+        .filter(|m| m.geometry == g);
+    let min = Point2::new(g.origin_m[0], g.origin_m[1]);
+    let mut canvas = Canvas::fit(min, g.max_m(), 800);
+    let half = Point2::new(g.resolution_m, g.resolution_m);
+    for (i, class) in occ.classes().iter().enumerate() {
+        let colour = match class {
+            CellClass::Free => continue,
+            CellClass::Safety => colour::GRAY,
+            CellClass::Unknown => colour::LIGHT_GRAY,
+            CellClass::Obstacle => match &raw_twin {
+                Some(raw) if !raw.blocked[i] => colour::GRAY,
+                _ => colour::BLACK,
+            },
+        };
+        let c = g.cell_at(i);
+        let lo = Point2::new(
+            g.origin_m[0] + f64::from(c.ix) * g.resolution_m,
+            g.origin_m[1] + f64::from(c.iy) * g.resolution_m,
+        );
+        canvas.rect(lo, Point2::from(lo.coords + half.coords), colour);
+    }
+    for (k, tree) in plan.trees.iter().enumerate() {
+        let c = if k == 0 {
+            colour::BLACK
+        } else {
+            colour::ORANGE
+        };
+        for (a, b) in tree.edges() {
+            canvas.line(a, b, c);
+        }
+    }
+    canvas.polyline(&plan.raw, 1, colour::RED);
+    canvas.polyline(&plan.smoothed, 2, colour::BLUE);
+    canvas.dot(start, 5, colour::GREEN);
+    canvas.dot(goal, 5, colour::RED);
+    canvas
+}
+
+/// `NAME.raw.pgm` beside `NAME.pgm`, if it exists.
+fn raw_twin_of(map: &Path) -> Option<PathBuf> {
+    let stem = map.file_stem()?.to_str()?;
+    if stem.ends_with(".raw") {
+        return None;
+    }
+    let twin = map.with_file_name(format!("{stem}.raw.pgm"));
+    // Only a twin that shares the map's sidecar is the same map uninflated.
+    (twin.is_file() && sidecar_path(&twin) == sidecar_path(map)).then_some(twin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn xy_arguments_parse() {
+        assert_eq!(parse_xy("0.25, 1.5"), Ok([0.25, 1.5]));
+        assert_eq!(parse_xy("-1,2"), Ok([-1.0, 2.0]));
+        assert!(parse_xy("1").is_err());
+        assert!(parse_xy("1,2,3").is_err());
+        assert!(parse_xy("a,2").is_err());
+        assert!(parse_xy("nan,2").is_err());
+    }
+}
