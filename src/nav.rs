@@ -44,6 +44,13 @@ pub struct NavParams {
     /// zone does not force a replan. Falls back to the nominal zone when a passage is too
     /// narrow for it. Default 0.03.
     pub plan_extra_margin_m: f64,
+    /// Reactive stop: when a return of the current scan lies ahead of the robot's front within
+    /// this distance (and within its width plus 1 cm), forward motion stops; turning in place
+    /// is still allowed. Metres; 0 turns it off. Default 0.04.
+    pub stop_distance_m: f64,
+    /// The robot's footprint `[length, width]`, metres (for the reactive stop). Default
+    /// `[0.20, 0.16]`; set from the scenario's robot.
+    pub footprint_m: [f64; 2],
     /// With a map whose cells can become free again (log-odds), rebuild the occupancy matrices
     /// from the whole map every this many map insertions, so that moved objects fade from them
     /// too. Default 20.
@@ -62,6 +69,8 @@ impl Default for NavParams {
             clearance_search_m: 0.3,
             time_limit_s: 120.0,
             plan_extra_margin_m: 0.03,
+            stop_distance_m: 0.04,
+            footprint_m: [0.20, 0.16],
             rebuild_every_inserts: 20,
         }
     }
@@ -116,7 +125,13 @@ pub enum Stage {
 
 impl Stage {
     /// All stages, in loop order.
-    pub const ALL: [Stage; 5] = [Stage::Scan, Stage::Slam, Stage::Occupancy, Stage::Plan, Stage::Follow];
+    pub const ALL: [Stage; 5] = [
+        Stage::Scan,
+        Stage::Slam,
+        Stage::Occupancy,
+        Stage::Plan,
+        Stage::Follow,
+    ];
 
     /// The name used in reports.
     pub fn as_str(self) -> &'static str {
@@ -198,6 +213,8 @@ pub struct NavStats {
     pub uncertain_scans: u64,
     /// Failed planning attempts.
     pub plan_failures: u64,
+    /// Scans on which the reactive stop held the robot.
+    pub safety_stops: u64,
 }
 
 /// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
@@ -323,7 +340,11 @@ impl Navigator {
     }
 
     /// One iteration of the loop (one scan).
-    pub fn step<R: Laser + Drive>(&mut self, robot: &mut R, profiler: &mut dyn Profiler) -> StepInfo {
+    pub fn step<R: Laser + Drive>(
+        &mut self,
+        robot: &mut R,
+        profiler: &mut dyn Profiler,
+    ) -> StepInfo {
         // 1. The scan.
         profiler.begin(Stage::Scan);
         let scan = robot.next_scan();
@@ -412,6 +433,12 @@ impl Navigator {
         let clearance = self.clearance_m(&pose);
         let step = self.follower.step(&pose, path, tolerance, clearance, dt_s);
         let mut cmd = step.cmd;
+        if cmd.left_mps + cmd.right_mps > 0.0 && self.something_ahead(&scan, robot.spec()) {
+            // Keep only the turning part of the command.
+            let turn = 0.5 * (cmd.right_mps - cmd.left_mps);
+            cmd = WheelCmd::new(-turn, turn);
+            self.stats.safety_stops += 1;
+        }
         if step.at_goal {
             self.stats.goals_reached += 1;
             self.goal += 1;
@@ -428,7 +455,12 @@ impl Navigator {
         let sent = robot.command(cmd);
         profiler.end(Stage::Follow);
         if let Err(e) = sent {
-            return self.fail(robot, Outcome::Error, device_message("drive", &e), Some(estimate));
+            return self.fail(
+                robot,
+                Outcome::Error,
+                device_message("drive", &e),
+                Some(estimate),
+            );
         }
         StepInfo {
             estimate,
@@ -486,20 +518,33 @@ impl Navigator {
 
     /// Plans with the extra margin first, then with the nominal safety zone; the path must be
     /// free in the nominal matrix either way.
-    fn plan_to(&self, from: Point2<f64>, goal: Point2<f64>) -> Result<odoless_planner::Plan, PlanError> {
+    fn plan_to(
+        &self,
+        from: Point2<f64>,
+        goal: Point2<f64>,
+    ) -> Result<odoless_planner::Plan, PlanError> {
         let mut params = self.cfg.planner.clone();
         // A new seed per attempt, derived deterministically from the scenario seed.
-        params.seed = params.seed.wrapping_add(self.stats.plans + self.stats.plan_failures);
+        params.seed = params
+            .seed
+            .wrapping_add(self.stats.plans + self.stats.plan_failures);
         if self.cfg.nav.plan_extra_margin_m > 0.0
             && let Ok(p) = plan(&self.plan_occupancy, from, goal, &params)
-            && self.occupancy.path_is_free(&p.smoothed[usize::from(p.escaped_to.is_some())..])
+            && self
+                .occupancy
+                .path_is_free(&p.smoothed[usize::from(p.escaped_to.is_some())..])
         {
             return Ok(p);
         }
         plan(&self.occupancy, from, goal, &params)
     }
 
-    fn plan_failed<R: Drive>(&mut self, robot: &mut R, e: PlanError, estimate: Estimate) -> StepInfo {
+    fn plan_failed<R: Drive>(
+        &mut self,
+        robot: &mut R,
+        e: PlanError,
+        estimate: Estimate,
+    ) -> StepInfo {
         self.stats.plan_failures += 1;
         self.path = None;
         let proven = matches!(e, PlanError::Unreachable | PlanError::GoalBlocked { .. });
@@ -516,6 +561,21 @@ impl Navigator {
             }
         }
         self.hold(robot, estimate)
+    }
+
+    /// Whether a return of `scan` lies in front of the robot within the stop distance.
+    fn something_ahead(&self, scan: &odoless_robot::Scan, spec: &odoless_robot::LaserSpec) -> bool {
+        let d = self.cfg.nav.stop_distance_m;
+        if d <= 0.0 {
+            return false;
+        }
+        let [length, width] = self.cfg.nav.footprint_m;
+        let (front, half) = (0.5 * length, 0.5 * width + 0.01);
+        scan.returns(spec).any(|(_, a, r)| {
+            let (y, x) = a.sin_cos();
+            let (x, y) = (x * r, y * r);
+            x > front && x <= front + d && y.abs() <= half
+        })
     }
 
     /// Distance from the robot to the nearest mapped obstacle within the search radius.
@@ -542,7 +602,12 @@ impl Navigator {
     fn hold<R: Drive>(&mut self, robot: &mut R, estimate: Estimate) -> StepInfo {
         self.follower.stopped();
         if let Err(e) = robot.stop() {
-            return self.fail(robot, Outcome::Error, device_message("drive", &e), Some(estimate));
+            return self.fail(
+                robot,
+                Outcome::Error,
+                device_message("drive", &e),
+                Some(estimate),
+            );
         }
         StepInfo {
             estimate,
@@ -554,7 +619,13 @@ impl Navigator {
         }
     }
 
-    fn finish<R: Drive>(&mut self, robot: &mut R, outcome: Outcome, msg: String, estimate: Estimate) -> StepInfo {
+    fn finish<R: Drive>(
+        &mut self,
+        robot: &mut R,
+        outcome: Outcome,
+        msg: String,
+        estimate: Estimate,
+    ) -> StepInfo {
         self.fail(robot, outcome, msg, Some(estimate))
     }
 

@@ -154,6 +154,7 @@ pub struct RunArtifacts {
 pub fn nav_config(s: &Scenario) -> NavConfig {
     let mut nav = s.nav.clone();
     nav.time_limit_s = s.time_limit_s;
+    nav.footprint_m = s.robot.footprint_m;
     if nav.area_m.is_none() {
         nav.area_m = Some([0.0, 0.0, s.world.arena.width_m, s.world.arena.height_m]);
     }
