@@ -480,7 +480,7 @@ impl Navigator {
         let points = self.slam.map().obstacle_points_m();
         let fading = self.slam.map().kind() == odoless_slam::MapKind::LogOdds;
         let every = self.cfg.nav.rebuild_every_inserts.max(1);
-        if fading && self.inserts % every == 0 {
+        if fading && self.inserts.is_multiple_of(every) {
             for occ in [&mut self.occupancy, &mut self.plan_occupancy] {
                 if let Ok(o) = Occupancy::from_points(
                     *occ.geometry(),

@@ -68,10 +68,10 @@ impl FollowerParams {
         if self.turn_done_rad > self.turn_in_place_rad {
             return Err("follower.turn_done_rad must not exceed follower.turn_in_place_rad".into());
         }
-        if !(self.min_speed_mps >= 0.0 && self.min_speed_mps <= self.max_speed_mps) {
+        if !(0.0..=self.max_speed_mps).contains(&self.min_speed_mps) {
             return Err("follower.min_speed_mps must lie in [0, max_speed_mps]".into());
         }
-        if !(self.slow_clearance_m >= 0.0) {
+        if self.slow_clearance_m.is_nan() || self.slow_clearance_m < 0.0 {
             return Err("follower.slow_clearance_m must not be negative".into());
         }
         Ok(())
@@ -332,7 +332,11 @@ mod tests {
 
     #[test]
     fn reaches_the_end_of_an_l_shaped_path() {
-        let path = [Point2::new(0.0, 0.0), Point2::new(1.0, 0.0), Point2::new(1.0, 1.0)];
+        let path = [
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 1.0),
+        ];
         let (end, steps, dev) = run(&path, Pose2::new(0.0, 0.0, 0.0));
         assert!(end.distance_m(&Pose2::new(1.0, 1.0, 0.0)) <= 0.03);
         assert!(dev < 0.08, "left the path by {dev} m");
