@@ -28,7 +28,7 @@ pub enum PlanError {
         y: f64,
     },
     /// The goal touches a cell where the robot centre cannot be.
-    #[error("goal ({x}, {y}) m is not free: it touches a {class:?} cell")]
+    #[error("goal ({x}, {y}) m is not free: it touches a blocked cell (class {class:?})")]
     GoalBlocked {
         /// x, metres.
         x: f64,

@@ -20,7 +20,7 @@ pub const DEFAULT_RESOLUTION_M: f64 = 0.01;
 #[derive(Debug, Error)]
 pub enum MapError {
     /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// The file.
         path: PathBuf,
