@@ -55,3 +55,87 @@ fn done(tree: Tree, goal_node: usize, iterations: u32) -> Found {
         iterations,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::occupancy::Occupancy;
+    use crate::params::{Planner, PlannerParams};
+    use crate::search::search;
+    use odoless_robot::GridGeometry;
+    use odoless_robot::nalgebra::Point2;
+
+    fn walled() -> Occupancy {
+        let g = GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.01,
+            width: 120,
+            height: 120,
+        };
+        let wall: Vec<Point2<f64>> = (0..90)
+            .map(|k| Point2::new(0.605, f64::from(k) * 0.01 + 0.005))
+            .collect();
+        Occupancy::from_points(g, &wall, 0.04, false).unwrap()
+    }
+
+    /// Paper §5: every edge is at most one step long (q_new is q_rand when that is closer), and
+    /// every edge is free; only the final edge to the goal may be longer (`connect_goal`).
+    #[test]
+    fn edges_are_free_and_at_most_one_step() {
+        let occ = walled();
+        for seed in 0..20 {
+            let params = PlannerParams {
+                planner: Planner::Rrt,
+                step_m: Some(0.08),
+                seed,
+                max_iterations: 20_000,
+                ..Default::default()
+            };
+            let r = search(&occ, Point2::new(0.2, 0.2), Point2::new(1.0, 0.2), &params).unwrap();
+            let tree = &r.trees[0];
+            let goal_node = tree.len() - 1;
+            for (i, (a, b)) in tree.edges().enumerate() {
+                assert!(occ.segment_free(a, b));
+                if i + 1 != goal_node {
+                    assert!((b - a).norm() <= 0.08 + 1e-12, "seed {seed}: edge {i}");
+                }
+            }
+            assert_eq!(r.path, tree.path_from_root(goal_node));
+        }
+    }
+
+    /// Without `connect_goal` the tree only connects from within the goal tolerance, or by
+    /// stepping onto the goal itself (goal bias).
+    #[test]
+    fn without_connect_goal_the_last_edge_is_short() {
+        let occ = walled();
+        let params = PlannerParams {
+            planner: Planner::Rrt,
+            step_m: Some(0.1),
+            connect_goal: false,
+            goal_tolerance_m: 0.05,
+            max_iterations: 50_000,
+            ..Default::default()
+        };
+        let r = search(&occ, Point2::new(0.2, 0.2), Point2::new(1.0, 0.2), &params).unwrap();
+        let n = r.path.len();
+        assert!((r.path[n - 1] - r.path[n - 2]).norm() <= 0.1 + 1e-12);
+    }
+
+    /// The sampling region bounds the tree (paper §7 limits it from below by the sensor).
+    #[test]
+    fn nodes_stay_in_the_sampling_region() {
+        let occ = walled();
+        let region = [0.0, 0.1, 1.2, 1.2];
+        let params = PlannerParams {
+            planner: Planner::Rrt,
+            step_m: Some(0.1),
+            sampling_region_m: Some(region),
+            max_iterations: 20_000,
+            ..Default::default()
+        };
+        let r = search(&occ, Point2::new(0.2, 0.2), Point2::new(1.0, 0.2), &params).unwrap();
+        for p in &r.trees[0].nodes {
+            assert!(p.x >= region[0] && p.x <= region[2] && p.y >= region[1] && p.y <= region[3]);
+        }
+    }
+}

@@ -97,3 +97,71 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
         iterations: s.params.max_iterations,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::occupancy::Occupancy;
+    use crate::params::{Planner, PlannerParams};
+    use crate::search::search;
+    use odoless_robot::GridGeometry;
+    use odoless_robot::nalgebra::Point2;
+
+    #[test]
+    fn trees_are_rooted_at_start_and_goal_and_the_path_joins_them() {
+        let g = GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.01,
+            width: 120,
+            height: 120,
+        };
+        let wall: Vec<Point2<f64>> = (20..120)
+            .map(|k| Point2::new(0.605, f64::from(k) * 0.01 + 0.005))
+            .collect();
+        let occ = Occupancy::from_points(g, &wall, 0.04, false).unwrap();
+        let (start, goal) = (Point2::new(0.2, 1.0), Point2::new(1.0, 1.0));
+        for seed in 0..20 {
+            let params = PlannerParams {
+                planner: Planner::RrtConnect,
+                step_m: Some(0.1),
+                seed,
+                max_iterations: 20_000,
+                ..Default::default()
+            };
+            let r = search(&occ, start, goal, &params).unwrap();
+            assert_eq!(r.trees.len(), 2);
+            assert_eq!(r.trees[0].nodes[0], start);
+            assert_eq!(r.trees[1].nodes[0], goal);
+            for tree in &r.trees {
+                for (a, b) in tree.edges() {
+                    assert!(occ.segment_free(a, b));
+                    assert!((b - a).norm() <= 0.1 + 1e-12);
+                }
+            }
+            assert_eq!(r.path.first(), Some(&start));
+            assert_eq!(r.path.last(), Some(&goal));
+            assert!(occ.path_is_free(&r.path));
+            // Every path point is a node of one of the trees.
+            for p in &r.path {
+                assert!(r.trees.iter().any(|t| t.nodes.contains(p)));
+            }
+        }
+    }
+
+    #[test]
+    fn a_free_straight_line_needs_no_tree() {
+        let g = GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.01,
+            width: 50,
+            height: 50,
+        };
+        let occ = Occupancy::new(g, 0.0, false).unwrap();
+        let params = PlannerParams {
+            planner: Planner::RrtConnect,
+            ..Default::default()
+        };
+        let r = search(&occ, Point2::new(0.1, 0.1), Point2::new(0.4, 0.3), &params).unwrap();
+        assert_eq!(r.path, vec![Point2::new(0.1, 0.1), Point2::new(0.4, 0.3)]);
+        assert_eq!(r.iterations, 0);
+    }
+}

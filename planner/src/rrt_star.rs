@@ -117,3 +117,75 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
         iterations,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::occupancy::Occupancy;
+    use crate::params::{Planner, PlannerParams};
+    use crate::search::search;
+    use crate::smooth::path_length;
+    use odoless_robot::GridGeometry;
+    use odoless_robot::nalgebra::Point2;
+
+    fn occ() -> Occupancy {
+        let g = GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.01,
+            width: 120,
+            height: 120,
+        };
+        let wall: Vec<Point2<f64>> = (0..90)
+            .map(|k| Point2::new(0.605, f64::from(k) * 0.01 + 0.005))
+            .collect();
+        Occupancy::from_points(g, &wall, 0.04, false).unwrap()
+    }
+
+    /// The same seed with a longer refinement continues the same run, and rewiring only ever
+    /// lowers costs: the path never gets longer.
+    #[test]
+    fn more_refinement_never_lengthens_the_path() {
+        let occ = occ();
+        for seed in 0..6 {
+            let mut last = f64::INFINITY;
+            for refine in [0, 200, 800, 2000] {
+                let params = PlannerParams {
+                    planner: Planner::RrtStar,
+                    step_m: Some(0.15),
+                    connect_goal: false,
+                    goal_tolerance_m: 0.15,
+                    star_refine_iterations: refine,
+                    max_iterations: 100_000,
+                    seed,
+                    ..Default::default()
+                };
+                let r =
+                    search(&occ, Point2::new(0.2, 0.2), Point2::new(1.0, 0.2), &params).unwrap();
+                assert!(occ.path_is_free(&r.path));
+                let len = path_length(&r.path);
+                assert!(
+                    len <= last + 1e-9,
+                    "seed {seed} refine {refine}: {len} > {last}"
+                );
+                last = len;
+            }
+        }
+    }
+
+    /// After rewiring, every tree edge is still free.
+    #[test]
+    fn rewired_tree_edges_are_free() {
+        let occ = occ();
+        let params = PlannerParams {
+            planner: Planner::RrtStar,
+            step_m: Some(0.1),
+            star_refine_iterations: 1500,
+            max_iterations: 100_000,
+            ..Default::default()
+        };
+        let r = search(&occ, Point2::new(0.2, 0.2), Point2::new(1.0, 0.2), &params).unwrap();
+        assert!(r.trees[0].len() > 100);
+        for (a, b) in r.trees[0].edges() {
+            assert!(occ.segment_free(a, b));
+        }
+    }
+}

@@ -94,7 +94,7 @@ fn boxes() -> impl Strategy<Value = Vec<(u32, u32, u32, u32)>> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(48))]
+    #![proptest_config(ProptestConfig::with_cases(128))]
 
     /// Raw and smoothed paths are exactly valid, smoothing never lengthens, the endpoints are
     /// kept, and "unreachable" is returned exactly when no 4-connected free route exists.
