@@ -11,7 +11,7 @@ use odoless_robot::nalgebra::Point2;
 use std::cell::RefCell;
 
 /// Points per leaf before it splits.
-const LEAF: usize = 12;
+const LEAF: usize = 32;
 const NONE: u32 = u32::MAX;
 
 /// A node of the k-d tree: a split (`leaf == NONE`) or a leaf.
