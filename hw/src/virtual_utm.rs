@@ -7,8 +7,9 @@
 //! `GE`, `RT`, `ND`… — is `0E`. The device pulls one scan from its source every scan period
 //! while it measures for a client (and only then, so a client receives the source's scans in
 //! order); the first scan of a stream goes out one period after the acknowledgement; each reply
-//! is one write, and consecutive writes are at least [`VirtualUtmConfig::min_write_gap_ms`]
-//! apart so that clients which frame replies by reads (hokuyolx) never see two in one read.
+//! is one write, and a scan and another reply are at least
+//! [`VirtualUtmConfig::min_write_gap_ms`] apart so that clients which frame replies by reads
+//! (hokuyolx) never see two in one read.
 //!
 //! Choices where the sources are silent (scip2.md §9): a 2-character (`GS`/`MS`) distance
 //! beyond 4095 mm is sent as error code 1 (no object within the encodable range) rather than a
@@ -36,7 +37,7 @@ pub struct VirtualUtmConfig {
     /// Sensor clock at start-up, ms (the recorded sensor showed `TIME:4991D0`, 80 minutes).
     /// Tests set it near 2^24 to exercise the wrap-around.
     pub clock_start_ms: u32,
-    /// Smallest gap between two writes, ms. Default 10.
+    /// Smallest gap between a scan and another write, ms. Default 20.
     pub min_write_gap_ms: u64,
 }
 
@@ -52,7 +53,7 @@ impl Default for VirtualUtmConfig {
                 kv("SERI", "00903971"),
             ],
             clock_start_ms: 0x49_91D0,
-            min_write_gap_ms: 10,
+            min_write_gap_ms: 20,
         }
     }
 }
@@ -108,7 +109,8 @@ pub struct VirtualUtm<L: Laser> {
     /// Lines received while a single scan was pending: answered after it, in order.
     queued: VecDeque<Vec<u8>>,
     last_pull: Option<Instant>,
-    last_write: Option<Instant>,
+    /// When the last write went out, and whether it was a scan.
+    last_write: Option<(Instant, bool)>,
     stats: VirtualUtmStats,
 }
 
@@ -435,7 +437,7 @@ impl<L: Laser> VirtualUtm<L> {
                 }
             }) {
                 if let Some(reply) = self.handle_line(&line, Instant::now())
-                    && !self.write(link, &reply)
+                    && !self.write(link, &reply, false)
                 {
                     return Ok(ServeEnd::ClientGone);
                 }
@@ -443,7 +445,7 @@ impl<L: Laser> VirtualUtm<L> {
             // 2. A scan that is due.
             match self.poll(Instant::now()) {
                 Ok(Some(reply)) => {
-                    if !self.write(link, &reply) {
+                    if !self.write(link, &reply, true) {
                         return Ok(ServeEnd::ClientGone);
                     }
                     continue;
@@ -471,11 +473,15 @@ impl<L: Laser> VirtualUtm<L> {
         }
     }
 
-    /// One reply, one write, at least `min_write_gap_ms` after the previous one. False when
-    /// the client is gone.
-    fn write<T: Transport>(&mut self, link: &mut T, reply: &[u8]) -> bool {
+    /// One reply, one write. A scan and any other reply are at least `min_write_gap_ms`
+    /// apart (a scan in flight when the client sends `QT` must not arrive in the same read as
+    /// the `QT` reply); replies to commands are paced by the client itself and go out at once,
+    /// which keeps `TM1` round trips short. False when the client is gone.
+    fn write<T: Transport>(&mut self, link: &mut T, reply: &[u8], is_scan: bool) -> bool {
         let gap = Duration::from_millis(self.cfg.min_write_gap_ms);
-        if let Some(t) = self.last_write {
+        if let Some((t, was_scan)) = self.last_write
+            && (was_scan || is_scan)
+        {
             let since = t.elapsed();
             if since < gap {
                 thread::sleep(gap - since);
@@ -483,7 +489,7 @@ impl<L: Laser> VirtualUtm<L> {
         }
         let _ = link.set_timeout(Duration::from_secs(2));
         let ok = write_all(link, reply).is_ok() && link.flush().is_ok();
-        self.last_write = Some(Instant::now());
+        self.last_write = Some((Instant::now(), is_scan));
         ok
     }
 }

@@ -1,0 +1,74 @@
+//! `odoless sim laser`: the simulated laser served as a UTM-30LX over a pty or TCP, so any SCIP
+//! 2.0 client — the project's own driver, urg_library, hokuyolx — can talk to the simulator as
+//! it would to the real sensor. The protocol server is `odoless_hw::VirtualUtm`, generic over
+//! any `Laser`; here it is wired to the scenario's `Sim`. The simulator advances one scan period
+//! for each scan the device measures (scip2.md §10: one per 25 ms while a client scans).
+
+use anyhow::Context;
+use odoless_hw::{PtyDevice, VirtualUtm, serve_pty, serve_tcp};
+use std::io::Write;
+use std::net::TcpListener;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+/// Arguments of `odoless sim laser`.
+#[derive(clap::Args, Debug)]
+pub struct SimLaserArgs {
+    /// Scenario file (TOML), e.g. scenarios/paper-arena.toml.
+    pub scenario: PathBuf,
+    /// Create a pseudo-terminal and symlink it at this path (a stand-in for /dev/ttyACM0).
+    #[arg(long, conflicts_with = "tcp", required_unless_present = "tcp")]
+    pub pty: Option<PathBuf>,
+    /// Listen on this TCP address, as the Ethernet models do (e.g. 127.0.0.1:10940; port 0
+    /// picks a free port, printed on start).
+    #[arg(long)]
+    pub tcp: Option<String>,
+    /// Seed of the noise; default: the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Serves until killed. The first line on stdout says where (`listening on ADDR` or
+/// `serving on PATH`), for scripts and tests.
+pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
+    let (scenario, sim) = crate::sim_cmd::load_sim(&args.scenario, args.seed)?;
+    let mut device = VirtualUtm::new(sim);
+    let stop = AtomicBool::new(false);
+    let mut out = std::io::stdout();
+    let end = if let Some(path) = &args.pty {
+        let mut pty = PtyDevice::create(Some(path))
+            .with_context(|| format!("cannot create a pty at {}", path.display()))?;
+        writeln!(
+            out,
+            "serving on {} ({}): scenario {} as a UTM-30LX",
+            pty.path().display(),
+            pty.slave_path().display(),
+            scenario.name
+        )?;
+        out.flush()?;
+        serve_pty(&mut device, &mut pty, &stop, |arrived| {
+            eprintln!("client {}", if arrived { "connected" } else { "left" });
+        })?
+    } else {
+        let addr = args.tcp.as_deref().unwrap_or("127.0.0.1:10940");
+        let listener =
+            TcpListener::bind(addr).with_context(|| format!("cannot listen on {addr}"))?;
+        writeln!(
+            out,
+            "listening on {}: scenario {} as a UTM-30LX",
+            listener.local_addr()?,
+            scenario.name
+        )?;
+        out.flush()?;
+        serve_tcp(&mut device, &listener, &stop, |peer| match peer {
+            Some(p) => eprintln!("client {p} connected"),
+            None => eprintln!("client left"),
+        })?
+    };
+    let st = device.stats();
+    eprintln!(
+        "{end:?}: {} commands, {} scans sent",
+        st.commands, st.scans_sent
+    );
+    Ok(())
+}

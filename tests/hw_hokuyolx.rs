@@ -1,0 +1,219 @@
+//! Conformance with a third-party SCIP 2.0 client: `hokuyolx` 0.9.0 from PyPI talks to
+//! `odoless sim laser --tcp 127.0.0.1:0`, and the scans it receives equal the simulator's.
+//!
+//! The test sets up its own Python environment (a venv under the target directory with
+//! `hokuyolx==0.9.0` and its numpy, built once and reused); it needs `python3` (3.8 or later,
+//! with `venv` and `pip`) and PyPI. If any of that is missing it fails with the reason — it
+//! never skips silently. `ODOLESS_PYTHON` overrides the interpreter.
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+
+const HOKUYOLX: &str = "hokuyolx==0.9.0";
+const SCENARIO: &str = "scenarios/paper-arena.toml";
+
+/// The venv's python, created on first use: `python3 -m venv`, then `pip install hokuyolx`.
+/// A venv is only used once its marker file exists, so an interrupted setup is redone.
+fn venv_python() -> &'static Path {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hokuyolx-0.9.0-venv");
+        let py = dir.join("bin/python");
+        let marker = dir.join("odoless-ready");
+        if marker.exists() && py.exists() {
+            return py;
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+        let base = std::env::var("ODOLESS_PYTHON").unwrap_or_else(|_| "python3".into());
+        run_setup(
+            Command::new(&base).args(["-m", "venv"]).arg(&dir),
+            "create a venv",
+        );
+        run_setup(
+            Command::new(&py).args([
+                "-m",
+                "pip",
+                "install",
+                "--disable-pip-version-check",
+                "--quiet",
+                HOKUYOLX,
+            ]),
+            "pip install hokuyolx==0.9.0 (needs PyPI)",
+        );
+        std::fs::write(&marker, HOKUYOLX).expect("write the venv marker");
+        py
+    })
+}
+
+fn run_setup(cmd: &mut Command, what: &str) {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("hokuyolx conformance test: cannot {what}: {e}"));
+    assert!(
+        out.status.success(),
+        "hokuyolx conformance test: cannot {what}: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `odoless sim laser … --tcp 127.0.0.1:0`, killed on drop.
+struct VirtualLaser {
+    child: Child,
+    port: u16,
+}
+
+impl VirtualLaser {
+    fn start(seed: u64) -> Self {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_odoless"))
+            .args(["sim", "laser", SCENARIO, "--tcp", "127.0.0.1:0", "--seed"])
+            .arg(seed.to_string())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start odoless sim laser");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().expect("stdout"))
+            .read_line(&mut line)
+            .expect("read the listening line");
+        let port = line
+            .strip_prefix("listening on 127.0.0.1:")
+            .and_then(|r| r.split(':').next())
+            .and_then(|p| p.parse().ok())
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
+        Self { child, port }
+    }
+}
+
+impl Drop for VirtualLaser {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// What the client does, in order: the constructor (`PP`, `BM`; its time sync needs `%ST`,
+/// which a UTM-30LX lacks, so `tsync=False`), `VV`, `II`, one `GD`, five `MD` scans, `BM`
+/// again (a finite `MD` switches the laser off), five `ME` scans, `TM0`/`TM1`×3/`TM2`, `%ST`
+/// (→ `0E`), `GE` (→ `0E`), an endless `MD` for four scans, `QT`, `RS`.
+const CLIENT: &str = r#"
+import json, sys, time
+from hokuyolx import HokuyoLX
+from hokuyolx.exceptions import HokuyoStatusException
+
+laser = HokuyoLX(addr=("127.0.0.1", int(sys.argv[1])), tsync=False, convert_time=False)
+out = {"params": {k: getattr(laser, k) for k in
+                  ["dmin", "dmax", "ares", "amin", "amax", "aforw", "scan_freq", "model"]}}
+out["version"] = laser.version()
+out["state"] = laser.sensor_state()
+scans = []
+ts, d = laser.get_dist()
+scans.append(["GD", int(ts), d.tolist(), None])
+for d, ts, pending in laser.iter_dist(5):
+    scans.append(["MD", int(ts), d.tolist(), None, int(pending)])
+out["reactivate"] = laser.activate()
+for s, ts, pending in laser.iter_intens(5):
+    scans.append(["ME", int(ts), s[:, 0].tolist(), s[:, 1].tolist(), int(pending)])
+laser.tsync_enter()
+tm = []
+for _ in range(3):
+    tm.append([time.time(), int(laser.tsync_get())])
+    time.sleep(0.05)
+laser.tsync_exit()
+out["tm"] = tm
+def status_of(f):
+    try:
+        f()
+        return "accepted"
+    except HokuyoStatusException as e:
+        return e.code
+out["st"] = status_of(laser.laser_state)
+out["ge"] = status_of(laser.get_intens)
+n = 0
+for d, ts, pending in laser.iter_dist():
+    scans.append(["MD0", int(ts), d.tolist(), None, int(pending)])
+    n += 1
+    if n == 4:
+        break
+laser.standby()
+laser.reset()
+laser.close()
+out["scans"] = scans
+print(json.dumps(out))
+"#;
+
+#[test]
+fn hokuyolx_receives_the_simulator_scans() {
+    let py = venv_python();
+    let seed = 5;
+    let device = VirtualLaser::start(seed);
+    let script = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hokuyolx_client.py");
+    std::fs::write(&script, CLIENT).unwrap();
+    let out = Command::new(py)
+        .arg(&script)
+        .arg(device.port.to_string())
+        .output()
+        .expect("run the hokuyolx client");
+    drop(device);
+    assert!(
+        out.status.success(),
+        "hokuyolx client failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).expect("the client's JSON");
+
+    // PP as hokuyolx understood it.
+    let p = &v["params"];
+    assert_eq!(p["model"], "UTM-30LX(Hokuyo Automatic Co.,Ltd.)");
+    assert_eq!(p["dmin"], 23);
+    assert_eq!(p["dmax"], 60000);
+    assert_eq!(p["ares"], 1440);
+    assert_eq!(p["amax"], 1080);
+    assert_eq!(p["aforw"], 540);
+    assert_eq!(p["scan_freq"], 40);
+    assert_eq!(v["version"]["PROD"], "SOKUIKI Sensor TOP-URG UTM-30LX");
+    assert_eq!(v["state"]["STAT"], "Sensor works well.");
+    assert_eq!(v["state"]["SBPS"], "USB Full Speed");
+    // BM after a finite MD: the laser had gone off, so 00.
+    assert_eq!(v["reactivate"][0], 0);
+    // Commands a UTM-30LX lacks.
+    assert_eq!(v["st"], "0E");
+    assert_eq!(v["ge"], "0E");
+    // TM1 follows the host clock (the device clock runs in real time).
+    let tm = v["tm"].as_array().unwrap();
+    for w in tm.windows(2) {
+        let host_ms = (w[1][0].as_f64().unwrap() - w[0][0].as_f64().unwrap()) * 1000.0;
+        let dev_ms = (w[1][1].as_i64().unwrap() - w[0][1].as_i64().unwrap()) as f64;
+        assert!(
+            (dev_ms - host_ms).abs() < 40.0,
+            "TM1 {dev_ms} ms vs host {host_ms} ms"
+        );
+    }
+
+    // The scans, in order, are the simulator's first scans with the same seed.
+    let scans = v["scans"].as_array().unwrap();
+    assert_eq!(scans.len(), 1 + 5 + 5 + 4);
+    let (_, mut sim) = odoless::sim_cmd::load_sim(Path::new(SCENARIO), Some(seed)).unwrap();
+    use odoless_robot::Laser;
+    for (i, s) in scans.iter().enumerate() {
+        let want = sim.next_scan().unwrap();
+        let kind = s[0].as_str().unwrap();
+        let ranges: Vec<u32> = serde_json::from_value(s[2].clone()).unwrap();
+        assert_eq!(ranges, want.ranges_mm, "scan {i} ({kind}): ranges");
+        if kind == "ME" {
+            let intens: Vec<u32> = serde_json::from_value(s[3].clone()).unwrap();
+            assert_eq!(Some(intens), want.intensities, "scan {i}: intensities");
+        }
+    }
+    // Remaining counts of the finite streams, and live timestamps.
+    let pending: Vec<i64> = scans[1..6].iter().map(|s| s[4].as_i64().unwrap()).collect();
+    assert_eq!(pending, [4, 3, 2, 1, 0]);
+    for w in scans[1..6].windows(2) {
+        let dt = w[1][1].as_i64().unwrap() - w[0][1].as_i64().unwrap();
+        assert!((15..1000).contains(&dt), "MD timestamps {dt} ms apart");
+    }
+}
