@@ -138,6 +138,10 @@ fn any_set(bits: &[u64], i0: usize, i1: usize) -> bool {
     }
 }
 
+/// Largest matrix accepted (2²⁷ cells, e.g. 115 m × 115 m at 1 cm), so a bad geometry is an
+/// error instead of an allocation failure.
+const MAX_CELLS: usize = 1 << 27;
+
 /// Slack on the squared radius so that a cell exactly at the radius counts as inside.
 const RADIUS_SLACK: f64 = 1e-9;
 
@@ -155,9 +159,9 @@ impl Occupancy {
                 geometry.resolution_m
             )));
         }
-        if geometry.is_empty() || geometry.len() > (1usize << 31) {
+        if geometry.is_empty() || geometry.len() > MAX_CELLS {
             return Err(PlanError::InvalidGrid(format!(
-                "grid must have between 1 and 2^31 cells, got {} × {}",
+                "grid must have between 1 and {MAX_CELLS} cells, got {} × {}",
                 geometry.width, geometry.height
             )));
         }

@@ -126,11 +126,11 @@ pub fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<bool>), String> {
     let n = width as usize * height as usize;
     let bytes_per = if maxval < 256 { 1 } else { 2 };
     let data = &bytes[pos..];
-    if data.len() < n * bytes_per {
+    let needed = n.checked_mul(bytes_per).unwrap_or(usize::MAX);
+    if data.len() < needed {
         return Err(format!(
-            "{} data bytes for {width} × {height} pixels, expected {}",
-            data.len(),
-            n * bytes_per
+            "{} data bytes for {width} × {height} pixels, expected {needed}",
+            data.len()
         ));
     }
     let blocked = (0..n)
@@ -254,8 +254,22 @@ mod tests {
             b"P5\n0 2\n255\n",
             b"P5\n-3 2\n255\n",
             b"P5\n3 2\n0\n\x00\x00\x00\x00\x00\x00",
+            b"P5\n4294967295 4294967295 65535\n\x00",
         ] {
             assert!(parse_pgm(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Arbitrary bytes after a plausible header never panic the parser, and whatever it accepts
+        /// has one cell per pixel.
+        #[test]
+        fn garbage_never_panics(head in "P5[ \\n#0-9a-z]{0,24}", tail in proptest::collection::vec(proptest::num::u8::ANY, 0..64)) {
+            let mut bytes = head.into_bytes();
+            bytes.extend(tail);
+            if let Ok((w, h, blocked)) = parse_pgm(&bytes) {
+                proptest::prop_assert_eq!(blocked.len(), w as usize * h as usize);
+            }
         }
     }
 
