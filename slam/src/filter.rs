@@ -58,8 +58,9 @@ impl FilteredScan {
 /// neighbours are separated by a depth jump, |a − b| > `mixed_pixel_jump_m` +
 /// `mixed_pixel_jump_ratio`·r(i), and r(i) lies inside the jump by more than a margin from both.
 /// The margin is `mixed_pixel_margin_m` plus the range slope of the surfaces on either side
-/// (|r(i−1) − r(i−2)| and |r(i+2) − r(i+1)|; a beam without both second neighbours is kept), so that a point on a surface seen at grazing
-/// incidence, whose range changes steadily from beam to beam, is not mistaken for one.
+/// (|r(i−1) − r(i−2)| and |r(i+2) − r(i+1)|), so that a point on a surface seen at grazing
+/// incidence, whose range changes steadily from beam to beam, is not mistaken for one. A
+/// neighbour that sent an error code (a dropout) is skipped for the next beam on that side.
 pub fn classify(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Vec<BeamClass> {
     let min_mm = params.min_range_m * 1000.0;
     let max_mm = params.max_range_m * 1000.0;
@@ -98,19 +99,24 @@ pub fn classify(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Vec<BeamC
             continue;
         }
         let i = i as isize;
-        let (Some(ri), Some(a), Some(b)) = (at(i), at(i - 1), at(i + 1)) else {
+        let Some(ri) = at(i) else { continue };
+        // The nearest distance on each side within two steps (a dropout may sit between), and
+        // the one beyond it for that surface's slope (none: the beam cannot be judged).
+        let side = |dir: isize| {
+            let (k, a) = (1..=2).find_map(|k| at(i + dir * k).map(|a| (k, a)))?;
+            let slope = at(i + dir * (k + 1)).map(|a2| (a2 - a).abs() / k as f64);
+            Some((a, slope))
+        };
+        let (Some((a, sa)), Some((b, sb))) = (side(-1), side(1)) else {
+            continue;
+        };
+        let (Some(slope_a), Some(slope_b)) = (sa, sb) else {
             continue;
         };
         let (lo, hi) = if a < b { (a, b) } else { (b, a) };
         if hi - lo <= params.mixed_pixel_jump_m + params.mixed_pixel_jump_ratio * ri {
             continue;
         }
-        // The surfaces' own slopes; without a second neighbour the beam cannot be judged.
-        let (Some(a2), Some(b2)) = (at(i - 2), at(i + 2)) else {
-            continue;
-        };
-        let slope_a = (a2 - a).abs();
-        let slope_b = (b2 - b).abs();
         let margin_lo = params.mixed_pixel_margin_m + if a < b { slope_a } else { slope_b };
         let margin_hi = params.mixed_pixel_margin_m + if a < b { slope_b } else { slope_a };
         if ri > lo + margin_lo && ri < hi - margin_hi {

@@ -79,3 +79,47 @@ mod tests {
         assert!(Velocity::between(&a, &b, 0.0).is_none());
     }
 }
+
+#[cfg(test)]
+mod deskew_tests {
+    use super::*;
+    use crate::synth::World;
+    use crate::{SlamParams, filter_scan};
+    use odoless_robot::LaserSpec;
+
+    /// A scan taken while driving at 0.5 m/s and turning at 1 rad/s, deskewed with the true
+    /// velocity, lies on the world's surfaces as seen from the pose at the scan's start.
+    #[test]
+    fn deskewing_puts_a_moving_scan_back_on_the_walls() {
+        let world = World::arena();
+        let spec = LaserSpec::default();
+        let start = Pose2::new(1.0, 0.9, 0.3);
+        let v = Velocity {
+            vx_mps: 0.5,
+            vy_mps: 0.0,
+            omega_radps: 1.0,
+        };
+        let motion = Pose2::new(v.vx_mps, v.vy_mps, v.omega_radps);
+        let scan = world.scan(&start, &spec, 0.0, 1, 0.0, motion);
+        let pts = filter_scan(&scan, &spec, &SlamParams::default()).points;
+        // Distance of a world point to the nearest surface, along the beam from `start`.
+        let err = |p: Point2<f64>| {
+            let w = start.transform_point(&p);
+            let d = w - start.position();
+            let r = world
+                .range(start.position(), d / d.norm())
+                .unwrap_or(f64::INFINITY);
+            (r - d.norm()).abs()
+        };
+        let mean = |f: &dyn Fn(&crate::ScanPoint) -> Point2<f64>| {
+            let e: Vec<f64> = pts.iter().map(|p| err(f(p))).filter(|e| *e < 0.5).collect();
+            e.iter().sum::<f64>() / e.len() as f64
+        };
+        let raw = mean(&|p| p.local);
+        let fixed = mean(&|p| v.deskew(&p.local, p.dt_s));
+        assert!(
+            fixed < 1e-3 && raw > 5.0 * fixed,
+            "raw {raw} m, deskewed {fixed} m"
+        );
+    }
+}

@@ -57,7 +57,7 @@ pub struct SlamParams {
     /// Range-proportional part of the depth-jump threshold, dimensionless. Default 0.01.
     pub mixed_pixel_jump_ratio: f64,
     /// A candidate is a mixed pixel when it lies inside the jump by more than this from both
-    /// neighbours (plus the neighbouring surfaces' own range slope), m. Default 0.015.
+    /// neighbours (plus the neighbouring surfaces' own range slope), m. Default 0.008.
     pub mixed_pixel_margin_m: f64,
 
     /// Map cell side, m (paper: 1 cm). Default 0.01. The linear search step equals it.
@@ -73,10 +73,12 @@ pub struct SlamParams {
     /// A log-odds cell counts as occupied above this value. Default 0.5.
     pub log_odds_occupied: f32,
     /// Insert a scan only when the pose moved at least this far since the last insertion, m
-    /// (Fig. 3: "if the location has changed"). Default 0.0 (any change).
+    /// (Fig. 3: "if the location has changed"; the paper inserts on any change, 0). Inserting
+    /// every scan lets each scan's small pose error thicken the walls and accumulate into
+    /// drift; measured on the paper arena survey, 0.2 m / 20° gave the lowest error. Default 0.2.
     pub insert_min_translation_m: f64,
-    /// Insert also when the heading changed at least this much since the last insertion, rad.
-    /// Default 0.0 (any change).
+    /// Insert also when the heading changed at least this much since the last insertion, rad
+    /// (paper: 0, any change). Default 0.35 (20°).
     pub insert_min_rotation_rad: f64,
 
     /// Use every N-th valid point for localisation, all of them for mapping (paper §7: 20).
@@ -96,7 +98,8 @@ pub struct SlamParams {
     pub score_radius_m: f64,
     /// σ of the likelihood score, m. Default 0.012.
     pub likelihood_sigma_m: f64,
-    /// Levels of the max-pooled pyramid of the fast matcher above the map itself. Default 3.
+    /// Levels of the max-pooled pyramid of the fast matcher above the map itself (7: blocks of
+    /// 128 cells, enough for the wide window in one node). Default 7.
     pub pyramid_levels: u32,
     /// Refine the best window pose below one cell / one angle step (Gauss–Newton on the
     /// interpolated likelihood). Default true (paper: false).
@@ -104,6 +107,9 @@ pub struct SlamParams {
     /// Centre the search on the constant-velocity prediction from the last two poses.
     /// Default true (paper: false, the previous pose).
     pub motion_prior: bool,
+    /// The velocity estimate is the motion over the last this many scans (paper: none; 1 is
+    /// the plain "last two poses"). Default 4.
+    pub velocity_window_scans: usize,
     /// Correct every point for the motion during the sweep, using the velocity estimate.
     /// Default true (paper: false).
     pub deskew: bool,
@@ -137,15 +143,15 @@ impl Default for SlamParams {
             mixed_pixel_filter: true,
             mixed_pixel_jump_m: 0.03,
             mixed_pixel_jump_ratio: 0.01,
-            mixed_pixel_margin_m: 0.015,
+            mixed_pixel_margin_m: 0.008,
             resolution_m: 0.01,
             map_kind: MapKind::LogOdds,
             log_odds_hit: 0.85,
             log_odds_miss: -0.4,
             log_odds_clamp: 3.5,
             log_odds_occupied: 0.5,
-            insert_min_translation_m: 0.0,
-            insert_min_rotation_rad: 0.0,
+            insert_min_translation_m: 0.2,
+            insert_min_rotation_rad: 0.35,
             localisation_stride: 1,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
@@ -154,9 +160,10 @@ impl Default for SlamParams {
             score: ScoreKind::Likelihood,
             score_radius_m: 0.03,
             likelihood_sigma_m: 0.012,
-            pyramid_levels: 3,
+            pyramid_levels: 7,
             refine: true,
             motion_prior: true,
+            velocity_window_scans: 4,
             deskew: true,
             min_fit: 0.3,
             reject_on_border: true,
@@ -186,6 +193,8 @@ impl SlamParams {
             min_constraint_ratio: 0.0,
             min_points: 1,
             relocalise: false,
+            insert_min_translation_m: 0.0,
+            insert_min_rotation_rad: 0.0,
             ..Self::default()
         }
     }
@@ -234,6 +243,9 @@ impl SlamParams {
         }
         if self.resolution_m < 1e-4 {
             return bad("resolution_m", "must be at least 0.1 mm");
+        }
+        if self.velocity_window_scans == 0 {
+            return bad("velocity_window_scans", "must be at least 1");
         }
         if self.localisation_stride == 0 {
             return bad("localisation_stride", "must be at least 1");

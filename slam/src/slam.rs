@@ -193,12 +193,16 @@ impl Slam {
                 estimate.inserted = true;
             }
         }
-        // 8. Velocity and trajectory.
-        if let (Some(dt), Some(last)) = (dt, self.trajectory.last())
-            && estimate.reason != Some(Uncertainty::TooFewPoints)
-            && let Some(v) = Velocity::between(&last.pose, &estimate.pose, dt)
-        {
-            self.velocity = v;
+        // 8. Velocity (over the last few scans: two poses 25 ms apart differ by little more
+        // than their noise) and trajectory.
+        let k = self.params.velocity_window_scans.min(self.trajectory.len());
+        if dt.is_some() && k > 0 && estimate.reason != Some(Uncertainty::TooFewPoints) {
+            let from = &self.trajectory[self.trajectory.len() - k];
+            if let Some(v) =
+                Velocity::between(&from.pose, &estimate.pose, scan.stamp_s - from.stamp_s)
+            {
+                self.velocity = v;
+            }
         }
         self.trajectory.push(TrajectoryPoint {
             stamp_s: scan.stamp_s,
