@@ -34,6 +34,8 @@ mod rrt_star;
 mod search;
 pub mod smooth;
 pub mod supercover;
+#[cfg(test)]
+mod test_maps;
 pub mod tree;
 
 pub use error::PlanError;

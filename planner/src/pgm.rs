@@ -126,7 +126,7 @@ pub fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<bool>), String> {
     let n = width as usize * height as usize;
     let bytes_per = if maxval < 256 { 1 } else { 2 };
     let data = &bytes[pos..];
-    let needed = n.checked_mul(bytes_per).unwrap_or(usize::MAX);
+    let needed = n.saturating_mul(bytes_per);
     if data.len() < needed {
         return Err(format!(
             "{} data bytes for {width} × {height} pixels, expected {needed}",

@@ -103,21 +103,13 @@ mod tests {
     use crate::occupancy::Occupancy;
     use crate::params::{Planner, PlannerParams};
     use crate::search::search;
+    use crate::test_maps::wall_map;
     use odoless_robot::GridGeometry;
     use odoless_robot::nalgebra::Point2;
 
     #[test]
     fn trees_are_rooted_at_start_and_goal_and_the_path_joins_them() {
-        let g = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.01,
-            width: 120,
-            height: 120,
-        };
-        let wall: Vec<Point2<f64>> = (20..120)
-            .map(|k| Point2::new(0.605, f64::from(k) * 0.01 + 0.005))
-            .collect();
-        let occ = Occupancy::from_points(g, &wall, 0.04, false).unwrap();
+        let occ = wall_map(120, 0.605, 20..120, 0.04);
         let (start, goal) = (Point2::new(0.2, 1.0), Point2::new(1.0, 1.0));
         for seed in 0..20 {
             let params = PlannerParams {

@@ -124,20 +124,11 @@ mod tests {
     use crate::params::{Planner, PlannerParams};
     use crate::search::search;
     use crate::smooth::path_length;
-    use odoless_robot::GridGeometry;
+    use crate::test_maps::wall_map;
     use odoless_robot::nalgebra::Point2;
 
     fn occ() -> Occupancy {
-        let g = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.01,
-            width: 120,
-            height: 120,
-        };
-        let wall: Vec<Point2<f64>> = (0..90)
-            .map(|k| Point2::new(0.605, f64::from(k) * 0.01 + 0.005))
-            .collect();
-        Occupancy::from_points(g, &wall, 0.04, false).unwrap()
+        wall_map(120, 0.605, 0..90, 0.04)
     }
 
     /// The same seed with a longer refinement continues the same run, and rewiring only ever

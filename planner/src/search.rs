@@ -256,20 +256,11 @@ pub fn plan(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use odoless_robot::GridGeometry;
+    use crate::test_maps::wall_map;
 
     fn room() -> Occupancy {
-        let g = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.01,
-            width: 100,
-            height: 100,
-        };
         // A wall at x = 0.5 from y = 0 to 0.8.
-        let pts: Vec<Point2<f64>> = (0..80)
-            .map(|k| Point2::new(0.505, f64::from(k) * 0.01 + 0.005))
-            .collect();
-        Occupancy::from_points(g, &pts, 0.05, false).unwrap()
+        wall_map(100, 0.505, 0..80, 0.05)
     }
 
     #[test]
