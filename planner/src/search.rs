@@ -129,7 +129,9 @@ fn check_inside(occ: &Occupancy, which: &'static str, p: Point2<f64>) -> Result<
 
 /// Runs the planner chosen in `params` from `start` to `goal` (world metres) and returns the raw
 /// path and the trees. Errors are immediate for a bad query: goal blocked, start stuck in an
-/// obstacle, start and goal in different free regions (no search is run then).
+/// obstacle, start and goal in different free regions (no search is run then). The free regions
+/// are labelled on the first query after a change to the matrix (one pass over its cells) and
+/// reused by later queries.
 pub fn search(
     occ: &Occupancy,
     start: Point2<f64>,
