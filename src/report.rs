@@ -166,7 +166,12 @@ impl RunReport {
 }
 
 /// Writes `report.json`, `config.toml`, `map.png`, `map.pgm` and `map.yaml` into `dir`.
-pub fn write_run(dir: &Path, scenario: &Scenario, report: &RunReport, art: &RunArtifacts) -> std::io::Result<()> {
+pub fn write_run(
+    dir: &Path,
+    scenario: &Scenario,
+    report: &RunReport,
+    art: &RunArtifacts,
+) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
     std::fs::write(dir.join("report.json"), json + "\n")?;
@@ -267,7 +272,10 @@ pub fn junit_xml(reports: &[RunReport]) -> String {
             .replace('"', "&quot;")
     };
     let failures = reports.iter().filter(|r| r.fails_suite()).count();
-    let skipped = reports.iter().filter(|r| !r.passed && r.known_failure.is_some()).count();
+    let skipped = reports
+        .iter()
+        .filter(|r| !r.passed && r.known_failure.is_some())
+        .count();
     let time: f64 = reports.iter().map(|r| r.wall_time_s).sum();
     let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
@@ -298,7 +306,11 @@ pub fn junit_xml(reports: &[RunReport]) -> String {
         } else if let (false, Some(k)) = (r.passed, &r.known_failure) {
             let _ = write!(x, "<skipped message=\"known failure: {}\"/>", esc(k));
         }
-        let _ = writeln!(x, "<system-out>{}</system-out></testcase>", esc(&r.summary()));
+        let _ = writeln!(
+            x,
+            "<system-out>{}</system-out></testcase>",
+            esc(&r.summary())
+        );
     }
     x.push_str("</testsuite>\n");
     x

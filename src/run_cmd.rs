@@ -1,6 +1,6 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
-use crate::report::{junit_xml, write_run, RunReport};
+use crate::report::{RunReport, junit_xml, write_run};
 use crate::run::{load_with_overrides, run_scenario};
 use anyhow::Context;
 use std::io::IsTerminal;
@@ -48,7 +48,12 @@ pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
 }
 
 /// Runs one scenario file with overrides, writing its outputs into `out`.
-pub fn run_one(file: &Path, sets: &[String], out: &Path, show_progress: bool) -> anyhow::Result<RunReport> {
+pub fn run_one(
+    file: &Path,
+    sets: &[String],
+    out: &Path,
+    show_progress: bool,
+) -> anyhow::Result<RunReport> {
     let scenario = load_with_overrides(file, sets)?;
     let bar = if show_progress {
         let b = indicatif::ProgressBar::new((scenario.time_limit_s * 10.0) as u64);
@@ -88,7 +93,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let several = files.len() > 1;
     let mut reports = Vec::new();
     for file in &files {
-        let stem = file.file_stem().map_or("run".into(), |s| s.to_string_lossy().to_string());
+        let stem = file
+            .file_stem()
+            .map_or("run".into(), |s| s.to_string_lossy().to_string());
         let out = match (&args.out, several) {
             (Some(d), true) => d.join(&stem),
             (Some(d), false) => d.clone(),
@@ -107,7 +114,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         print_table(&reports);
     }
     if let Some(j) = &args.junit {
-        std::fs::write(j, junit_xml(&reports)).with_context(|| format!("cannot write {}", j.display()))?;
+        std::fs::write(j, junit_xml(&reports))
+            .with_context(|| format!("cannot write {}", j.display()))?;
     }
     Ok(if reports.iter().any(RunReport::fails_suite) {
         ExitCode::FAILURE

@@ -251,7 +251,9 @@ impl Scenario {
     pub fn validate(&self) -> Result<(), String> {
         self.sim_config().validate()?;
         self.slam.validate().map_err(|e| format!("slam: {e}"))?;
-        self.planner.validate().map_err(|e| format!("planner: {e}"))?;
+        self.planner
+            .validate()
+            .map_err(|e| format!("planner: {e}"))?;
         self.follower.validate()?;
         if !(self.time_limit_s.is_finite() && self.time_limit_s > 0.0) {
             return Err(format!(
@@ -295,7 +297,8 @@ impl Scenario {
         let mut keep: Vec<[f64; 2]> = vec![[self.robot.start[0], self.robot.start[1]]];
         keep.extend(self.goals.iter().map(|g| g.position_m));
         // Existing objects, approximated by their bounding circles.
-        let mut placed: Vec<([f64; 2], f64)> = self.world.objects.iter().map(bounding_circle).collect();
+        let mut placed: Vec<([f64; 2], f64)> =
+            self.world.objects.iter().map(bounding_circle).collect();
         let mut out = Vec::new();
         for k in 0..c.count {
             for _ in 0..2000 {
@@ -304,15 +307,25 @@ impl Scenario {
                 if a.width_m <= 2.0 * m || a.height_m <= 2.0 * m {
                     break;
                 }
-                let p = [rng.random_range(m..a.width_m - m), rng.random_range(m..a.height_m - m)];
+                let p = [
+                    rng.random_range(m..a.width_m - m),
+                    rng.random_range(m..a.height_m - m),
+                ];
                 let box_shape = k % 2 == 1;
                 // A box of half side r reaches r·√2 at its corners.
-                let reach = if box_shape { r * std::f64::consts::SQRT_2 } else { r };
+                let reach = if box_shape {
+                    r * std::f64::consts::SQRT_2
+                } else {
+                    r
+                };
                 let d = |q: [f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]);
                 if keep.iter().any(|q| d(*q) < reach + c.keep_clear_m) {
                     continue;
                 }
-                if placed.iter().any(|(q, rq)| d(*q) < reach + rq + c.min_gap_m) {
+                if placed
+                    .iter()
+                    .any(|(q, rq)| d(*q) < reach + rq + c.min_gap_m)
+                {
                     continue;
                 }
                 placed.push((p, reach));
@@ -338,7 +351,9 @@ impl Scenario {
 /// Centre and radius of a circle around an object.
 fn bounding_circle(o: &ObjectConfig) -> ([f64; 2], f64) {
     match o {
-        ObjectConfig::Box { center_m, size_m, .. } => (*center_m, 0.5 * size_m[0].hypot(size_m[1])),
+        ObjectConfig::Box {
+            center_m, size_m, ..
+        } => (*center_m, 0.5 * size_m[0].hypot(size_m[1])),
         ObjectConfig::Cylinder { center_m, radius_m } => (*center_m, *radius_m),
         ObjectConfig::Polygon { points_m } => {
             let n = points_m.len().max(1) as f64;
