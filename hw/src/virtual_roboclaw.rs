@@ -27,8 +27,8 @@ pub enum DutySource {
 /// One change of the motor duties.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct DutyRecord {
-    /// When, from the controller's start.
-    pub at: Duration,
+    /// When the controller executed it.
+    pub at: Instant,
     /// M1 duty, ±32767.
     pub m1: i16,
     /// M2 duty, ±32767.
@@ -67,7 +67,6 @@ pub struct VirtualRoboClaw {
     log: Arc<Mutex<RoboClawLog>>,
     /// When set, valid packets are executed but not acknowledged (a failing link).
     pub drop_acks: Arc<AtomicBool>,
-    start: Instant,
     buf: Vec<u8>,
     last_byte: Option<Instant>,
     last_packet: Instant,
@@ -81,7 +80,6 @@ impl VirtualRoboClaw {
             address,
             log: Arc::default(),
             drop_acks: Arc::default(),
-            start: now,
             buf: Vec::new(),
             last_byte: None,
             last_packet: now,
@@ -97,7 +95,7 @@ impl VirtualRoboClaw {
         let mut log = self.log.lock().unwrap_or_else(|p| p.into_inner());
         let (c1, c2) = log.current();
         log.duties.push(DutyRecord {
-            at: self.start.elapsed(),
+            at: Instant::now(),
             m1: m1.unwrap_or(c1),
             m2: m2.unwrap_or(c2),
             source,

@@ -359,7 +359,10 @@ impl<L: Laser> VirtualUtm<L> {
         for _ in 0..p.interval {
             scan = self.pull(now)?;
         }
-        let stamp = self.clock_ms(now.checked_sub(self.period()).unwrap_or(now));
+        // The scan was measured over the period before it was due: its first step's time is on
+        // the device's scan grid, so consecutive stamps differ by whole periods even when the
+        // host is late in sending.
+        let stamp = self.clock_ms(p.due.checked_sub(self.period()).unwrap_or(p.due));
         let remaining = p.remaining.map(|r| r.saturating_sub(1));
         let mut echo = p.line.clone();
         let status = if p.continuous {
@@ -386,9 +389,15 @@ impl<L: Laser> VirtualUtm<L> {
                 }
             }
             _ => {
-                let period = self.period() * (u32::from(p.interval) + 1);
-                // Never catch up by sending back to back: a late scan moves the schedule.
-                p.due = (p.due + period).max(now + period / 2);
+                let step = self.period() * (u32::from(p.interval) + 1);
+                // Never catch up by sending back to back: after a late scan the next one is the
+                // first grid slot at least half a period away. The slots skipped are not pulled
+                // from the source, so a client still receives the source's scans in order.
+                let mut next = p.due + step;
+                while next < now + step / 2 {
+                    next += step;
+                }
+                p.due = next;
                 p.remaining = remaining;
                 self.pending = Some(p);
             }

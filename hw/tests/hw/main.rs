@@ -2,6 +2,7 @@
 //! real pty and TCP, and against corrupt streams.
 
 mod common;
+mod real_device;
 mod recorded;
 mod roboclaw;
 mod scip_fuzz;

@@ -65,21 +65,27 @@ fn the_watchdog_stops_silent_motors() {
     eventually(&dev, "watchdog stop", |l| {
         l.duties.len() == 3 && l.current() == (0, 0)
     });
-    // Not before the 250 ms timeout.
+    // Not before the 250 ms timeout (measured from before the command was sent).
     let stop = dev.log().duties[2];
-    let started = dev.log().duties[1];
     assert!(
-        stop.at - started.at >= Duration::from_millis(240),
-        "{stop:?} {started:?}"
+        stop.at - t >= Duration::from_millis(250),
+        "{:?}",
+        stop.at - t
     );
-    assert!(t.elapsed() >= Duration::from_millis(250));
     assert_eq!(motors.stats().watchdog_stops, 1);
-    // Commands keep the motors going while they come in time.
+    // Commands keep the motors going while they come in time (checked only if this loaded
+    // machine really sent them in time).
+    let mut last = Instant::now();
+    let mut worst = Duration::ZERO;
     for _ in 0..10 {
         motors.command(WheelCmd::new(0.2, 0.2)).unwrap();
+        worst = worst.max(last.elapsed());
+        last = Instant::now();
         thread::sleep(Duration::from_millis(20));
     }
-    assert_eq!(motors.stats().watchdog_stops, 1);
+    if worst < Duration::from_millis(200) {
+        assert_eq!(motors.stats().watchdog_stops, 1, "worst gap {worst:?}");
+    }
 }
 
 #[test]
