@@ -92,9 +92,9 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
         }
         if let Some(c) = s.clock_sync() {
             println!(
-                "clock: host − sensor = {:.3} s (± {:.1} ms)",
+                "clock: host − sensor = {:.3} s (± {:.0} µs, half the best TM1 round trip)",
                 c.offset_s,
-                c.uncertainty_s * 1000.0
+                c.uncertainty_s * 1e6
             );
         }
     }

@@ -27,6 +27,7 @@ fn venv_python() -> &'static Path {
             return py;
         }
         let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(env!("CARGO_TARGET_TMPDIR")).expect("create the test tmp dir");
         let base = std::env::var("ODOLESS_PYTHON").unwrap_or_else(|_| "python3".into());
         run_setup(
             Command::new(&base).args(["-m", "venv"]).arg(&dir),
