@@ -273,7 +273,15 @@ impl<T: Transport> UtmSession<T> {
         let code = req.command.code();
         let deadline = Instant::now() + Duration::from_millis(self.params.timeout_ms);
         loop {
-            let reply = match self.read_reply(deadline, code)? {
+            let reply = match self.read_reply(deadline, code) {
+                Ok(r) => r,
+                Err(e) => {
+                    // Silence may mean the sensor stopped streaming: restart on the next call.
+                    self.stream = None;
+                    return Err(e);
+                }
+            };
+            let reply = match reply {
                 Ok(r) => r,
                 Err(_) => {
                     self.stats.corrupt += 1;

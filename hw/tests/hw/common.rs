@@ -9,6 +9,7 @@ use odoless_robot::{DeviceError, Laser, LaserSpec, Scan};
 use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// `shared/data/scip/` beside the project root.
@@ -110,7 +111,8 @@ impl Laser for Synthetic {
 pub struct Scripted {
     pub replies: Vec<(Vec<u8>, Vec<u8>)>,
     pub stream: Vec<u8>,
-    pub written: Vec<Vec<u8>>,
+    /// Every line written, shared so a test can look after the link moved into a driver.
+    pub written: Arc<Mutex<Vec<Vec<u8>>>>,
     line: Vec<u8>,
     out: VecDeque<u8>,
     chunk: usize,
@@ -124,7 +126,7 @@ impl Scripted {
                 .map(|(l, r)| (l.as_bytes().to_vec(), r))
                 .collect(),
             stream,
-            written: Vec::new(),
+            written: Arc::default(),
             line: Vec::new(),
             out: VecDeque::new(),
             chunk: 37,
@@ -158,7 +160,10 @@ impl Write for Scripted {
                     let s = std::mem::take(&mut self.stream);
                     self.out.extend(s);
                 }
-                self.written.push(line);
+                self.written
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(line);
             } else {
                 self.line.push(b);
             }

@@ -179,3 +179,28 @@ fn an_unmutated_stream_delivers_every_scan() {
     // The timestamps are the sensor's, in seconds.
     assert!((got[1].stamp_s - 1.025).abs() < 1e-9);
 }
+
+#[test]
+fn a_silent_stream_times_out_and_is_restarted() {
+    let link = Scripted::new(open_replies(), b"MD0000108000000\n00P\n\n".to_vec());
+    let written = link.written.clone();
+    let params = UtmParams {
+        timeout_ms: 30,
+        tm_samples: 0,
+        ..UtmParams::default()
+    };
+    let mut s = UtmSession::open(link, "silent", params).unwrap();
+    for _ in 0..2 {
+        let e = s.next_scan().unwrap_err();
+        assert!(matches!(e, DeviceError::Timeout { .. }), "{e}");
+    }
+    let md = written
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|l| l.as_slice() == MD)
+        .count();
+    // The first MD was acknowledged, then silence; the second call sent MD again (its ack
+    // never came: the script answers MD once).
+    assert_eq!(md, 2);
+}
