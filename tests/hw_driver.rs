@@ -3,48 +3,11 @@
 
 use odoless_hw::{Endpoint, UtmLaser, UtmParams};
 use odoless_robot::{Laser, Scan};
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 
-const SCENARIO: &str = "scenarios/paper-arena.toml";
-
-/// `odoless sim laser SCENARIO ARGS…`, killed on drop; `at` is what its first line names.
-struct VirtualLaser {
-    child: Child,
-    at: String,
-}
-
-impl VirtualLaser {
-    fn start(seed: u64, args: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_odoless"))
-            .args(["sim", "laser", SCENARIO, "--seed", &seed.to_string()])
-            .args(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start odoless sim laser");
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout"))
-            .read_line(&mut line)
-            .expect("read the first line");
-        // "listening on 127.0.0.1:PORT: scenario …" or "serving on PATH (/dev/pts/N): …"
-        let at = line
-            .strip_prefix("listening on ")
-            .or_else(|| line.strip_prefix("serving on "))
-            .and_then(|r| r.split_once(": scenario"))
-            .map(|(a, _)| a.split(" (").next().unwrap_or(a).to_string())
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
-        Self { child, at }
-    }
-}
-
-impl Drop for VirtualLaser {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+mod hw_common;
+use hw_common::{SCENARIO, VirtualLaser};
 
 fn sim_scans(seed: u64, n: usize) -> Vec<Scan> {
     let (_, mut sim) = odoless::sim_cmd::load_sim(Path::new(SCENARIO), Some(seed)).unwrap();

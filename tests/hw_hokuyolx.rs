@@ -7,13 +7,14 @@
 //! never skips silently. `ODOLESS_PYTHON` overrides the interpreter.
 
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::OnceLock;
 
+mod hw_common;
+use hw_common::{SCENARIO, VirtualLaser};
+
 const HOKUYOLX: &str = "hokuyolx==0.9.0";
-const SCENARIO: &str = "scenarios/paper-arena.toml";
 
 /// The venv's python, created on first use: `python3 -m venv`, then `pip install hokuyolx`.
 /// A venv is only used once its marker file exists, so an interrupted setup is redone.
@@ -59,41 +60,6 @@ fn run_setup(cmd: &mut Command, what: &str) {
         out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-}
-
-/// `odoless sim laser … --tcp 127.0.0.1:0`, killed on drop.
-struct VirtualLaser {
-    child: Child,
-    port: u16,
-}
-
-impl VirtualLaser {
-    fn start(seed: u64) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_odoless"))
-            .args(["sim", "laser", SCENARIO, "--tcp", "127.0.0.1:0", "--seed"])
-            .arg(seed.to_string())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("start odoless sim laser");
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout"))
-            .read_line(&mut line)
-            .expect("read the listening line");
-        let port = line
-            .strip_prefix("listening on 127.0.0.1:")
-            .and_then(|r| r.split(':').next())
-            .and_then(|p| p.parse().ok())
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
-        Self { child, port }
-    }
-}
-
-impl Drop for VirtualLaser {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 /// What the client does, in order: the constructor (`PP`, `BM`; its time sync needs `%ST`,
@@ -150,12 +116,17 @@ print(json.dumps(out))
 fn hokuyolx_receives_the_simulator_scans() {
     let py = venv_python();
     let seed = 5;
-    let device = VirtualLaser::start(seed);
+    let device = VirtualLaser::start(seed, &["--tcp", "127.0.0.1:0"]);
+    let port = device
+        .at
+        .strip_prefix("127.0.0.1:")
+        .and_then(|p| p.parse::<u16>().ok())
+        .unwrap_or_else(|| panic!("not a loopback address: {}", device.at));
     let script = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hokuyolx_client.py");
     std::fs::write(&script, CLIENT).unwrap();
     let out = Command::new(py)
         .arg(&script)
-        .arg(device.port.to_string())
+        .arg(port.to_string())
         .output()
         .expect("run the hokuyolx client");
     drop(device);
