@@ -51,6 +51,10 @@ pub struct NavParams {
     /// The robot's footprint `[length, width]`, metres (for the reactive stop). Default
     /// `[0.20, 0.16]`; set from the scenario's robot.
     pub footprint_m: [f64; 2],
+    /// With a log-odds map, the smallest log-odds a map cell needs to count as an obstacle in the
+    /// occupancy matrix (one hit adds `slam.log_odds_hit`). Default: the map's own occupied
+    /// threshold. A noisy sensor wants more evidence before a cell blocks a path.
+    pub obstacle_min_log_odds: Option<f32>,
     /// With a map whose cells can become free again (log-odds), rebuild the occupancy matrices
     /// from the whole map every this many map insertions, so that moved objects fade from them
     /// too. Default 20.
@@ -70,6 +74,7 @@ impl Default for NavParams {
             time_limit_s: 120.0,
             plan_extra_margin_m: 0.03,
             stop_distance_m: 0.04,
+            obstacle_min_log_odds: None,
             footprint_m: [0.20, 0.16],
             rebuild_every_inserts: 20,
         }
@@ -477,8 +482,16 @@ impl Navigator {
     /// full every `rebuild_every_inserts` insertions, so freed cells leave the matrices too.
     fn update_occupancy(&mut self) {
         self.inserts += 1;
-        let points = self.slam.map().obstacle_points_m();
-        let fading = self.slam.map().kind() == odoless_slam::MapKind::LogOdds;
+        let map = self.slam.map();
+        let fading = map.kind() == odoless_slam::MapKind::LogOdds;
+        let points: Vec<Point2<f64>> = match self.cfg.nav.obstacle_min_log_odds {
+            Some(min) if fading => map
+                .occupied_cells()
+                .filter(|c| map.value(*c) >= min)
+                .map(|c| map.geometry().center_of(c))
+                .collect(),
+            _ => map.obstacle_points_m(),
+        };
         let every = self.cfg.nav.rebuild_every_inserts.max(1);
         if fading && self.inserts.is_multiple_of(every) {
             for occ in [&mut self.occupancy, &mut self.plan_occupancy] {
@@ -536,7 +549,26 @@ impl Navigator {
         {
             return Ok(p);
         }
-        plan(&self.occupancy, from, goal, &params)
+        match plan(&self.occupancy, from, goal, &params) {
+            // The robot centre is physically never inside an obstacle, so an obstacle cell under
+            // it is a map artefact (noise, a mixed pixel): leave it straight to the nearest free
+            // cell and plan from there.
+            Err(PlanError::StartBlocked { .. }) => {
+                let max_m = self.cfg.planner.escape_max_m;
+                let free =
+                    nearest_free(&self.occupancy, from, max_m).ok_or(PlanError::StartBlocked {
+                        x: from.x,
+                        y: from.y,
+                        escape_max_m: max_m,
+                    })?;
+                let mut p = plan(&self.occupancy, free, goal, &params)?;
+                p.raw.insert(0, from);
+                p.smoothed.insert(0, from);
+                p.escaped_to = Some(free);
+                Ok(p)
+            }
+            other => other,
+        }
     }
 
     fn plan_failed<R: Drive>(
@@ -650,6 +682,24 @@ impl Navigator {
             message: Some(message),
         }
     }
+}
+
+/// The centre of the free cell nearest to `p` within `max_m`, if any.
+fn nearest_free(occ: &Occupancy, p: Point2<f64>, max_m: f64) -> Option<Point2<f64>> {
+    let g = *occ.geometry();
+    let home = g.cell_of(p);
+    let reach = (max_m / g.resolution_m).ceil() as i32;
+    let mut best: Option<(f64, Point2<f64>)> = None;
+    for iy in home.iy - reach..=home.iy + reach {
+        for ix in home.ix - reach..=home.ix + reach {
+            let c = g.center_of(Cell::new(ix, iy));
+            let d = (c - p).norm();
+            if d <= max_m && best.is_none_or(|b| d < b.0) && occ.point_free(c) {
+                best = Some((d, c));
+            }
+        }
+    }
+    best.map(|b| b.1)
 }
 
 fn device_message(which: &str, e: &DeviceError) -> String {
