@@ -459,22 +459,7 @@ impl Navigator {
         }
         let sent = robot.command(cmd);
         profiler.end(Stage::Follow);
-        if let Err(e) = sent {
-            return self.fail(
-                robot,
-                Outcome::Error,
-                device_message("drive", &e),
-                Some(estimate),
-            );
-        }
-        StepInfo {
-            estimate,
-            cmd,
-            planned,
-            replanned,
-            finished: None,
-            message: None,
-        }
+        self.sent(sent, robot, estimate, cmd, planned, replanned)
     }
 
     /// Adds the map's obstacle cells to the occupancy matrices (cells already there cost one
@@ -630,25 +615,34 @@ impl Navigator {
         best
     }
 
-    /// Stops and waits this scan.
-    fn hold<R: Drive>(&mut self, robot: &mut R, estimate: Estimate) -> StepInfo {
-        self.follower.stopped();
-        if let Err(e) = robot.stop() {
-            return self.fail(
-                robot,
-                Outcome::Error,
-                device_message("drive", &e),
-                Some(estimate),
-            );
+    /// The step's result once the wheels took `cmd` (or failed to: then the run ends).
+    fn sent<R: Drive>(
+        &mut self,
+        sent: Result<(), DeviceError>,
+        robot: &mut R,
+        estimate: Estimate,
+        cmd: WheelCmd,
+        planned: bool,
+        replanned: bool,
+    ) -> StepInfo {
+        if let Err(e) = sent {
+            let msg = device_message("drive", &e);
+            return self.fail(robot, Outcome::Error, msg, Some(estimate));
         }
         StepInfo {
             estimate,
-            cmd: WheelCmd::STOP,
-            planned: false,
-            replanned: false,
+            cmd,
+            planned,
+            replanned,
             finished: None,
             message: None,
         }
+    }
+
+    /// Stops and waits this scan.
+    fn hold<R: Drive>(&mut self, robot: &mut R, estimate: Estimate) -> StepInfo {
+        self.follower.stopped();
+        self.sent(robot.stop(), robot, estimate, WheelCmd::STOP, false, false)
     }
 
     fn finish<R: Drive>(

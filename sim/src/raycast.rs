@@ -72,20 +72,25 @@ impl<'a> SweepScene<'a> {
             if enter > leave {
                 continue;
             }
-            let c = &self.colliders[it.handle];
-            if let Some(hit) = c
-                .shape()
-                .cast_ray_and_get_normal(c.position(), &ray, best_t, true)
-                && hit.time_of_impact <= best_t
-            {
-                best_t = hit.time_of_impact;
-                best = Some(RayHit {
-                    range_m: hit.time_of_impact,
-                    cos_incidence: dir.dot(hit.normal).abs().min(1.0),
-                });
-            }
+            self.cast_one(it.handle, &ray, &mut best, &mut best_t);
         }
         best
+    }
+
+    /// parry2d's exact ray cast on one collider; keeps the hit when it is the nearest so far.
+    fn cast_one(&self, h: ColliderHandle, ray: &Ray, best: &mut Option<RayHit>, best_t: &mut f32) {
+        let c = &self.colliders[h];
+        if let Some(hit) = c
+            .shape()
+            .cast_ray_and_get_normal(c.position(), ray, *best_t, true)
+            && hit.time_of_impact <= *best_t
+        {
+            *best_t = hit.time_of_impact;
+            *best = Some(RayHit {
+                range_m: hit.time_of_impact,
+                cos_incidence: ray.dir.dot(hit.normal).abs().min(1.0),
+            });
+        }
     }
 
     /// The same cast without the box pre-test: every collider's exact ray cast, for tests.
@@ -94,18 +99,7 @@ impl<'a> SweepScene<'a> {
         let mut best: Option<RayHit> = None;
         let mut best_t = max_m;
         for it in &self.items {
-            let c = &self.colliders[it.handle];
-            if let Some(hit) = c
-                .shape()
-                .cast_ray_and_get_normal(c.position(), &ray, best_t, true)
-                && hit.time_of_impact <= best_t
-            {
-                best_t = hit.time_of_impact;
-                best = Some(RayHit {
-                    range_m: hit.time_of_impact,
-                    cos_incidence: dir.dot(hit.normal).abs().min(1.0),
-                });
-            }
+            self.cast_one(it.handle, &ray, &mut best, &mut best_t);
         }
         best
     }
