@@ -275,6 +275,9 @@ pub fn laser_spec(info: &[(String, String)]) -> Result<LaserSpec, ScipError> {
         dmin_mm: num("DMIN")?,
         dmax_mm: num("DMAX")?,
         scan_rpm: num("SCAN")?,
+        first_angle_rad: None,
+        angle_increment_rad: None,
+        scan_period_s: None,
     };
     spec.validate()
         .map_err(|e| ScipError::Malformed(format!("PP describes no possible device: {e}")))?;
