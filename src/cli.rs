@@ -31,6 +31,15 @@ pub enum Command {
     Plan(crate::plan::PlanArgs),
     /// The laser over SCIP 2.0 (/dev/ttyACM0 or tcp://HOST:PORT): identity and live statistics.
     Scan(crate::scan_cmd::ScanArgs),
+    /// The closed loop on the real robot: the UTM-30LX (/dev/ttyACM0 or tcp://HOST:PORT) and
+    /// a RoboClaw; Ctrl-C stops the motors.
+    Drive(crate::drive_cmd::DriveArgs),
+    /// Run the SLAM offline on a recorded log (CARMEN .log[.gz], BreezySLAM .dat): map.png,
+    /// map.pgm + map.yaml, trajectory.tum, report.json.
+    Replay(crate::replay::ReplayArgs),
+    /// Score a TUM trajectory: the relative-pose metric of Kümmerle et al. 2009 on a relations
+    /// file, or against a reference trajectory (plus ATE).
+    Eval(crate::eval::EvalArgs),
 }
 
 /// `odoless sim …`
@@ -42,6 +51,9 @@ pub enum SimCommand {
     Drive(crate::sim_cmd::DriveArgs),
     /// Serve the simulated laser as a UTM-30LX over a pty (--pty PATH) or TCP (--tcp ADDR).
     Laser(crate::sim_laser::SimLaserArgs),
+    /// Serve the whole simulated robot: the laser as a UTM-30LX (--tcp ADDR or --pty PATH) and
+    /// the motors as a RoboClaw (--motors-pty PATH), for `odoless drive` without hardware.
+    Robot(crate::sim_robot::SimRobotArgs),
 }
 
 /// `odoless bench …`
@@ -71,15 +83,21 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(a) => return crate::run_cmd::run(&a),
+        Command::Drive(a) => return crate::drive_cmd::run(&a),
         Command::Sweep(a) => crate::sweep::run(&a)?,
         Command::Sim(SimCommand::Scan(a)) => crate::sim_cmd::scan(&a)?,
         Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
         Command::Sim(SimCommand::Laser(a)) => crate::sim_laser::run(&a)?,
+        Command::Sim(SimCommand::Robot(a)) => crate::sim_robot::run(&a)?,
         Command::Scan(a) => crate::scan_cmd::run(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::bench::sim::run(&a)?,
         Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,
         Command::Plan(a) => crate::plan::run(&a)?,
+        Command::Replay(a) => crate::replay::run(&a)?,
+        Command::Eval(a) => {
+            crate::eval::run(&a)?;
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

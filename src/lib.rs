@@ -4,9 +4,13 @@
 
 pub mod bench;
 pub mod cli;
+pub mod drive_cmd;
+pub mod eval;
+pub mod logs;
 pub mod nav;
 pub mod picture;
 pub mod plan;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod run_cmd;
@@ -14,4 +18,5 @@ pub mod scan_cmd;
 pub mod scenario;
 pub mod sim_cmd;
 pub mod sim_laser;
+pub mod sim_robot;
 pub mod sweep;

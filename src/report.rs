@@ -1,13 +1,13 @@
 //! What a run writes: `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`, and the
 //! JUnit XML of a suite.
 
-use crate::nav::Outcome;
+use crate::nav::{Navigator, Outcome};
 use crate::picture::{Canvas, colour};
 use crate::run::RunArtifacts;
 use crate::scenario::Scenario;
 use odoless_planner::CellClass;
-use odoless_robot::Cell;
 use odoless_robot::nalgebra::Point2;
+use odoless_robot::{Cell, Pose2};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -188,7 +188,17 @@ pub fn write_run(
 /// RRT tree (light gray), the smoothed path (blue), the true (green) and estimated (red)
 /// trajectories and the goals.
 pub fn map_picture(art: &RunArtifacts) -> Canvas {
-    let occ = art.navigator.occupancy();
+    draw_map(&art.navigator, &art.truth, &art.estimate, &art.goals)
+}
+
+/// [`map_picture`] from its parts: a run without a simulator (the real robot) has no truth.
+pub fn draw_map(
+    nav: &Navigator,
+    truth: &[(f64, Pose2)],
+    estimate: &[(f64, Pose2)],
+    goals: &[Point2<f64>],
+) -> Canvas {
+    let occ = nav.occupancy();
     let g = *occ.geometry();
     let margin = 0.05;
     let min = Point2::new(g.origin_m[0] - margin, g.origin_m[1] - margin);
@@ -209,7 +219,7 @@ pub fn map_picture(art: &RunArtifacts) -> Canvas {
             colour,
         );
     }
-    if let Some(plan) = art.navigator.last_plan() {
+    if let Some(plan) = nav.last_plan() {
         for tree in &plan.trees {
             for (a, b) in tree.edges() {
                 c.line(a, b, image::Rgb([150, 150, 150]));
@@ -217,17 +227,17 @@ pub fn map_picture(art: &RunArtifacts) -> Canvas {
         }
         c.polyline(&plan.smoothed, 1, colour::BLUE);
     }
-    for p in art.navigator.slam().map().obstacle_points_m() {
+    for p in nav.slam().map().obstacle_points_m() {
         c.dot(p, 0, colour::BLACK);
     }
-    let truth: Vec<Point2<f64>> = art.truth.iter().map(|t| t.1.position()).collect();
-    let est: Vec<Point2<f64>> = art.estimate.iter().map(|t| t.1.position()).collect();
+    let truth: Vec<Point2<f64>> = truth.iter().map(|t| t.1.position()).collect();
+    let est: Vec<Point2<f64>> = estimate.iter().map(|t| t.1.position()).collect();
     c.polyline(&truth, 1, colour::GREEN);
     c.polyline(&est, 0, colour::RED);
-    if let Some(s) = truth.first() {
+    if let Some(s) = truth.first().or(est.first()) {
         c.dot(*s, 4, colour::GREEN);
     }
-    for goal in &art.goals {
+    for goal in goals {
         c.dot(*goal, 4, colour::ORANGE);
     }
     c
@@ -236,7 +246,16 @@ pub fn map_picture(art: &RunArtifacts) -> Canvas {
 /// The SLAM map in ROS map_server form: `map.pgm` (0 occupied, 254 free, 205 unknown) and
 /// `map.yaml`.
 pub fn write_ros_map(dir: &Path, art: &RunArtifacts) -> std::io::Result<()> {
-    let map = art.navigator.slam().map();
+    write_ros_map_of(dir, &art.navigator)
+}
+
+/// [`write_ros_map`] of a navigator's map.
+pub fn write_ros_map_of(dir: &Path, nav: &Navigator) -> std::io::Result<()> {
+    write_slam_map(dir, nav.slam().map())
+}
+
+/// [`write_ros_map`] of any SLAM map (also `odoless replay`'s).
+pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> std::io::Result<()> {
     let g = *map.geometry();
     let (w, h) = (g.width as usize, g.height as usize);
     let mut pgm = format!("P5\n{w} {h}\n255\n").into_bytes();

@@ -371,7 +371,7 @@ fn bounding_circle(o: &ObjectConfig) -> ([f64; 2], f64) {
 }
 
 /// 1-based line and column of byte offset `at` in `text`.
-fn line_column(text: &str, at: usize) -> (usize, usize) {
+pub(crate) fn line_column(text: &str, at: usize) -> (usize, usize) {
     let before = &text[..at.min(text.len())];
     let line = before.matches('\n').count() + 1;
     let column = before

@@ -251,6 +251,11 @@ impl VirtualRoboClawPty {
         self.log.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
+    /// The duties (M1, M2) the motors run at now, without copying the log.
+    pub fn current(&self) -> (i16, i16) {
+        self.log.lock().unwrap_or_else(|p| p.into_inner()).current()
+    }
+
     /// Executes but no longer acknowledges packets (or again, with false).
     pub fn set_drop_acks(&self, on: bool) {
         self.drop_acks.store(on, Ordering::Relaxed);

@@ -1,0 +1,667 @@
+//! `odoless drive`: the closed loop of `nav.rs` on the real robot — the UTM-30LX over SCIP 2.0
+//! (`/dev/ttyACM0` or `tcp://HOST:PORT`) as the [`Laser`], the RoboClaw over packet serial as
+//! the [`Drive`]. The loop is the very `Navigator` the simulator runs; this module only opens the
+//! devices, pairs them into one robot ([`HwRobot`]), reads the configuration file, prints
+//! progress and writes the outputs.
+//!
+//! Safety: the motors stop at the end of every run, on every error (the `Navigator` stops them
+//! on its own error paths; any other error drops the RoboClaw driver, whose `Drop` stops them),
+//! on Ctrl-C (checked once per scan, so within one scan period or, if the laser went silent,
+//! within its read timeout; meanwhile the driver's watchdog stops motors that received no
+//! command for `motors.watchdog_ms`). A second Ctrl-C exits at once; the controller's own serial
+//! timeout, set by the driver at open, then stops the motors.
+
+use crate::nav::{NavConfig, NavParams, NavStats, Navigator, Outcome, Profiler, Stage};
+use crate::report::{StageTimes, draw_map, write_ros_map_of};
+use crate::scenario::{ScenarioError, line_column};
+use anyhow::Context;
+use odoless_hw::{Endpoint, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial};
+use odoless_planner::PlannerParams;
+use odoless_planner::follower::{FollowerParams, SkidSteerLimits};
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{DeviceError, Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};
+use odoless_slam::SlamParams;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Half the side of the default `nav.area_m`: a square of ±5 m around the start.
+pub const DEFAULT_AREA_HALF_M: f64 = 5.0;
+
+/// Arguments of `odoless drive`.
+#[derive(clap::Args, Debug)]
+pub struct DriveArgs {
+    /// The laser: a serial device (/dev/ttyACM0) or tcp://HOST:PORT.
+    #[arg(long)]
+    pub laser: String,
+    /// The RoboClaw motor controller: a serial device (/dev/ttyACM1, /dev/ttyS1, a pty).
+    #[arg(long)]
+    pub motors: PathBuf,
+    /// A goal in the map frame, metres; repeat for several, visited in order.
+    #[arg(long = "goal", value_name = "X,Y", required = true, value_parser = parse_goal,
+          allow_hyphen_values = true)]
+    pub goals: Vec<[f64; 2]>,
+    /// Configuration (TOML): sections robot, slam, planner, follower, nav, motors, utm.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The robot's start pose in the map frame (overrides robot.start; default 0,0,0).
+    #[arg(long, value_name = "X,Y,HEADING_DEG", value_parser = parse_start,
+          allow_hyphen_values = true)]
+    pub start: Option<[f64; 3]>,
+    /// Output folder: report.json, config.toml (the effective configuration), map.png,
+    /// map.pgm + map.yaml.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Seconds of sensor time between progress lines.
+    #[arg(long, default_value_t = 1.0)]
+    pub every: f64,
+}
+
+fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{what} {s:?}: {e}"))?;
+    let arr: [f64; N] = v
+        .try_into()
+        .map_err(|_| format!("{what} {s:?}: expected {N} comma-separated numbers"))?;
+    if arr.iter().any(|x| !x.is_finite()) {
+        return Err(format!("{what} {s:?}: not finite"));
+    }
+    Ok(arr)
+}
+
+fn parse_goal(s: &str) -> Result<[f64; 2], String> {
+    parse_numbers(s, "goal X,Y")
+}
+
+fn parse_start(s: &str) -> Result<[f64; 3], String> {
+    parse_numbers(s, "start X,Y,HEADING_DEG")
+}
+
+/// The robot's kinematics as the loop needs them (the simulator's `RobotConfig` without its
+/// physics-only wheelbase). Defaults: the simulated robot's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotParams {
+    /// Start pose `[x_m, y_m, heading_deg]` of the laser in the map frame. Default `[0, 0, 0]`
+    /// (the map frame is where the robot starts); `--start` overrides it.
+    pub start: [f64; 3],
+    /// Footprint `[length along heading, width]`, metres. Default `[0.20, 0.16]`.
+    pub footprint_m: [f64; 2],
+    /// Distance between the left and right wheel centre lines, metres. Default 0.14.
+    pub track_m: f64,
+    /// Skid-steer slip factor χ ≥ 1 in ω = (v_r − v_l)/(χ·track). Default 1.5.
+    pub slip: f64,
+    /// Wheel speed limit, m/s. Default 0.5.
+    pub max_wheel_speed_mps: f64,
+    /// Wheel acceleration limit, m/s². Default 2.0.
+    pub max_wheel_accel_mps2: f64,
+}
+
+impl Default for RobotParams {
+    fn default() -> Self {
+        let r = odoless_sim::RobotConfig::default();
+        Self {
+            start: [0.0, 0.0, 0.0],
+            footprint_m: r.footprint_m,
+            track_m: r.track_m,
+            slip: r.slip,
+            max_wheel_speed_mps: r.max_wheel_speed_mps,
+            max_wheel_accel_mps2: r.max_wheel_accel_mps2,
+        }
+    }
+}
+
+impl RobotParams {
+    /// Rejects nonsense, naming the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.start.iter().any(|v| !v.is_finite()) {
+            return Err("robot.start must be finite".into());
+        }
+        for (name, v) in [
+            ("robot.footprint_m[0]", self.footprint_m[0]),
+            ("robot.footprint_m[1]", self.footprint_m[1]),
+            ("robot.track_m", self.track_m),
+            ("robot.max_wheel_speed_mps", self.max_wheel_speed_mps),
+            ("robot.max_wheel_accel_mps2", self.max_wheel_accel_mps2),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} must be positive, got {v}"));
+            }
+        }
+        if !(self.slip.is_finite() && self.slip >= 1.0) {
+            return Err(format!("robot.slip must be at least 1, got {}", self.slip));
+        }
+        Ok(())
+    }
+}
+
+/// The configuration file of `odoless drive`: the scenario's parameter sections without the
+/// world, plus the devices'. Every section and key is optional.
+///
+/// `nav.area_m` (the extent of the occupancy matrix) defaults to a square of ±5 m around the
+/// start; `nav.time_limit_s` (default 120) bounds the run in sensor time.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DriveConfig {
+    /// The robot's kinematics and start pose.
+    pub robot: RobotParams,
+    /// SLAM parameters.
+    pub slam: SlamParams,
+    /// Occupancy matrix and planner parameters.
+    pub planner: PlannerParams,
+    /// Path follower parameters.
+    pub follower: FollowerParams,
+    /// Loop parameters.
+    pub nav: NavParams,
+    /// The RoboClaw: address, channels, wheel-speed calibration, watchdog.
+    pub motors: RoboClawParams,
+    /// The UTM-30LX driver: timeouts, intensities, clock pairing.
+    pub utm: UtmParams,
+}
+
+impl DriveConfig {
+    /// Reads a configuration file.
+    pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and validates configuration text; errors name `path`, the line and the key.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Self, ScenarioError> {
+        let cfg: DriveConfig = toml::from_str(text).map_err(|e| {
+            let (line, column) = e
+                .span()
+                .map(|s| line_column(text, s.start))
+                .unwrap_or((1, 1));
+            ScenarioError::Parse {
+                path: path.to_path_buf(),
+                line,
+                column,
+                message: e.message().trim().to_string(),
+            }
+        })?;
+        cfg.validate().map_err(|message| ScenarioError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        })?;
+        Ok(cfg)
+    }
+
+    /// Rejects impossible values, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.robot.validate()?;
+        self.slam.validate().map_err(|e| format!("slam: {e}"))?;
+        self.planner
+            .validate()
+            .map_err(|e| format!("planner: {e}"))?;
+        self.follower.validate()?;
+        self.motors.validate()?;
+        self.utm.validate()?;
+        if !(self.nav.time_limit_s.is_finite() && self.nav.time_limit_s > 0.0) {
+            return Err(format!(
+                "nav.time_limit_s must be positive, got {}",
+                self.nav.time_limit_s
+            ));
+        }
+        if let Some(a) = self.nav.area_m
+            && !(a.iter().all(|v| v.is_finite()) && a[2] > a[0] && a[3] > a[1])
+        {
+            return Err(format!(
+                "nav.area_m {a:?} must be [min_x, min_y, max_x, max_y]"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The effective configuration: `start` applied, `nav.area_m` set (±5 m around the start
+    /// by default), `nav.footprint_m` from the robot. Goals must lie inside the area.
+    pub fn resolve(mut self, start: Option<[f64; 3]>, goals: &[[f64; 2]]) -> Result<Self, String> {
+        if let Some(s) = start {
+            self.robot.start = s;
+        }
+        let [x, y, _] = self.robot.start;
+        let h = DEFAULT_AREA_HALF_M;
+        let area = *self.nav.area_m.get_or_insert([x - h, y - h, x + h, y + h]);
+        self.nav.footprint_m = self.robot.footprint_m;
+        self.validate()?;
+        let inside = |p: [f64; 2]| {
+            (area[0]..=area[2]).contains(&p[0]) && (area[1]..=area[3]).contains(&p[1])
+        };
+        if !inside([x, y]) {
+            return Err(format!(
+                "the start ({x}, {y}) lies outside nav.area_m {area:?}"
+            ));
+        }
+        for (i, g) in goals.iter().enumerate() {
+            if !inside(*g) {
+                return Err(format!(
+                    "goal {} ({}, {}) lies outside nav.area_m {area:?}",
+                    i + 1,
+                    g[0],
+                    g[1]
+                ));
+            }
+        }
+        Ok(self)
+    }
+
+    /// The loop's configuration for these goals.
+    pub fn nav_config(&self, goals: &[[f64; 2]]) -> NavConfig {
+        let r = &self.robot;
+        NavConfig {
+            nav: self.nav.clone(),
+            slam: self.slam.clone(),
+            planner: self.planner.clone(),
+            follower: self.follower.clone(),
+            limits: SkidSteerLimits {
+                track_m: r.track_m,
+                slip: r.slip,
+                max_wheel_speed_mps: r.max_wheel_speed_mps,
+                max_wheel_accel_mps2: r.max_wheel_accel_mps2,
+            },
+            start: Pose2::new(r.start[0], r.start[1], r.start[2].to_radians()),
+            goals: goals
+                .iter()
+                .map(|g| (Point2::new(g[0], g[1]), self.nav.goal_tolerance_m))
+                .collect(),
+        }
+    }
+}
+
+/// A laser and a motor driver paired into the one robot the `Navigator` drives. Fields drop in
+/// order: the motors (stopped by their `Drop`) before the laser.
+pub struct HwRobot<L, D> {
+    /// The motor controller.
+    pub motors: D,
+    /// The laser.
+    pub laser: L,
+}
+
+impl<L: Laser, D> Laser for HwRobot<L, D> {
+    fn spec(&self) -> &LaserSpec {
+        self.laser.spec()
+    }
+    fn next_scan(&mut self) -> Result<Scan, DeviceError> {
+        self.laser.next_scan()
+    }
+}
+
+impl<L, D: Drive> Drive for HwRobot<L, D> {
+    fn command(&mut self, cmd: WheelCmd) -> Result<(), DeviceError> {
+        self.motors.command(cmd)
+    }
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        self.motors.stop()
+    }
+}
+
+/// Per-stage wall-clock totals, seconds.
+#[derive(Default)]
+struct StageClock {
+    started: BTreeMap<Stage, Instant>,
+    total_s: BTreeMap<Stage, f64>,
+}
+
+impl Profiler for StageClock {
+    fn begin(&mut self, stage: Stage) {
+        self.started.insert(stage, Instant::now());
+    }
+    fn end(&mut self, stage: Stage) {
+        if let Some(t) = self.started.remove(&stage) {
+            *self.total_s.entry(stage).or_default() += t.elapsed().as_secs_f64();
+        }
+    }
+}
+
+impl StageClock {
+    fn ms_per_scan(&self, scans: u64) -> StageTimes {
+        let n = scans.max(1) as f64;
+        let ms = |s: Stage| self.total_s.get(&s).copied().unwrap_or(0.0) * 1e3 / n;
+        StageTimes {
+            scan: ms(Stage::Scan),
+            slam: ms(Stage::Slam),
+            occupancy: ms(Stage::Occupancy),
+            plan: ms(Stage::Plan),
+            follow: ms(Stage::Follow),
+        }
+    }
+}
+
+/// `report.json` of a drive.
+#[derive(Clone, Debug, Serialize)]
+pub struct DriveReport {
+    /// The laser's endpoint.
+    pub laser: String,
+    /// What the laser said it is (`VV`).
+    pub laser_device: String,
+    /// The motor controller's device.
+    pub motors: String,
+    /// How the run ended (`error` also after Ctrl-C: see `interrupted`).
+    pub outcome: Outcome,
+    /// Why, for people.
+    pub message: String,
+    /// Whether Ctrl-C ended the run.
+    pub interrupted: bool,
+    /// The goals, metres.
+    pub goals: Vec<[f64; 2]>,
+    /// Goals reached.
+    pub goals_reached: usize,
+    /// Start pose `[x_m, y_m, heading_deg]`.
+    pub start: [f64; 3],
+    /// Last estimated pose `[x_m, y_m, heading_deg]`.
+    pub final_pose: [f64; 3],
+    /// Sensor time from the first to the last scan, s.
+    pub duration_s: f64,
+    /// Wall time of the run, s.
+    pub wall_time_s: f64,
+    /// Length of the estimated trajectory, m.
+    pub path_length_m: f64,
+    /// The loop's counters.
+    pub stats: NavStats,
+    /// Frames the laser driver skipped as corrupt.
+    pub laser_corrupt_frames: u64,
+    /// Times the laser was reopened.
+    pub laser_reopens: u64,
+    /// Duty packets the controller acknowledged.
+    pub motor_packets: u64,
+    /// Times the driver's watchdog stopped the motors.
+    pub motor_watchdog_stops: u64,
+    /// Motor commands that failed.
+    pub motor_errors: u64,
+    /// Mean wall time per scan of each stage, ms.
+    pub stage_ms_per_scan: StageTimes,
+}
+
+fn pose_array(p: &Pose2) -> [f64; 3] {
+    [p.x(), p.y(), p.theta().to_degrees()]
+}
+
+/// Opens the devices, runs the loop to its end (or Ctrl-C), stops the motors, writes the
+/// outputs. Exit code 0 when every goal was reached, 2 for another outcome, 130 after Ctrl-C.
+pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        args.every.is_finite() && args.every > 0.0,
+        "--every must be positive"
+    );
+    let cfg = match &args.config {
+        Some(p) => DriveConfig::from_file(p)?,
+        None => DriveConfig::default(),
+    };
+    let cfg = cfg
+        .resolve(args.start, &args.goals)
+        .map_err(|m| match &args.config {
+            Some(p) => anyhow::anyhow!("{}: {m}", p.display()),
+            None => anyhow::anyhow!("{m}"),
+        })?;
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        ctrlc::set_handler(move || {
+            if flag.swap(true, Ordering::SeqCst) {
+                eprintln!(
+                    "second Ctrl-C: exiting now (the controller's serial timeout stops the motors)"
+                );
+                std::process::exit(130);
+            }
+            eprintln!("Ctrl-C: stopping the motors");
+        })
+        .context("cannot install the Ctrl-C handler")?;
+    }
+
+    // The motors first, so that they are stopped (and known to answer) before the laser spins.
+    let motors_name = args.motors.display().to_string();
+    let link = open_serial(&args.motors, cfg.motors.baud_rate)
+        .with_context(|| format!("cannot open the motor controller at {motors_name}"))?;
+    let motors = RoboClaw::open(link, &motors_name, cfg.motors.clone())
+        .with_context(|| format!("the motor controller at {motors_name} does not answer"))?;
+    let endpoint = Endpoint::parse(&args.laser);
+    let laser = UtmLaser::open(endpoint.clone(), cfg.utm.clone())
+        .with_context(|| format!("cannot open the laser at {endpoint}"))?;
+    let laser_device = laser
+        .session()
+        .map(|s| s.identity().summary())
+        .unwrap_or_default();
+    println!("laser: {endpoint}: {laser_device}");
+    println!(
+        "motors: {motors_name}: RoboClaw at 0x{:02x}, watchdog {} ms",
+        cfg.motors.address, cfg.motors.watchdog_ms
+    );
+    let mut robot = HwRobot { motors, laser };
+    let mut nav = Navigator::new(cfg.nav_config(&args.goals), robot.spec().clone())?;
+    let start = cfg.robot.start;
+    println!(
+        "start: ({:.3}, {:.3}) m, {:.1}°; area {:?} m; {} goal(s)",
+        start[0],
+        start[1],
+        start[2],
+        cfg.nav.area_m.unwrap_or_default(),
+        args.goals.len()
+    );
+
+    let wall = Instant::now();
+    let mut clock = StageClock::default();
+    let mut first_stamp: Option<f64> = None;
+    let mut last_print: Option<f64> = None;
+    let mut reached = 0;
+    let mut was_interrupted = false;
+    let (outcome, message) = loop {
+        if interrupted.load(Ordering::SeqCst) {
+            was_interrupted = true;
+            break (Outcome::Error, "interrupted by Ctrl-C".to_string());
+        }
+        let info = nav.step(&mut robot, &mut clock);
+        let e = &info.estimate;
+        if info.finished.is_none() || e.valid_points > 0 {
+            let t0 = *first_stamp.get_or_insert(e.stamp_s);
+            let t = e.stamp_s - t0;
+            let goal = args.goals.get(nav.stats().goals_reached);
+            if info.planned {
+                let path = nav.path().unwrap_or_default();
+                let len: f64 = path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+                println!(
+                    "t {t:7.2} s  {} path of {} points, {len:.2} m",
+                    if info.replanned {
+                        "replanned:"
+                    } else {
+                        "planned:"
+                    },
+                    path.len()
+                );
+            }
+            if nav.stats().goals_reached > reached {
+                reached = nav.stats().goals_reached;
+                println!(
+                    "t {t:7.2} s  goal {reached}/{} reached at {}",
+                    args.goals.len(),
+                    e.pose
+                );
+            }
+            if last_print.is_none_or(|p| t - p >= args.every) {
+                last_print = Some(t);
+                let to_goal = goal.map_or(String::new(), |g| {
+                    let d = (Point2::new(g[0], g[1]) - e.pose.position()).norm();
+                    format!(
+                        "  goal {}/{} ({}, {}) {d:.2} m away",
+                        reached + 1,
+                        args.goals.len(),
+                        g[0],
+                        g[1]
+                    )
+                });
+                println!(
+                    "t {t:7.2} s  pose {}{}{to_goal}  cmd ({:+.2}, {:+.2}) m/s",
+                    e.pose,
+                    if e.uncertain { " (uncertain)" } else { "" },
+                    info.cmd.left_mps,
+                    info.cmd.right_mps
+                );
+            }
+        }
+        if let Some(o) = info.finished {
+            break (o, info.message.unwrap_or_default());
+        }
+    };
+    // Whatever the outcome: the motors stop now (the Navigator has stopped them at its end
+    // already; after Ctrl-C this is the stop).
+    let stopped = robot.stop();
+    let verdict = if was_interrupted {
+        "interrupted"
+    } else {
+        outcome.as_str()
+    };
+    println!("outcome: {verdict}: {message}");
+    if let Err(e) = &stopped {
+        eprintln!("error: stopping the motors: {e}");
+    }
+
+    let trajectory: Vec<(f64, Pose2)> = nav
+        .slam()
+        .trajectory()
+        .iter()
+        .map(|t| (t.stamp_s, t.pose))
+        .collect();
+    if let Some(dir) = &args.out {
+        let laser_stats = robot.laser.stats();
+        let motor_stats = robot.motors.stats();
+        let stats = nav.stats().clone();
+        let report = DriveReport {
+            laser: endpoint.to_string(),
+            laser_device,
+            motors: motors_name,
+            outcome,
+            message: message.clone(),
+            interrupted: was_interrupted,
+            goals: args.goals.clone(),
+            goals_reached: stats.goals_reached,
+            start,
+            final_pose: pose_array(&nav.slam().pose()),
+            duration_s: match (trajectory.first(), trajectory.last()) {
+                (Some(a), Some(b)) => b.0 - a.0,
+                _ => 0.0,
+            },
+            wall_time_s: wall.elapsed().as_secs_f64(),
+            path_length_m: trajectory
+                .windows(2)
+                .map(|w| w[0].1.distance_m(&w[1].1))
+                .sum(),
+            stage_ms_per_scan: clock.ms_per_scan(stats.scans),
+            stats,
+            laser_corrupt_frames: laser_stats.corrupt,
+            laser_reopens: laser_stats.reopens,
+            motor_packets: motor_stats.packets,
+            motor_watchdog_stops: motor_stats.watchdog_stops,
+            motor_errors: motor_stats.errors,
+        };
+        write_outputs(dir, &cfg, &report, &nav, &trajectory)
+            .with_context(|| format!("cannot write the outputs into {}", dir.display()))?;
+        println!("wrote {}", dir.display());
+    }
+    stopped.context("the motors may still be running")?;
+    Ok(if was_interrupted {
+        ExitCode::from(130)
+    } else if outcome == Outcome::Reached {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    })
+}
+
+/// `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`.
+fn write_outputs(
+    dir: &Path,
+    cfg: &DriveConfig,
+    report: &DriveReport,
+    nav: &Navigator,
+    trajectory: &[(f64, Pose2)],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("report.json"), json + "\n")?;
+    let config = toml::to_string(cfg).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("config.toml"), config)?;
+    let goals: Vec<Point2<f64>> = report
+        .goals
+        .iter()
+        .map(|g| Point2::new(g[0], g[1]))
+        .collect();
+    // No ground truth on the robot: only the estimated trajectory is drawn.
+    draw_map(nav, &[], trajectory, &goals)
+        .save(&dir.join("map.png"))
+        .map_err(std::io::Error::other)?;
+    write_ros_map_of(dir, nav)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goals_and_start_parse() {
+        assert_eq!(parse_goal("1.5,-2").unwrap(), [1.5, -2.0]);
+        assert_eq!(parse_start("0, 0.2, 90").unwrap(), [0.0, 0.2, 90.0]);
+        assert!(parse_goal("1").unwrap_err().contains("expected 2"));
+        assert!(parse_goal("1,x").is_err());
+        assert!(parse_goal("1,inf").is_err());
+    }
+
+    #[test]
+    fn config_errors_name_file_line_and_key() {
+        let path = Path::new("robot.toml");
+        let e = DriveConfig::from_toml(
+            "[nav]\ngoal_tolerance_m = 0.1\n\n[motors]\nspeed = 3\n",
+            path,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("robot.toml:5:"), "{e}");
+        assert!(e.contains("speed"), "{e}");
+        let e = DriveConfig::from_toml("[motors]\naddress = 3\n", path)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("robot.toml") && e.contains("motors.address"),
+            "{e}"
+        );
+        let e = DriveConfig::from_toml("[robot]\nslip = 0.5\n", path)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("robot.slip"), "{e}");
+    }
+
+    #[test]
+    fn the_default_area_is_a_square_around_the_start() {
+        let cfg = DriveConfig::default()
+            .resolve(Some([1.0, 2.0, 90.0]), &[[3.0, 4.0]])
+            .unwrap();
+        assert_eq!(cfg.nav.area_m, Some([-4.0, -3.0, 6.0, 7.0]));
+        assert_eq!(cfg.robot.start, [1.0, 2.0, 90.0]);
+        let nc = cfg.nav_config(&[[3.0, 4.0]]);
+        assert_eq!(nc.goals, vec![(Point2::new(3.0, 4.0), 0.05)]);
+        assert!((nc.start.theta() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        let e = DriveConfig::default()
+            .resolve(None, &[[9.0, 0.0]])
+            .unwrap_err();
+        assert!(e.contains("goal 1 (9, 0) lies outside nav.area_m"), "{e}");
+    }
+
+    #[test]
+    fn the_effective_config_round_trips_through_toml() {
+        let cfg = DriveConfig::default().resolve(None, &[]).unwrap();
+        let text = toml::to_string(&cfg).unwrap();
+        assert_eq!(
+            DriveConfig::from_toml(&text, Path::new("c.toml")).unwrap(),
+            cfg
+        );
+    }
+}

@@ -1,0 +1,349 @@
+//! `odoless drive` end to end without hardware: the real drivers (SCIP 2.0 over TCP, RoboClaw
+//! packet serial over a pty) against `odoless sim robot`, which serves the simulator as a
+//! UTM-30LX and as a RoboClaw at once and moves the simulated robot with the duties that arrive
+//! at its virtual controller. So the robot in the simulator is driven only by what came over
+//! the motor link, in real time. Timeouts are generous and nothing asserts timing.
+
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::thread;
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_odoless");
+
+/// The loop's parameters for the paper's arena (as in the scenario files), the area the arena.
+const ARENA_CONFIG: &str = r#"
+[planner]
+planner = "rrt_connect"
+max_iterations = 5000
+robot_radius_m = 0.13
+safety_margin_m = 0.03
+
+[nav]
+area_m = [0.0, 0.0, 2.0, 2.0]
+time_limit_s = 40.0
+"#;
+
+fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("odoless-hw-drive-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Lines of a child's stdout, read in a thread.
+fn line_reader(out: impl Read + Send + 'static) -> Receiver<String> {
+    let (tx, rx) = channel();
+    thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// `odoless sim robot SCENARIO --tcp 127.0.0.1:0 --motors-pty PATH`, killed on drop.
+struct SimRobot {
+    child: Child,
+    laser: String,
+    motors: PathBuf,
+    lines: Receiver<String>,
+}
+
+impl SimRobot {
+    fn start(scenario: &str, dir: &Path) -> Self {
+        let motors = dir.join("roboclaw");
+        let mut child = Command::new(BIN)
+            .args([
+                "sim",
+                "robot",
+                scenario,
+                "--tcp",
+                "127.0.0.1:0",
+                "--motors-pty",
+            ])
+            .arg(&motors)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start odoless sim robot");
+        let lines = line_reader(child.stdout.take().unwrap());
+        let first = lines
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the first line of odoless sim robot");
+        // `laser on 127.0.0.1:PORT, motors on PATH: scenario NAME`
+        let laser = first
+            .strip_prefix("laser on ")
+            .and_then(|r| r.split_once(", motors on "))
+            .map(|(a, _)| a.to_string())
+            .unwrap_or_else(|| panic!("unexpected first line {first:?}"));
+        Self {
+            child,
+            laser: format!("tcp://{laser}"),
+            motors,
+            lines,
+        }
+    }
+
+    /// The `session end:` line printed when the drive's laser client leaves.
+    fn session_end(&self) -> Session {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let line = self
+                .lines
+                .recv_timeout(left)
+                .expect("a `session end:` line from odoless sim robot");
+            if let Some(kv) = line.strip_prefix("session end: ") {
+                return Session(
+                    kv.split_whitespace()
+                        .filter_map(|p| p.split_once('='))
+                        .map(|(k, v)| (k.to_string(), v.to_string()))
+                        .collect(),
+                    line.clone(),
+                );
+            }
+        }
+    }
+}
+
+impl Drop for SimRobot {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        // Killed, the server cannot remove its symlink.
+        let _ = std::fs::remove_file(&self.motors);
+    }
+}
+
+/// Ground truth and the motor log at the end of a drive.
+struct Session(HashMap<String, String>, String);
+
+impl Session {
+    fn get<T: std::str::FromStr>(&self, key: &str) -> T {
+        self.0
+            .get(key)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no {key} in {}", self.1))
+    }
+
+    /// The motors were commanded, every packet was valid, and the host itself stopped them.
+    fn assert_stopped_by_the_host(&self) {
+        assert_eq!(self.get::<u64>("crc_errors"), 0, "{}", self.1);
+        assert!(self.get::<u64>("duties") > 0, "no duty arrived: {}", self.1);
+        assert_eq!(
+            (self.get::<i64>("last_m1"), self.get::<i64>("last_m2")),
+            (0, 0),
+            "the motors were left running: {}",
+            self.1
+        );
+        assert_eq!(self.get::<String>("last_source"), "command", "{}", self.1);
+    }
+}
+
+/// A running `odoless drive`.
+struct Drive {
+    child: Child,
+    lines: Receiver<String>,
+    stdout: Vec<String>,
+    stderr: thread::JoinHandle<String>,
+}
+
+impl Drive {
+    fn start(robot: &SimRobot, args: &[&str]) -> Self {
+        let mut child = Command::new(BIN)
+            .args(["drive", "--laser", &robot.laser, "--motors"])
+            .arg(&robot.motors)
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start odoless drive");
+        let lines = line_reader(child.stdout.take().unwrap());
+        let mut err = child.stderr.take().unwrap();
+        let stderr = thread::spawn(move || {
+            let mut s = String::new();
+            let _ = err.read_to_string(&mut s);
+            s
+        });
+        Self {
+            child,
+            lines,
+            stdout: Vec::new(),
+            stderr,
+        }
+    }
+
+    /// Waits for a stdout line containing `what`.
+    fn wait_for_line(&mut self, what: &str) {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(l) => {
+                    let hit = l.contains(what);
+                    self.stdout.push(l);
+                    if hit {
+                        return;
+                    }
+                }
+                Err(_) => panic!("no line with {what:?}:\n{}", self.stdout.join("\n")),
+            }
+        }
+    }
+
+    /// Waits for the exit (killing it after a generous timeout); stdout and stderr.
+    fn finish(mut self) -> (ExitStatus, String, String) {
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            if Instant::now() > deadline {
+                let _ = self.child.kill();
+                panic!("odoless drive did not finish:\n{}", self.stdout.join("\n"));
+            }
+            thread::sleep(Duration::from_millis(50));
+        };
+        self.stdout.extend(self.lines.iter());
+        let stderr = self.stderr.join().unwrap_or_default();
+        (status, self.stdout.join("\n"), stderr)
+    }
+}
+
+#[test]
+fn drive_reaches_two_goals_through_the_virtual_devices() {
+    let dir = scratch("reach");
+    let config = dir.join("robot.toml");
+    std::fs::write(&config, ARENA_CONFIG).unwrap();
+    let out = dir.join("out");
+    let robot = SimRobot::start("scenarios/paper-arena.toml", &dir);
+    let drive = Drive::start(
+        &robot,
+        &[
+            "--goal",
+            "0.75,0.55",
+            "--goal",
+            "1.25,0.45",
+            "--start",
+            "1.0,0.2,90",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    );
+    let (status, stdout, stderr) = drive.finish();
+    let session = robot.session_end();
+    assert!(status.success(), "{status}\n{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("laser: tcp://127.0.0.1:") && stdout.contains("UTM-30LX"),
+        "{stdout}"
+    );
+    for want in [
+        "goal 1/2 reached",
+        "goal 2/2 reached",
+        "outcome: reached: reached all 2 goals",
+    ] {
+        assert!(stdout.contains(want), "{want:?} missing:\n{stdout}");
+    }
+    // The simulated robot really went there, moved only by the duties over the motor link.
+    session.assert_stopped_by_the_host();
+    assert!(session.get::<u64>("nonzero_duties") > 20, "{}", session.1);
+    assert_eq!(session.get::<u64>("contacts"), 0, "{}", session.1);
+    let (x, y): (f64, f64) = (session.get("true_x_m"), session.get("true_y_m"));
+    let off = (x - 1.25).hypot(y - 0.45);
+    assert!(
+        off < 0.05 + 0.03,
+        "true end ({x}, {y}) is {off} m off the goal"
+    );
+
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["outcome"], "reached");
+    assert_eq!(report["goals_reached"], 2);
+    assert_eq!(report["interrupted"], false);
+    assert_eq!(report["laser_corrupt_frames"], 0);
+    assert!(report["motor_packets"].as_u64().unwrap() > 20, "{report}");
+    let png = std::fs::read(out.join("map.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(out.join("map.pgm").is_file() && out.join("map.yaml").is_file());
+    // The effective configuration: --start applied, loadable as a config file again.
+    let cfg = odoless::drive_cmd::DriveConfig::from_file(&out.join("config.toml")).unwrap();
+    assert_eq!(cfg.robot.start, [1.0, 0.2, 90.0]);
+    assert_eq!(cfg.nav.area_m, Some([0.0, 0.0, 2.0, 2.0]));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn drive_ends_unreachable_without_moving() {
+    let dir = scratch("unreachable");
+    let config = dir.join("robot.toml");
+    std::fs::write(
+        &config,
+        format!("{ARENA_CONFIG}\n[robot]\nstart = [1.0, 0.2, 90.0]\n"),
+    )
+    .unwrap();
+    let robot = SimRobot::start("scenarios/unreachable.toml", &dir);
+    let drive = Drive::start(
+        &robot,
+        &["--goal", "1.75,1.75", "--config", config.to_str().unwrap()],
+    );
+    let (status, stdout, stderr) = drive.finish();
+    let session = robot.session_end();
+    assert_eq!(status.code(), Some(2), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("outcome: unreachable: goal is unreachable"),
+        "{stdout}\n{stderr}"
+    );
+    session.assert_stopped_by_the_host();
+    let (x, y): (f64, f64) = (session.get("true_x_m"), session.get("true_y_m"));
+    assert!(
+        (x - 1.0).hypot(y - 0.2) < 0.02,
+        "the robot moved to ({x}, {y})"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ctrl_c_stops_the_motors_before_exiting() {
+    let dir = scratch("ctrlc");
+    let config = dir.join("robot.toml");
+    std::fs::write(&config, ARENA_CONFIG).unwrap();
+    let robot = SimRobot::start("scenarios/paper-arena.toml", &dir);
+    // A goal across the arena: tens of seconds away.
+    let mut drive = Drive::start(
+        &robot,
+        &[
+            "--goal",
+            "1.0,1.75",
+            "--start",
+            "1.0,0.2,90",
+            "--config",
+            config.to_str().unwrap(),
+        ],
+    );
+    drive.wait_for_line("planned:");
+    // Let it drive for a while, then Ctrl-C.
+    thread::sleep(Duration::from_millis(1500));
+    let sent = Command::new("kill")
+        .args(["-INT", &drive.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let (status, stdout, stderr) = drive.finish();
+    let session = robot.session_end();
+    assert_eq!(status.code(), Some(130), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains("outcome: interrupted: interrupted by Ctrl-C"),
+        "{stdout}"
+    );
+    assert!(session.get::<u64>("nonzero_duties") > 0, "{}", session.1);
+    session.assert_stopped_by_the_host();
+    let _ = std::fs::remove_dir_all(&dir);
+}
