@@ -347,3 +347,30 @@ fn ctrl_c_stops_the_motors_before_exiting() {
     session.assert_stopped_by_the_host();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_missing_laser_is_a_clear_error_with_the_motors_stopped() {
+    // The controller in this process, so that its log can be read after the drive exits.
+    let controller = odoless_hw::VirtualRoboClawPty::spawn(0x80, None).unwrap();
+    let out = Command::new(BIN)
+        .args(["drive", "--laser", "tcp://127.0.0.1:1", "--motors"])
+        .arg(controller.path())
+        .args(["--goal", "1,1"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("cannot open the laser at tcp://127.0.0.1:1"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let log = controller.log();
+    assert_eq!(log.crc_errors, 0);
+    assert_eq!(
+        log.serial_timeout, 3,
+        "the controller's own backstop is set"
+    );
+    assert!(!log.duties.is_empty(), "{log:?}");
+    assert!(log.duties.iter().all(|d| (d.m1, d.m2) == (0, 0)), "{log:?}");
+}
