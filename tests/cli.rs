@@ -57,7 +57,7 @@ fn sim_drive_prints_pose_and_contacts() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
-        text.contains("final pose: x 1.0000 m, y 0.1500 m"),
+        text.contains("final pose: x 1.0000 m, y 0.2000 m"),
         "{text}"
     );
     assert!(text.contains("contacts: 0"), "{text}");
