@@ -34,6 +34,12 @@ pub enum Command {
     /// The closed loop on the real robot: the UTM-30LX (/dev/ttyACM0 or tcp://HOST:PORT) and
     /// a RoboClaw; Ctrl-C stops the motors.
     Drive(crate::drive_cmd::DriveArgs),
+    /// Run the SLAM offline on a recorded log (CARMEN .log[.gz], BreezySLAM .dat): map.png,
+    /// map.pgm + map.yaml, trajectory.tum, report.json.
+    Replay(crate::replay::ReplayArgs),
+    /// Score a TUM trajectory: the relative-pose metric of Kümmerle et al. 2009 on a relations
+    /// file, or against a reference trajectory (plus ATE).
+    Eval(crate::eval::EvalArgs),
 }
 
 /// `odoless sim …`
@@ -88,6 +94,10 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,
         Command::Plan(a) => crate::plan::run(&a)?,
+        Command::Replay(a) => crate::replay::run(&a)?,
+        Command::Eval(a) => {
+            crate::eval::run(&a)?;
+        }
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -5,9 +5,12 @@
 pub mod bench;
 pub mod cli;
 pub mod drive_cmd;
+pub mod eval;
+pub mod logs;
 pub mod nav;
 pub mod picture;
 pub mod plan;
+pub mod replay;
 pub mod report;
 pub mod run;
 pub mod run_cmd;

@@ -1,0 +1,520 @@
+//! `odoless replay FILE`: the SLAM run offline on a recorded log (CARMEN, BreezySLAM), and
+//! what it leaves behind: `map.png`, `map.pgm` + `map.yaml` (ROS map_server), the trajectory in
+//! TUM format, `report.json` and the effective `config.toml`.
+//!
+//! Only the ranges and their stamps reach the SLAM. The poses and odometry a log carries are
+//! written beside the result (`reference.tum`, `odometry.tum`) for `odoless eval`, never fed
+//! to the SLAM. Tracking counts as lost over a run of `lost_after_uncertain_scans` or more
+//! consecutive uncertain estimates; the report lists every such run.
+
+use crate::eval::{StampedPose, write_tum};
+use crate::logs::{Log, LogFormat, Odometry, ReadOptions, SkippedLine, read_log};
+use crate::picture::{Canvas, colour};
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{LaserSpec, Pose2};
+use odoless_slam::{Slam, SlamParams};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// `odoless replay …`
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// The log: a CARMEN `.log`/`.clf` (optionally `.gz`) or a BreezySLAM `.dat`.
+    pub file: PathBuf,
+    /// Output folder. Default `out/replay/<file stem>`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Override a configuration key by its dotted path, e.g. `--set slam.resolution_m=0.03`
+    /// or `--set reader.no_return_m=80` (see `config.toml` in the output for every key).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Reject the log at its first malformed line instead of skipping the line.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// How the log is read.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReaderConfig {
+    /// CARMEN FLASER ranges at or above this are "no return", m. Default 50 (SICK: 81.91,
+    /// ACES: 50).
+    pub no_return_m: f64,
+}
+
+impl Default for ReaderConfig {
+    fn default() -> Self {
+        Self {
+            no_return_m: ReadOptions::default().carmen_no_return_m,
+        }
+    }
+}
+
+/// Everything a replay can be told.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// The SLAM parameters (default: [`ReplayConfig::for_format`]).
+    pub slam: SlamParams,
+    /// The reader.
+    pub reader: ReaderConfig,
+    /// Tracking is lost over this many consecutive uncertain scans. Default 10.
+    pub lost_after_uncertain_scans: usize,
+    /// When set, the SLAM sees the scans on a uniform clock of this period, s, instead of the
+    /// log's stamps (the outputs keep the log's stamps). For logs thinned by distance (CARMEN
+    /// "corrected" logs keep a scan per ~1 m, one to forty seconds apart) this lets the
+    /// constant-velocity prior predict the motion per scan rather than per second, and the
+    /// slam's reset of the velocity after a gap of a second or more does not fire. It is a
+    /// motion model, not odometry: nothing of the log but ranges reaches the SLAM.
+    /// 0 or unset: the log's stamps. Default unset (CARMEN: 0.1, and no deskewing, whose
+    /// velocity would then be per scan too).
+    pub uniform_period_s: Option<f64>,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self {
+            slam: SlamParams::default(),
+            reader: ReaderConfig::default(),
+            lost_after_uncertain_scans: 10,
+            uniform_period_s: None,
+        }
+    }
+}
+
+impl ReplayConfig {
+    /// The defaults for a log format. Both are buildings, mapped at 5 cm; the score's reach
+    /// and σ scale with the cell. BreezySLAM (URG-04LX, 10 Hz, 5.6 m range): the normal
+    /// window. CARMEN corrected logs keep only some scans (up to ~1 m and 60° apart, often
+    /// over a second): a wider normal and wide window.
+    pub fn for_format(format: LogFormat) -> Self {
+        let building = SlamParams {
+            resolution_m: 0.05,
+            score_radius_m: 0.15,
+            likelihood_sigma_m: 0.05,
+            ..SlamParams::default()
+        };
+        let slam = match format {
+            LogFormat::Breezy => SlamParams {
+                window_linear_m: 0.15,
+                window_angular_rad: 8f64.to_radians(),
+                wide_window_linear_m: 0.5,
+                wide_window_angular_rad: 25f64.to_radians(),
+                ..building
+            },
+            LogFormat::Carmen => SlamParams {
+                window_linear_m: 0.3,
+                window_angular_rad: 15f64.to_radians(),
+                angular_step_rad: 0.25f64.to_radians(),
+                wide_window_linear_m: 1.5,
+                wide_window_angular_rad: 60f64.to_radians(),
+                deskew: false,
+                ..building
+            },
+        };
+        Self {
+            uniform_period_s: (format == LogFormat::Carmen).then_some(0.1),
+            slam,
+            ..Self::default()
+        }
+    }
+
+    /// The defaults for `format` with the `key=value` overrides applied in order.
+    pub fn with_overrides(format: LogFormat, sets: &[String]) -> Result<Self, String> {
+        let base = Self::for_format(format);
+        if sets.is_empty() {
+            return Ok(base);
+        }
+        let mut doc = toml::Table::try_from(&base).map_err(|e| e.to_string())?;
+        for set in sets {
+            crate::run::apply_override(&mut doc, set)?;
+        }
+        let text = toml::to_string(&doc).map_err(|e| e.to_string())?;
+        let config: Self = toml::from_str(&text).map_err(|e| format!("--set: {e}"))?;
+        config
+            .slam
+            .validate()
+            .map_err(|e| format!("--set: slam.{e}"))?;
+        Ok(config)
+    }
+}
+
+/// Statistics of per-scan values.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Summary {
+    /// Mean.
+    pub mean: f64,
+    /// Smallest.
+    pub min: f64,
+    /// 5th percentile.
+    pub p5: f64,
+    /// Median.
+    pub median: f64,
+    /// 95th percentile.
+    pub p95: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Summary {
+    /// The summary of `values` (zeros when empty).
+    pub fn of(values: &[f64]) -> Self {
+        if values.is_empty() {
+            return Self::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+        Self {
+            mean: v.iter().sum::<f64>() / v.len() as f64,
+            min: v[0],
+            p5: q(0.05),
+            median: q(0.5),
+            p95: q(0.95),
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// A run of consecutive uncertain scans long enough to count as lost tracking.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LostRun {
+    /// Index of the first uncertain scan.
+    pub first_scan: usize,
+    /// Index of the last uncertain scan.
+    pub last_scan: usize,
+    /// Its stamp, s.
+    pub first_stamp_s: f64,
+    /// Its stamp, s.
+    pub last_stamp_s: f64,
+}
+
+/// What `report.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReplayReport {
+    /// The log.
+    pub file: PathBuf,
+    /// Its format.
+    pub format: LogFormat,
+    /// The laser the log describes.
+    pub laser: LaserSpec,
+    /// Scans replayed.
+    pub scans: usize,
+    /// Malformed lines skipped.
+    pub skipped_lines: Vec<SkippedLine>,
+    /// Log time from the first to the last scan, s.
+    pub log_duration_s: f64,
+    /// Wall time of the SLAM updates, s.
+    pub slam_wall_s: f64,
+    /// Wall time per scan, ms.
+    pub time_per_scan_ms: Summary,
+    /// The match's normalised fit (1 − f(z)) of the scans after the first.
+    pub fit: Summary,
+    /// Scans flagged uncertain.
+    pub uncertain_scans: usize,
+    /// Uncertain scans by reason.
+    pub uncertain_by_reason: std::collections::BTreeMap<String, usize>,
+    /// Stamps of the uncertain scans, s.
+    pub uncertain_stamps_s: Vec<f64>,
+    /// Scans that needed the wide window.
+    pub relocalised_scans: usize,
+    /// Scans written into the map.
+    pub inserted_scans: usize,
+    /// Longest run of consecutive uncertain scans.
+    pub longest_uncertain_run: usize,
+    /// Whether tracking was lost (a run of at least `lost_after_uncertain_scans`).
+    pub lost_track: bool,
+    /// The runs that count as lost tracking.
+    pub lost_runs: Vec<LostRun>,
+    /// Path length of the estimated trajectory, m.
+    pub trajectory_length_m: f64,
+    /// Map grid size, cells (width, height), and its side lengths, m.
+    pub map_cells: (u32, u32),
+    /// Map extent, m.
+    pub map_size_m: (f64, f64),
+    /// Occupied cells.
+    pub occupied_cells: usize,
+    /// Peak resident memory of the process (Linux `VmHWM`), MiB, when known.
+    pub peak_rss_mib: Option<f64>,
+}
+
+/// What a replay leaves in memory besides its report.
+pub struct Replay {
+    /// The SLAM at the end (map, trajectory).
+    pub slam: Slam,
+    /// The log as read.
+    pub log: Log,
+    /// The report.
+    pub report: ReplayReport,
+}
+
+/// Reads `path` and runs the SLAM over every scan; `progress` is told after each scan.
+pub fn replay_log(
+    path: &Path,
+    sets: &[String],
+    strict: bool,
+    mut progress: impl FnMut(usize, usize),
+) -> anyhow::Result<(Replay, ReplayConfig)> {
+    // The format decides the defaults; the reader options come from the overrides.
+    let probe = ReplayConfig::with_overrides(LogFormat::Carmen, sets)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let options = ReadOptions {
+        strict,
+        carmen_no_return_m: probe.reader.no_return_m,
+    };
+    let log = read_log(path, &options)?;
+    let config =
+        ReplayConfig::with_overrides(log.format, sets).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut slam = Slam::new(config.slam.clone(), log.spec.clone(), Pose2::identity())?;
+    let n = log.records.len();
+    let mut times_ms = Vec::with_capacity(n);
+    let mut fits = Vec::with_capacity(n);
+    let mut by_reason = std::collections::BTreeMap::new();
+    let mut uncertain_stamps_s = Vec::new();
+    let (mut relocalised, mut inserted) = (0, 0);
+    let mut runs = Vec::new();
+    let (mut run_len, mut longest) = (0usize, 0usize);
+    for (i, record) in log.records.iter().enumerate() {
+        let uniform;
+        let scan = match config.uniform_period_s {
+            Some(period_s) if period_s > 0.0 => {
+                uniform = odoless_robot::Scan {
+                    stamp_s: i as f64 * period_s,
+                    ..record.scan.clone()
+                };
+                &uniform
+            }
+            _ => &record.scan,
+        };
+        let t0 = Instant::now();
+        let e = slam.update(scan);
+        times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        if i > 0 {
+            fits.push(e.fit);
+        }
+        relocalised += usize::from(e.relocalised);
+        inserted += usize::from(e.inserted);
+        if e.uncertain {
+            uncertain_stamps_s.push(record.scan.stamp_s);
+            let reason = e.reason.map_or("unknown".to_string(), |r| format!("{r:?}"));
+            *by_reason.entry(reason).or_insert(0) += 1;
+            run_len += 1;
+            longest = longest.max(run_len);
+        } else {
+            if run_len >= config.lost_after_uncertain_scans.max(1) {
+                runs.push((i - run_len, i - 1));
+            }
+            run_len = 0;
+        }
+        progress(i + 1, n);
+    }
+    if run_len >= config.lost_after_uncertain_scans.max(1) {
+        runs.push((n - run_len, n - 1));
+    }
+    let traj = slam.trajectory();
+    let stamp = |i: usize| log.records[i].scan.stamp_s;
+    let g = *slam.map().geometry();
+    let report = ReplayReport {
+        file: path.to_path_buf(),
+        format: log.format,
+        laser: log.spec.clone(),
+        scans: n,
+        skipped_lines: log.skipped.clone(),
+        log_duration_s: stamp(n - 1) - stamp(0),
+        slam_wall_s: times_ms.iter().sum::<f64>() / 1e3,
+        time_per_scan_ms: Summary::of(&times_ms),
+        fit: Summary::of(&fits),
+        uncertain_scans: uncertain_stamps_s.len(),
+        uncertain_by_reason: by_reason,
+        uncertain_stamps_s,
+        relocalised_scans: relocalised,
+        inserted_scans: inserted,
+        longest_uncertain_run: longest,
+        lost_track: !runs.is_empty(),
+        lost_runs: runs
+            .iter()
+            .map(|&(a, b)| LostRun {
+                first_scan: a,
+                last_scan: b,
+                first_stamp_s: stamp(a),
+                last_stamp_s: stamp(b),
+            })
+            .collect(),
+        trajectory_length_m: traj
+            .windows(2)
+            .map(|w| w[0].pose.distance_m(&w[1].pose))
+            .sum(),
+        map_cells: (g.width, g.height),
+        map_size_m: (
+            f64::from(g.width) * g.resolution_m,
+            f64::from(g.height) * g.resolution_m,
+        ),
+        occupied_cells: slam.map().occupied_cells().count(),
+        peak_rss_mib: peak_rss_mib(),
+    };
+    Ok((Replay { slam, log, report }, config))
+}
+
+/// Peak resident set size of this process, MiB (Linux only).
+fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// The estimated trajectory, stamped with the log's stamps.
+pub fn estimated(replay: &Replay) -> Vec<StampedPose> {
+    replay
+        .slam
+        .trajectory()
+        .iter()
+        .zip(&replay.log.records)
+        .map(|(t, r)| StampedPose {
+            stamp_s: r.scan.stamp_s,
+            pose: t.pose,
+        })
+        .collect()
+}
+
+/// The poses the log gives (its own SLAM's laser poses), for comparison.
+pub fn logged_poses(log: &Log) -> Vec<StampedPose> {
+    log.records
+        .iter()
+        .filter_map(|r| {
+            r.laser_pose.map(|pose| StampedPose {
+                stamp_s: r.scan.stamp_s,
+                pose,
+            })
+        })
+        .collect()
+}
+
+/// The odometry poses the log gives, for comparison.
+pub fn logged_odometry(log: &Log) -> Vec<StampedPose> {
+    log.records
+        .iter()
+        .filter_map(|r| match r.odometry {
+            Some(Odometry::Pose(pose)) => Some(StampedPose {
+                stamp_s: r.scan.stamp_s,
+                pose,
+            }),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The map's occupied cells in black (one pixel per cell when the map is small enough), the
+/// trajectory in red, the start in green.
+pub fn map_picture(slam: &Slam) -> Canvas {
+    let g = *slam.map().geometry();
+    let min = Point2::new(g.origin_m[0], g.origin_m[1]);
+    let max = g.max_m();
+    let cells = g.width.max(g.height);
+    let mut c = if cells <= 3000 {
+        Canvas::new(min, max, 1.0 / g.resolution_m)
+    } else {
+        Canvas::fit(min, max, 3000)
+    };
+    for p in slam.map().obstacle_points_m() {
+        let (x, y) = c.to_px(p);
+        c.put(x.floor() as i64, y.floor() as i64, colour::BLACK);
+    }
+    let path: Vec<Point2<f64>> = slam
+        .trajectory()
+        .iter()
+        .map(|t| t.pose.position())
+        .collect();
+    c.polyline(&path, 0, colour::RED);
+    if let Some(first) = path.first() {
+        c.dot(*first, 3, colour::GREEN);
+    }
+    c
+}
+
+fn write_tum_file(path: &Path, traj: &[StampedPose]) -> std::io::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write_tum(&mut f, traj)?;
+    f.flush()
+}
+
+/// Writes everything a replay leaves behind into `dir`.
+pub fn write_outputs(dir: &Path, replay: &Replay, config: &ReplayConfig) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    map_picture(&replay.slam).save(&dir.join("map.png"))?;
+    crate::report::write_slam_map(dir, replay.slam.map())?;
+    write_tum_file(&dir.join("trajectory.tum"), &estimated(replay))?;
+    let reference = logged_poses(&replay.log);
+    if !reference.is_empty() {
+        write_tum_file(&dir.join("reference.tum"), &reference)?;
+    }
+    let odometry = logged_odometry(&replay.log);
+    if !odometry.is_empty() {
+        write_tum_file(&dir.join("odometry.tum"), &odometry)?;
+    }
+    std::fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&replay.report)?,
+    )?;
+    std::fs::write(dir.join("config.toml"), toml::to_string(config)?)?;
+    Ok(())
+}
+
+/// Runs `odoless replay`.
+pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
+    let stem = args
+        .file
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "log".into());
+    let stem = stem.split('.').next().unwrap_or("log").to_string();
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out/replay").join(stem));
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} replay [{bar:40}] {pos}/{len} scans {elapsed_precise} (eta {eta})",
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?,
+    );
+    let (replay, config) = replay_log(&args.file, &args.sets, args.strict, |i, n| {
+        bar.set_length(n as u64);
+        bar.set_position(i as u64);
+    })?;
+    bar.finish_and_clear();
+    for s in &replay.report.skipped_lines {
+        eprintln!(
+            "warning: {}:{}: skipped: {}",
+            args.file.display(),
+            s.line,
+            s.message
+        );
+    }
+    write_outputs(&dir, &replay, &config)?;
+    let r = &replay.report;
+    println!(
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m); written to {}",
+        args.file.display(),
+        r.scans,
+        r.log_duration_s,
+        r.time_per_scan_ms.mean,
+        r.time_per_scan_ms.median,
+        r.time_per_scan_ms.max,
+        r.fit.median,
+        r.fit.min,
+        r.uncertain_scans,
+        r.relocalised_scans,
+        r.longest_uncertain_run,
+        if r.lost_track { "LOST" } else { "kept" },
+        r.map_cells.0,
+        r.map_cells.1,
+        r.map_size_m.0,
+        r.map_size_m.1,
+        dir.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,221 @@
+//! The Kümmerle et al. 2009 relative-pose metric and the ATE on hand-made cases with known
+//! answers, TUM and relations files round trip, and `odoless eval` end to end.
+
+use odoless::eval::{
+    Relation, StampedPose, absolute_error, read_relations, read_tum, relation_error,
+    relations_k_apart, write_relations, write_tum, yaw_of_quaternion,
+};
+use odoless_robot::Pose2;
+use std::f64::consts::FRAC_PI_2;
+use std::path::{Path, PathBuf};
+
+fn sp(t: f64, x: f64, y: f64, th: f64) -> StampedPose {
+    StampedPose {
+        stamp_s: t,
+        pose: Pose2::new(x, y, th),
+    }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("eval_metric");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn a_perfect_trajectory_scores_zero_in_any_frame() {
+    let reference: Vec<_> = (0..20)
+        .map(|i| {
+            let t = f64::from(i);
+            sp(t, t.cos() * 3.0, t.sin(), 0.3 * t)
+        })
+        .collect();
+    // The same trajectory seen from another map frame.
+    let frame = Pose2::new(5.0, -2.0, 1.1);
+    let est: Vec<_> = reference
+        .iter()
+        .map(|p| StampedPose {
+            stamp_s: p.stamp_s,
+            pose: frame.compose(&p.pose),
+        })
+        .collect();
+    for k in [1, 10] {
+        let rel = relations_k_apart(&reference, k);
+        assert_eq!(rel.len(), 20 - k);
+        let e = relation_error(&est, &rel, 1e-6);
+        assert_eq!(e.relations_used, 20 - k);
+        assert!(
+            e.translation_m.max < 1e-9 && e.rotation_deg.max < 1e-9,
+            "{e:?}"
+        );
+    }
+    let a = absolute_error(&est, &reference, 1e-6);
+    assert_eq!(a.poses_used, 20);
+    assert!(a.translation_m.max < 1e-9, "{a:?}");
+}
+
+#[test]
+fn known_translational_and_rotational_errors() {
+    // Reference: straight along x, 1 m per step, no turning.
+    let reference: Vec<_> = (0..5)
+        .map(|i| sp(f64::from(i), f64::from(i), 0.0, 0.0))
+        .collect();
+    // Estimate: 1.1 m per step → every consecutive relation is 0.1 m off, no rotation error.
+    let est: Vec<_> = (0..5)
+        .map(|i| sp(f64::from(i), 1.1 * f64::from(i), 0.0, 0.0))
+        .collect();
+    let e = relation_error(&est, &relations_k_apart(&reference, 1), 1e-6);
+    assert_eq!(e.relations_used, 4);
+    assert!((e.translation_m.mean - 0.1).abs() < 1e-12);
+    assert!(e.translation_m.std < 1e-12);
+    assert!(e.rotation_deg.mean < 1e-12);
+    // k = 2: 0.2 m each.
+    let e = relation_error(&est, &relations_k_apart(&reference, 2), 1e-6);
+    assert!((e.translation_m.mean - 0.2).abs() < 1e-12);
+    // ATE after aligning the first pose: errors 0, 0.1, 0.2, 0.3, 0.4 → mean 0.2, max 0.4,
+    // RMS sqrt(0.3/5 · …) = sqrt((0+0.01+0.04+0.09+0.16)/5).
+    let a = absolute_error(&est, &reference, 1e-6);
+    assert!((a.translation_m.mean - 0.2).abs() < 1e-12);
+    assert!((a.translation_m.max - 0.4).abs() < 1e-12);
+    assert!((a.translation_m.rms - (0.3f64 / 5.0).sqrt()).abs() < 1e-12);
+    // Two relations with heading errors of 2° and 4°: mean 3°, std 1°. The rotated
+    // estimate moves the end point: the relation's translation error is |ε.t| in the
+    // reference frame at t2, here 0 because the motion is pure rotation.
+    let rel = vec![
+        Relation {
+            t1_s: 0.0,
+            t2_s: 1.0,
+            delta: Pose2::new(0.0, 0.0, FRAC_PI_2),
+        },
+        Relation {
+            t1_s: 1.0,
+            t2_s: 2.0,
+            delta: Pose2::new(0.0, 0.0, 0.0),
+        },
+    ];
+    let est = vec![
+        sp(0.0, 0.0, 0.0, 0.0),
+        sp(1.0, 0.0, 0.0, FRAC_PI_2 + 2f64.to_radians()),
+        sp(2.0, 0.0, 0.0, FRAC_PI_2 + 6f64.to_radians()),
+    ];
+    let e = relation_error(&est, &rel, 1e-6);
+    assert!((e.rotation_deg.mean - 3.0).abs() < 1e-9, "{e:?}");
+    assert!((e.rotation_deg.std - 1.0).abs() < 1e-9, "{e:?}");
+    assert!(e.translation_m.max < 1e-12);
+}
+
+#[test]
+fn the_translational_error_is_measured_in_the_reference_frame() {
+    // Reference: from the origin facing +y, move 1 m forward (+x of the robot frame).
+    let rel = [Relation {
+        t1_s: 0.0,
+        t2_s: 1.0,
+        delta: Pose2::new(1.0, 0.0, 0.0),
+    }];
+    // Estimate: facing +y, moved 1 m along world +y, i.e. exactly 1 m forward: no error.
+    let est = vec![sp(0.0, 0.0, 0.0, FRAC_PI_2), sp(1.0, 0.0, 1.0, FRAC_PI_2)];
+    assert!(relation_error(&est, &rel, 1e-6).translation_m.max < 1e-12);
+    // Estimate moved along world +x instead: sideways by 1 m in the robot frame → √2 off.
+    let est = vec![sp(0.0, 0.0, 0.0, FRAC_PI_2), sp(1.0, 1.0, 0.0, FRAC_PI_2)];
+    let e = relation_error(&est, &rel, 1e-6);
+    assert!((e.translation_m.mean - 2f64.sqrt()).abs() < 1e-12, "{e:?}");
+}
+
+#[test]
+fn stamps_are_matched_within_the_tolerance_only() {
+    let reference = vec![
+        sp(0.0, 0.0, 0.0, 0.0),
+        sp(1.0, 1.0, 0.0, 0.0),
+        sp(2.0, 2.0, 0.0, 0.0),
+    ];
+    let est = vec![
+        sp(0.0004, 0.0, 0.0, 0.0),
+        sp(1.0003, 1.0, 0.0, 0.0),
+        sp(2.5, 2.0, 0.0, 0.0),
+    ];
+    let e = relation_error(&est, &relations_k_apart(&reference, 1), 1e-3);
+    assert_eq!(e.relations_used, 1);
+    assert_eq!(e.relations_unmatched, 1);
+}
+
+#[test]
+fn files_round_trip() {
+    let traj = vec![sp(12.5, 1.0, -2.0, 3.0), sp(13.25, 0.5, 0.25, -3.0)];
+    let p = tmp("t.tum");
+    let mut f = std::fs::File::create(&p).unwrap();
+    write_tum(&mut f, &traj).unwrap();
+    drop(f);
+    let back = read_tum(&p).unwrap();
+    assert_eq!(back.len(), 2);
+    for (a, b) in traj.iter().zip(&back) {
+        assert!((a.stamp_s - b.stamp_s).abs() < 1e-6);
+        assert!(a.pose.distance_m(&b.pose) < 1e-6);
+        assert!(a.pose.heading_error_rad(&b.pose) < 1e-8);
+    }
+    let rel = relations_k_apart(&traj, 1);
+    let p = tmp("r.txt");
+    let mut f = std::fs::File::create(&p).unwrap();
+    write_relations(&mut f, &rel).unwrap();
+    drop(f);
+    let back = read_relations(&p).unwrap();
+    assert_eq!(back.len(), 1);
+    assert!(back[0].delta.distance_m(&rel[0].delta) < 1e-8);
+    assert!((yaw_of_quaternion(0.0, 0.0, (0.4f64).sin(), (0.4f64).cos()) - 0.8).abs() < 1e-12);
+    std::fs::write(&p, "0 1 2 3\n").unwrap();
+    let e = read_relations(&p).unwrap_err().to_string();
+    assert!(e.contains(":1:") && e.contains("expected 8"), "{e}");
+}
+
+#[test]
+fn odoless_eval_end_to_end() {
+    let reference: Vec<_> = (0..12)
+        .map(|i| sp(f64::from(i), f64::from(i), 0.0, 0.0))
+        .collect();
+    let est: Vec<_> = (0..12)
+        .map(|i| sp(f64::from(i), 1.05 * f64::from(i), 0.0, 0.0))
+        .collect();
+    let (rp, ep, rel, json) = (
+        tmp("ref.tum"),
+        tmp("est.tum"),
+        tmp("rel.txt"),
+        tmp("e.json"),
+    );
+    write_tum(&mut std::fs::File::create(&rp).unwrap(), &reference).unwrap();
+    write_tum(&mut std::fs::File::create(&ep).unwrap(), &est).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+        .args(["eval"])
+        .arg(&ep)
+        .arg("--reference")
+        .arg(&rp)
+        .arg("--write-relations")
+        .arg(&rel)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let k1 = &v["relations"][0][1];
+    assert_eq!(k1["relations_used"], 11);
+    assert!((k1["translation_m"]["mean"].as_f64().unwrap() - 0.05).abs() < 1e-6);
+    let k10 = &v["relations"][1][1];
+    assert_eq!(k10["relations_used"], 2);
+    assert!((k10["translation_m"]["mean"].as_f64().unwrap() - 0.5).abs() < 1e-6);
+    // The written relations score the same through --relations.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+        .args(["eval"])
+        .arg(&ep)
+        .arg("--relations")
+        .arg(&rel)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v["relations"][0][1]["relations_used"], 13);
+}
