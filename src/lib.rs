@@ -11,6 +11,7 @@ pub mod nav;
 pub mod picture;
 pub mod plan;
 pub mod replay;
+pub mod record;
 pub mod report;
 pub mod run;
 pub mod run_cmd;

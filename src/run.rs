@@ -194,6 +194,17 @@ pub fn run_scenario(
     path: &Path,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(RunReport, RunArtifacts), RunError> {
+    run_scenario_recorded(scenario, path, progress, None)
+}
+
+/// [`run_scenario`], recording the scans, wheel commands, estimated and true poses into
+/// `recorder` when one is given.
+pub fn run_scenario_recorded(
+    scenario: &Scenario,
+    path: &Path,
+    progress: &mut dyn FnMut(f64),
+    mut recorder: Option<&mut crate::record::Recorder>,
+) -> Result<(RunReport, RunArtifacts), RunError> {
     let wall = Instant::now();
     let mut sim =
         Sim::new(&scenario.sim_config(), scenario.seed).map_err(|source| RunError::Sim {
@@ -212,8 +223,29 @@ pub fn run_scenario(
     let mut driven_m = 0.0;
     let mut last_true: Option<Pose2> = None;
     let (outcome, message) = loop {
-        let info = nav.step(&mut sim, &mut profiler);
+        let info = match recorder.as_deref_mut() {
+            Some(rec) => nav.step(
+                &mut crate::record::Recording::new(&mut sim, rec),
+                &mut profiler,
+            ),
+            None => nav.step(&mut sim, &mut profiler),
+        };
         let t = sim.last_truth();
+        if let Some(rec) = recorder.as_deref_mut() {
+            let recorded = rec
+                .pose(
+                    "/odoless/pose_estimate",
+                    info.estimate.stamp_s,
+                    &info.estimate.pose,
+                )
+                .and_then(|()| rec.pose("/odoless/pose_true", t.stamp_s, &t.pose_at_start()));
+            if let Err(e) = recorded {
+                return Err(RunError::Output {
+                    path: path.to_path_buf(),
+                    message: e.to_string(),
+                });
+            }
+        }
         truth.push((t.stamp_s, t.pose_at_start()));
         estimate.push((info.estimate.stamp_s, info.estimate.pose));
         let now = sim.true_pose();

@@ -1,7 +1,7 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
 use crate::report::{RunReport, junit_xml, write_run};
-use crate::run::{load_with_overrides, run_scenario};
+use crate::run::load_with_overrides;
 use anyhow::Context;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -23,6 +23,10 @@ pub struct RunArgs {
     /// Also write a JUnit XML report (one test case per scenario) to this file.
     #[arg(long)]
     pub junit: Option<PathBuf>,
+    /// Record the run (scans, wheel commands, estimated and true poses) to this MCAP file.
+    /// One scenario only.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
@@ -53,6 +57,7 @@ pub fn run_one(
     sets: &[String],
     out: &Path,
     show_progress: bool,
+    record: Option<&Path>,
 ) -> anyhow::Result<RunReport> {
     let scenario = load_with_overrides(file, sets)?;
     let bar = if show_progress {
@@ -73,7 +78,15 @@ pub fn run_one(
             b.set_message(format!("{t:.1} s simulated"));
         }
     };
-    let (report, art) = run_scenario(&scenario, file, &mut tick)?;
+    let mut recorder = match record {
+        Some(p) => Some(crate::record::Recorder::create(p)?),
+        None => None,
+    };
+    let (report, art) =
+        crate::run::run_scenario_recorded(&scenario, file, &mut tick, recorder.as_mut())?;
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -91,6 +104,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     }
     let progress = std::io::stderr().is_terminal() && !args.json;
     let several = files.len() > 1;
+    if several && args.record.is_some() {
+        anyhow::bail!("--record records one scenario; {} were given", files.len());
+    }
     let mut reports = Vec::new();
     for file in &files {
         let stem = file
@@ -101,7 +117,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             (Some(d), false) => d.clone(),
             (None, _) => PathBuf::from("out").join(&stem),
         };
-        let report = run_one(file, &args.sets, &out, progress)?;
+        let report = run_one(file, &args.sets, &out, progress, args.record.as_deref())?;
         if args.json {
             println!("{}", serde_json::to_string(&report)?);
         } else if !several {

@@ -22,6 +22,9 @@ pub struct ScanArgs {
     /// Seconds between statistics lines.
     #[arg(long, default_value_t = 1.0)]
     pub every: f64,
+    /// Record the scans (with the laser spec) to this MCAP file; `odoless replay` reads it.
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
     /// Give up after this many consecutive failed reads (the driver reopens the device between
     /// them).
     #[arg(long, default_value_t = 10)]
@@ -99,6 +102,10 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
         }
     }
     let spec = laser.spec().clone();
+    let mut recorder = match &args.out {
+        Some(p) => Some(crate::record::Recorder::create(p)?),
+        None => None,
+    };
     let start = Instant::now();
     let mut window = Window::default();
     let mut total = Window::default();
@@ -111,6 +118,9 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
                 errors = 0;
                 window.add(&scan.ranges_mm, spec.dmin_mm, spec.dmax_mm);
                 total.add(&scan.ranges_mm, spec.dmin_mm, spec.dmax_mm);
+                if let Some(r) = recorder.as_mut() {
+                    r.scan(&spec, &scan)?;
+                }
             }
             Err(e) => {
                 errors += 1;
@@ -130,6 +140,10 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
     }
     let st = laser.stats();
     println!("total: {}", total.line(start.elapsed().as_secs_f64()));
+    if let (Some(r), Some(p)) = (recorder, &args.out) {
+        r.finish()?;
+        println!("recorded {} scans to {}", total.scans, p.display());
+    }
     println!(
         "frames skipped as corrupt: {}, reopens: {}",
         st.corrupt, st.reopens
