@@ -11,12 +11,31 @@ use crate::SearchWindow;
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Cell, GridGeometry, Pose2};
 
-/// `floor(x)` for the matchers' hot loop (the baseline x86-64 target has no floor
-/// instruction). Exact for |x| < 2³¹; saturates beyond, which is far outside any grid.
+/// Where [`floor_i32`] saturates, in cells: far outside any grid (see `SlamParams::validate`).
+const FLOOR_LIMIT: f64 = (1u32 << 30) as f64;
+
+/// 1.5·2⁵²: adding it to |x| < 2⁵¹ rounds x to an integer held in the low mantissa bits.
+const ROUND_MAGIC: f64 = 6_755_399_441_055_744.0;
+
+/// `floor(x)` for the matchers' hot loop: exact for |x| < 2³⁰, saturating at ±2³⁰ beyond, and
+/// NaN gives −2³⁰ (a cell outside every grid). The baseline x86-64 target has no floor
+/// instruction and a saturating `as i32` does not vectorise, so x is rounded with the
+/// 1.5·2⁵² trick (exact in round-to-nearest for |x| < 2⁵¹), the integer read from the low
+/// mantissa bits, and the rounding corrected down by one where it went up.
 #[inline]
+#[allow(clippy::manual_clamp)] // `max` turns a NaN into the limit, `clamp` would keep it.
 fn floor_i32(x: f64) -> i32 {
-    let t = x as i32;
-    t - i32::from(x < f64::from(t))
+    let x = x.max(-FLOOR_LIMIT).min(FLOOR_LIMIT);
+    let shifted = x + ROUND_MAGIC;
+    let rounded = shifted - ROUND_MAGIC;
+    (shifted.to_bits() as i32) - i32::from(rounded > x)
+}
+
+/// [`floor_i32`] as a float: the same integer for |x| < 2³⁰ (NaN stays NaN).
+#[inline]
+fn floor_f64(x: f64) -> f64 {
+    let rounded = (x + ROUND_MAGIC) - ROUND_MAGIC;
+    rounded - if rounded > x { 1.0 } else { 0.0 }
 }
 
 /// The points of a scan in cell units, ready to be rotated: what every matcher starts from.
@@ -100,6 +119,42 @@ impl ScaledPoints {
         }
     }
 
+    /// The row-major indices on a grid `width` cells wide of the cells for rotation `da`, into
+    /// `dst` (as long as the points), when every cell lies in `[lo.0, hi.0] × [lo.1, hi.1]`;
+    /// returns `false` (and leaves `dst` unspecified) when some cell does not. The same cells
+    /// as [`Self::cells_into`] (the same arithmetic, the floor kept in floating point), in one
+    /// vectorisable pass with no per-point branch.
+    #[allow(clippy::too_many_arguments)]
+    pub fn indices_into(
+        &self,
+        guess: &Pose2,
+        window: &SearchWindow,
+        da: i32,
+        geometry: &GridGeometry,
+        lo: (i32, i32),
+        hi: (i32, i32),
+        dst: &mut [u32],
+    ) -> bool {
+        let inv = 1.0 / geometry.resolution_m;
+        let (s, c) = (guess.theta() + window.angle_of(da)).sin_cos();
+        let tu = (guess.x() - geometry.origin_m[0]) * inv;
+        let tv = (guess.y() - geometry.origin_m[1]) * inv;
+        let width = f64::from(geometry.width);
+        let (lo_x, lo_y) = (f64::from(lo.0), f64::from(lo.1));
+        let (hi_x, hi_y) = (f64::from(hi.0), f64::from(hi.1));
+        let n = self.len().min(dst.len());
+        let (px, py, dst) = (&self.xs[..n], &self.ys[..n], &mut dst[..n]);
+        let mut all_inside = true;
+        for i in 0..n {
+            let fx = floor_f64(c * px[i] - s * py[i] + tu);
+            let fy = floor_f64(s * px[i] + c * py[i] + tv);
+            all_inside &= fx >= lo_x && fx <= hi_x && fy >= lo_y && fy <= hi_y;
+            // An integer below 2³² (inside the grid): read from the rounded mantissa.
+            dst[i] = (fy * width + fx + ROUND_MAGIC).to_bits() as u32;
+        }
+        all_inside
+    }
+
     /// The cells for rotation `da` as a vector.
     pub fn cells(
         &self,
@@ -116,25 +171,15 @@ impl ScaledPoints {
     }
 }
 
-/// One entry of a [`RotatedScans`] rotation that needs no bounds checks.
-#[derive(Clone, Copy, Debug)]
-pub struct InnerEntry {
-    /// Row-major index of the cell.
-    pub index: u32,
-    /// Number of consecutive points in that cell.
-    pub weight: u32,
-}
-
 /// Every rotation of the window, laid out for integer-offset lookups on a row-major grid.
 /// Per rotation: the points whose cells can be looked up without bounds checks for every
 /// offset in `[−reach_lo, reach_hi]²` (`inner`, as row-major indices), the points that need
-/// bounds checks (`edge`), and no entry for points that can never touch the grid. Consecutive
-/// points in the same cell are merged into one entry with a weight (the score is a sum).
+/// bounds checks (`edge`), and no entry for points that can never touch the grid.
 #[derive(Clone, Debug, Default)]
 pub struct RotatedScans {
-    inner: Vec<InnerEntry>,
+    inner: Vec<u32>,
     inner_start: Vec<usize>,
-    edge: Vec<(i32, i32, u32)>,
+    edge: Vec<(i32, i32)>,
     edge_start: Vec<usize>,
     width: i32,
     height: i32,
@@ -151,34 +196,51 @@ impl RotatedScans {
         reach_hi: i32,
     ) -> Self {
         let (w, h) = (geometry.width as i32, geometry.height as i32);
+        let n = points.len();
+        let angles = window.angular_count();
         let mut out = RotatedScans {
-            inner: Vec::with_capacity(points.len() * window.angular_count()),
-            inner_start: vec![0],
+            inner: Vec::with_capacity(n * angles),
+            inner_start: Vec::with_capacity(angles + 1),
             edge: Vec::new(),
-            edge_start: vec![0],
+            edge_start: Vec::with_capacity(angles + 1),
             width: w,
             height: h,
         };
+        out.inner_start.push(0);
+        out.edge_start.push(0);
         // Cells whose whole reach lies inside the grid: x in [lo_in, hi_in_x].
         let (lo_in, hi_in_x, hi_in_y) = (reach_lo, w - 1 - reach_hi, h - 1 - reach_hi);
-        let n = points.len();
+        let inner_ok = hi_in_x >= lo_in && hi_in_y >= lo_in;
+        let (span_x, span_y) = ((hi_in_x - lo_in) as u32, (hi_in_y - lo_in) as u32);
         let (mut xs, mut ys) = (vec![0i32; n], vec![0i32; n]);
         for da in -window.angular_steps..=window.angular_steps {
-            // Pass 1: the cells, a tight arithmetic loop; pass 2: the layout.
+            // The common case in one branch-free pass: every cell inside the inner box.
+            let start = out.inner.len();
+            out.inner.resize(start + n, 0);
+            let box_hi = (hi_in_x, hi_in_y);
+            let dst = &mut out.inner[start..];
+            if inner_ok
+                && points.indices_into(guess, window, da, geometry, (lo_in, lo_in), box_hi, dst)
+            {
+                out.inner_start.push(out.inner.len());
+                out.edge_start.push(out.edge.len());
+                continue;
+            }
+            out.inner.truncate(start);
             points.cells_into(guess, window, da, geometry, &mut xs, &mut ys);
             for (&x, &y) in xs.iter().zip(&ys) {
-                if x >= lo_in && y >= lo_in && x <= hi_in_x && y <= hi_in_y {
-                    out.inner.push(InnerEntry {
-                        index: (y * w + x) as u32,
-                        weight: 1,
-                    });
+                let inside = inner_ok
+                    && (x.wrapping_sub(lo_in) as u32) <= span_x
+                    && (y.wrapping_sub(lo_in) as u32) <= span_y;
+                if inside {
+                    out.inner.push((y * w + x) as u32);
                 } else {
                     let outside = x.saturating_add(reach_hi) < 0
                         || y.saturating_add(reach_hi) < 0
                         || x.saturating_sub(reach_lo) >= w
                         || y.saturating_sub(reach_lo) >= h;
                     if !outside {
-                        out.edge.push((x, y, 1));
+                        out.edge.push((x, y));
                     }
                 }
             }
@@ -199,11 +261,11 @@ impl RotatedScans {
         self.inner.is_empty() && self.edge.is_empty()
     }
 
-    /// For each of the `N` offsets, Σ weight · values[cell + offset] over rotation `angle`'s
-    /// entries, on a level whose cells hold the maximum of level 0 over `cell + [0, block)²`.
-    /// An entry whose block starts outside the grid but reaches into it reads the block at the
-    /// clamped cell, which covers the part inside (an upper bound; exact for `block` = 1); a
-    /// block wholly outside reads 0. Inner offsets must lie within the reach given to `new`.
+    /// For each of the `N` offsets, Σ values[cell + offset] over rotation `angle`'s entries, on
+    /// a level whose cells hold the maximum of level 0 over `cell + [0, block)²`. An entry
+    /// whose block starts outside the grid but reaches into it reads the block at the clamped
+    /// cell, which covers the part inside (an upper bound; exact for `block` = 1); a block
+    /// wholly outside reads 0. Inner offsets must lie within the reach given to `new`.
     pub fn scores<const N: usize>(
         &self,
         angle: usize,
@@ -211,24 +273,145 @@ impl RotatedScans {
         offsets: [(i32, i32); N],
         block: i32,
     ) -> [u32; N] {
-        let w = self.width;
-        let shift: [isize; N] = offsets.map(|(dx, dy)| (dy as isize) * (w as isize) + dx as isize);
+        let w = self.width as isize;
+        let shift: [isize; N] = offsets.map(|(dx, dy)| dy as isize * w + dx as isize);
         let mut s = [0u32; N];
-        for e in &self.inner[self.inner_start[angle]..self.inner_start[angle + 1]] {
+        for &index in &self.inner[self.inner_start[angle]..self.inner_start[angle + 1]] {
             for k in 0..N {
-                s[k] += e.weight * u32::from(values[(e.index as isize + shift[k]) as usize]);
+                s[k] += u32::from(values[(index as isize + shift[k]) as usize]);
             }
         }
-        for &(cx, cy, n) in &self.edge[self.edge_start[angle]..self.edge_start[angle + 1]] {
+        self.add_edge(angle, values, &offsets, block, &mut s);
+        s
+    }
+
+    /// [`Self::scores`] for the four offsets `base + {0, half}²` (x first), reading the inner
+    /// entries from `quads` — the level of `values` packed as in
+    /// [`crate::ScoreGrid::quads`] with child offset `half` — one load for all four. `values`
+    /// (block `half`) serves the entries near the grid's edge. `base + (half, half)` must lie
+    /// within the reach given to `new`.
+    pub fn quad_scores(
+        &self,
+        angle: usize,
+        quads: &[u32],
+        values: &[u8],
+        base: (i32, i32),
+        half: i32,
+    ) -> [u32; 4] {
+        let shift = base.1 as isize * self.width as isize + base.0 as isize;
+        let mut s = [0u32; 4];
+        // Bytes 0 and 2, and 1 and 3, summed as 16-bit lanes of two u32s: 256 points of at
+        // most 255 cannot carry out of a lane.
+        for chunk in self.inner[self.inner_start[angle]..self.inner_start[angle + 1]].chunks(256) {
+            let (mut even, mut odd) = (0u32, 0u32);
+            for &index in chunk {
+                let q = quads[(index as isize + shift) as usize];
+                even += q & 0x00ff_00ff;
+                odd += (q >> 8) & 0x00ff_00ff;
+            }
+            s[0] += even & 0xffff;
+            s[1] += odd & 0xffff;
+            s[2] += even >> 16;
+            s[3] += odd >> 16;
+        }
+        let (x0, y0) = base;
+        let offsets = [
+            (x0, y0),
+            (x0 + half, y0),
+            (x0, y0 + half),
+            (x0 + half, y0 + half),
+        ];
+        self.add_edge(angle, values, &offsets, half, &mut s);
+        s
+    }
+
+    /// The bounds-checked entries' part of [`Self::scores`].
+    fn add_edge<const N: usize>(
+        &self,
+        angle: usize,
+        values: &[u8],
+        offsets: &[(i32, i32); N],
+        block: i32,
+        s: &mut [u32; N],
+    ) {
+        let w = self.width;
+        for &(cx, cy) in &self.edge[self.edge_start[angle]..self.edge_start[angle + 1]] {
             for k in 0..N {
                 let (x, y) = (cx + offsets[k].0, cy + offsets[k].1);
                 if x + block <= 0 || y + block <= 0 || x >= w || y >= self.height {
                     continue;
                 }
                 let i = y.max(0) as usize * w as usize + x.max(0) as usize;
-                s[k] += n * u32::from(values[i]);
+                s[k] += u32::from(values[i]);
             }
         }
-        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn floor_is_exact_at_the_edges() {
+        let cases = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.5,
+            -2.5,
+            2.999_999_999_999,
+            -2.000_000_000_001,
+            1e-300,
+            -1e-300,
+            1e9,
+            -1e9,
+            123_456.5,
+            -123_456.5,
+        ];
+        for x in cases {
+            assert_eq!(floor_i32(x), x.floor() as i32, "{x}");
+            assert_eq!(floor_f64(x), x.floor(), "{x}");
+        }
+        assert_eq!(floor_i32(1e12), 1 << 30);
+        assert_eq!(floor_i32(-1e12), -(1 << 30));
+        assert_eq!(floor_i32(f64::NAN), -(1 << 30));
+    }
+
+    proptest! {
+        #[test]
+        fn floor_matches_std(x in -1e9..1e9f64) {
+            prop_assert_eq!(floor_i32(x), x.floor() as i32);
+            prop_assert_eq!(floor_f64(x), x.floor());
+        }
+
+        /// The vectorised indices are the cells of `cells_into`, and say so when one is out.
+        #[test]
+        fn indices_are_the_cells(
+            pts in prop::collection::vec((-3.0..3.0f64, -3.0..3.0f64), 1..50),
+            gx in -1.0..1.0f64, gy in -1.0..1.0f64, gt in -3.2..3.2f64, da in -5i32..5,
+        ) {
+            let points: Vec<Point2<f64>> = pts.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+            let g = GridGeometry { origin_m: [-2.0, -2.5], resolution_m: 0.01, width: 400, height: 450 };
+            let scaled = ScaledPoints::new(&points, &g);
+            let window = SearchWindow::paper();
+            let guess = Pose2::new(gx, gy, gt);
+            let n = scaled.len();
+            let (mut xs, mut ys, mut idx) = (vec![0; n], vec![0; n], vec![0u32; n]);
+            scaled.cells_into(&guess, &window, da, &g, &mut xs, &mut ys);
+            let (lo, hi) = ((7, 7), (380, 430));
+            let inside = scaled.indices_into(&guess, &window, da, &g, lo, hi, &mut idx);
+            let all = xs.iter().zip(&ys).all(|(&x, &y)| x >= lo.0 && x <= hi.0 && y >= lo.1 && y <= hi.1);
+            prop_assert_eq!(inside, all);
+            if inside {
+                for k in 0..n {
+                    prop_assert_eq!(idx[k], (ys[k] * 400 + xs[k]) as u32);
+                }
+            }
+        }
     }
 }

@@ -82,29 +82,26 @@ impl Search<'_> {
         // The children inside the window, scored in one pass over the points.
         let (x1, y1) = (n.x0 + half, n.y0 + half);
         let (wide, tall) = (x1 <= w, y1 <= w);
-        let grid = self.grid.level(level);
-        let scans = &self.scans;
-        let (offsets, bounds): ([(i32, i32); 4], [u32; 4]) = match (wide, tall) {
-            (true, true) => {
-                let o = [(n.x0, n.y0), (x1, n.y0), (n.x0, y1), (x1, y1)];
-                (o, scans.scores(n.angle, grid, o, half))
+        let bounds = self.scans.quad_scores(
+            n.angle,
+            self.grid.quads(n.level),
+            self.grid.level(level),
+            (n.x0, n.y0),
+            half,
+        );
+        let all = [(n.x0, n.y0), (x1, n.y0), (n.x0, y1), (x1, y1)];
+        let inside = [true, wide, tall, wide && tall];
+        let mut offsets = [(n.x0, n.y0); 4];
+        let mut child_bounds = [0u32; 4];
+        let mut count = 0;
+        for k in 0..4 {
+            if inside[k] {
+                offsets[count] = all[k];
+                child_bounds[count] = bounds[k];
+                count += 1;
             }
-            (true, false) => {
-                let o = [(n.x0, n.y0), (x1, n.y0)];
-                let [a, b] = scans.scores(n.angle, grid, o, half);
-                ([o[0], o[1], o[0], o[0]], [a, b, 0, 0])
-            }
-            (false, true) => {
-                let o = [(n.x0, n.y0), (n.x0, y1)];
-                let [a, b] = scans.scores(n.angle, grid, o, half);
-                ([o[0], o[1], o[0], o[0]], [a, b, 0, 0])
-            }
-            (false, false) => {
-                let [a] = scans.scores(n.angle, grid, [(n.x0, n.y0)], half);
-                ([(n.x0, n.y0); 4], [a, 0, 0, 0])
-            }
-        };
-        let count = 1 + usize::from(wide) + usize::from(tall) + usize::from(wide && tall);
+        }
+        let bounds = child_bounds;
         self.lookups += (count * self.scans.len(n.angle)) as u64;
         let mut children = [n; 4];
         for k in 0..count {
@@ -135,16 +132,21 @@ impl Search<'_> {
     }
 }
 
-/// The number of pyramid levels worth using for `window` on `grid`: enough for one top node to
-/// cover the whole translation range, but no more than the grid has.
+/// The pyramid level of the root nodes for `window` on `grid`: root blocks about a quarter of
+/// the translation span, at least 8 cells, and no more levels than the grid has. Measured on the
+/// paper-arena survey (`odoless bench matcher`): one root covering the whole window has bounds
+/// so loose that most of them are expanded; many small roots cost one pass over the points
+/// each. The paper's 11-cell span gets 8-cell roots (2 × 2 per angle), the 101-cell wide window
+/// 32-cell roots (4 × 4 per angle).
 pub fn top_level(grid: &ScoreGrid, window: &SearchWindow) -> u32 {
     let span = (2 * window.linear_cells + 1) as u32;
-    let needed = u32::BITS - (span - 1).leading_zeros();
+    let quarter = span.div_ceil(4).max(8);
+    let needed = u32::BITS - (quarter - 1).leading_zeros();
     needed.min(grid.pyramid_levels())
 }
 
 /// Branch and bound over the window; the same optimum as
-/// [`crate::brute_force::brute_force_match`]. `max_level` caps the pyramid levels used
+/// [`crate::brute_force::brute_force_match`]. `max_level` caps the pyramid level of the roots
 /// (`None`: [`top_level`]).
 pub fn fast_match(
     grid: &ScoreGrid,
@@ -153,15 +155,13 @@ pub fn fast_match(
     window: &SearchWindow,
     max_level: Option<u32>,
 ) -> WindowOptimum {
-    let top = max_level.map_or_else(
-        || top_level(grid, window),
-        |m| m.min(top_level(grid, window)),
-    );
+    let top = max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
     let size = 1i32 << top;
     let w = window.linear_cells;
     let g = grid.geometry();
     let scaled = ScaledPoints::new(points, g);
-    let scans = RotatedScans::new(&scaled, guess, window, g, w, w + size - 1);
+    // Quads read up to `size` beyond a root's origin (see `RotatedScans::quad_scores`).
+    let scans = RotatedScans::new(&scaled, guess, window, g, w, w + size);
     let mut search = Search {
         grid,
         scans,
@@ -169,28 +169,45 @@ pub fn fast_match(
         best: None,
         lookups: 0,
     };
-    let mut roots = Vec::new();
+    // The prediction itself first (z = 0): a good best score from the start, so that the
+    // roots' bounds prune at once.
+    let centre = window.angular_steps as usize;
+    let [s0] = search.scans.scores(centre, grid.level(0), [(0, 0)], 1);
+    search.lookups += search.scans.len(centre) as u64;
+    search.best = Some((s0, WindowIndex::default()));
+    // The roots, scored a 2 × 2 group at a time (one pass over the points, one load each).
+    let origins: Vec<(i32, i32)> = (-w..=w)
+        .step_by(2 * size as usize)
+        .flat_map(|y0| (-w..=w).step_by(2 * size as usize).map(move |x0| (x0, y0)))
+        .collect();
+    let mut roots = Vec::with_capacity(4 * origins.len() * window.angular_count());
+    let (quads, values) = (grid.quads(top + 1), grid.level(top));
     for angle in 0..window.angular_count() {
-        let mut y0 = -w;
-        while y0 <= w {
-            let mut x0 = -w;
-            while x0 <= w {
-                let [bound] = search
-                    .scans
-                    .scores(angle, grid.level(top), [(x0, y0)], size);
-                search.lookups += search.scans.len(angle) as u64;
-                roots.push(Node {
-                    angle,
-                    x0,
-                    y0,
-                    level: top,
-                    bound,
-                });
-                x0 += size;
+        for &(x0, y0) in &origins {
+            let bounds = search
+                .scans
+                .quad_scores(angle, quads, values, (x0, y0), size);
+            let group = [
+                (x0, y0),
+                (x0 + size, y0),
+                (x0, y0 + size),
+                (x0 + size, y0 + size),
+            ];
+            for (k, &(rx, ry)) in group.iter().enumerate() {
+                if rx <= w && ry <= w {
+                    search.lookups += search.scans.len(angle) as u64;
+                    roots.push(Node {
+                        angle,
+                        x0: rx,
+                        y0: ry,
+                        level: top,
+                        bound: bounds[k],
+                    });
+                }
             }
-            y0 += size;
         }
     }
+    roots.retain(|n| !search.prunable(n));
     search.order(&mut roots);
     for n in roots {
         if !search.prunable(&n) {

@@ -6,6 +6,10 @@
 //! map, or a distance-transform likelihood in 0..=255. Level h holds, for every cell c, the
 //! maximum of level 0 over the 2^h × 2^h cells `c + [0, 2^h)²`, so that one lookup bounds the
 //! score of a whole block of translations. Integer scores make "the same score" exact.
+//!
+//! For the branch and bound, level h also comes packed as quads: one `u32` per cell holding
+//! level h − 1 at `c`, `c + (2^(h−1), 0)`, `c + (0, 2^(h−1))` and `c + (2^(h−1), 2^(h−1))`,
+//! the bounds of a level-h node's four children, so that one load serves all four.
 
 use crate::map::{CellRect, Map};
 use crate::{ScoreKind, SlamParams};
@@ -16,6 +20,8 @@ use odoless_robot::{Cell, GridGeometry};
 pub struct ScoreGrid {
     geometry: GridGeometry,
     levels: Vec<Vec<u8>>,
+    /// `quads[h]` for h in 1..=levels + 1 (`quads[0]` is empty): see the module doc.
+    quads: Vec<Vec<u32>>,
     kernel: Vec<(i32, i32, u8)>,
     kernel_reach: i32,
     max_value: u8,
@@ -36,6 +42,7 @@ impl ScoreGrid {
             .collect();
         let mut grid = Self {
             geometry,
+            quads: empty_quads(&geometry, params.pyramid_levels),
             levels,
             kernel,
             kernel_reach,
@@ -60,6 +67,7 @@ impl ScoreGrid {
         levels.extend((0..pyramid_levels).map(|_| vec![0u8; geometry.len()]));
         let mut grid = Self {
             geometry,
+            quads: empty_quads(&geometry, pyramid_levels),
             levels,
             kernel: vec![(0, 0, max_value)],
             kernel_reach: 0,
@@ -85,6 +93,7 @@ impl ScoreGrid {
             for level in &mut self.levels {
                 *level = vec![0u8; self.geometry.len()];
             }
+            self.quads = empty_quads(&self.geometry, self.pyramid_levels());
             if let Some(all) = dirty
                 .expanded(i32::MAX / 2, i32::MAX / 2)
                 .clipped(&self.geometry)
@@ -166,6 +175,30 @@ impl ScoreGrid {
                 }
             }
         }
+        for level in 1..self.quads.len() {
+            let half = 1i32 << (level - 1);
+            let reach = (1i32 << level) - 1;
+            let Some(r) = rect.expanded(reach, 0).clipped(&g) else {
+                continue;
+            };
+            let prev = &self.levels[level - 1];
+            let quads = &mut self.quads[level];
+            let at = |x: i32, y: i32| {
+                if x < w && y < h {
+                    u32::from(prev[y as usize * w as usize + x as usize])
+                } else {
+                    0
+                }
+            };
+            for iy in r.min.iy..=r.max.iy {
+                for ix in r.min.ix..=r.max.ix {
+                    quads[iy as usize * w as usize + ix as usize] = at(ix, iy)
+                        | at(ix + half, iy) << 8
+                        | at(ix, iy + half) << 16
+                        | at(ix + half, iy + half) << 24;
+                }
+            }
+        }
     }
 
     /// The grid geometry (the map's).
@@ -183,6 +216,12 @@ impl ScoreGrid {
         &self.levels[level as usize]
     }
 
+    /// Level `level` (1 ..= [`Self::pyramid_levels`] + 1) as quads of level `level − 1` (see
+    /// the module doc), row-major.
+    pub fn quads(&self, level: u32) -> &[u32] {
+        &self.quads[level as usize]
+    }
+
     /// g of `cell`, 0 outside the grid.
     pub fn value(&self, cell: Cell) -> u8 {
         self.geometry
@@ -194,6 +233,19 @@ impl ScoreGrid {
     pub fn max_value(&self) -> u8 {
         self.max_value
     }
+}
+
+/// Quad levels 1 ..= `levels` + 1 of zeros (index 0 unused).
+fn empty_quads(geometry: &GridGeometry, levels: u32) -> Vec<Vec<u32>> {
+    (0..=levels + 1)
+        .map(|h| {
+            if h == 0 {
+                Vec::new()
+            } else {
+                vec![0; geometry.len()]
+            }
+        })
+        .collect()
 }
 
 /// The stamp that one occupied cell leaves on g: `(dx, dy, value)` for every cell it reaches,
@@ -272,6 +324,20 @@ mod tests {
                         }
                     }
                     assert_eq!(grid.level(level)[(iy * 37 + ix) as usize], m);
+                    // The quad of level + 1 holds level at the four child corners.
+                    let q = grid.quads(level + 1)[(iy * 37 + ix) as usize];
+                    let at = |x: i32, y: i32| {
+                        if x < 37 && y < 23 {
+                            u32::from(grid.level(level)[(y * 37 + x) as usize])
+                        } else {
+                            0
+                        }
+                    };
+                    let want = at(ix, iy)
+                        | at(ix + n, iy) << 8
+                        | at(ix, iy + n) << 16
+                        | at(ix + n, iy + n) << 24;
+                    assert_eq!(q, want, "quad {} at ({ix}, {iy})", level + 1);
                 }
             }
         }
@@ -297,6 +363,11 @@ mod tests {
                 assert!(
                     grid.level(level) == fresh.level(level),
                     "{score:?} level {level}"
+                );
+                assert!(
+                    grid.quads(level + 1) == fresh.quads(level + 1),
+                    "{score:?} quads {}",
+                    level + 1
                 );
             }
         }
