@@ -84,7 +84,7 @@ fn paper_arena_has_what_the_issue_asks_for() {
         })
         .collect();
     assert!(shapes.len() >= 3, "{shapes:?}");
-    assert_eq!(s.robot.start, [1.0, 0.15, 90.0]);
+    assert_eq!(s.robot.start, [1.0, 0.2, 90.0]);
     let goal = s.goals[0].position_m;
     assert!(goal[1] > 1.6, "goal not near the top: {goal:?}");
 
