@@ -87,8 +87,8 @@ impl Default for ReplayConfig {
 impl ReplayConfig {
     /// The defaults for a log format. Both are buildings, mapped at 5 cm; the score's reach
     /// and σ scale with the cell. BreezySLAM (URG-04LX, 10 Hz, 5.6 m range): the normal
-    /// window. CARMEN corrected logs keep only some scans (up to ~1 m and 60° apart, often
-    /// over a second): a wider normal and wide window.
+    /// window. CARMEN corrected logs keep only some scans (about 1 m and up to 80° apart, one
+    /// to forty seconds apart): wide windows on a uniform clock (see `uniform_period_s`).
     pub fn for_format(format: LogFormat) -> Self {
         let building = SlamParams {
             resolution_m: 0.05,
@@ -104,12 +104,20 @@ impl ReplayConfig {
                 wide_window_angular_rad: 25f64.to_radians(),
                 ..building
             },
+            // Measured on fr101 against its gmapping poses (k = 1 and 10 relations): these
+            // windows keep every step of up to 1.2 m / 34° inside the normal window; the
+            // single-direction gate is off (in a corridor it stopped the map from growing), and
+            // so is the mixed-pixel filter (tuned for the UTM-30LX's 0.25° beams, it drops
+            // good points of 1° beams). The 30 m range limit stays: 50 m scored alike and
+            // doubled the grid (the dense map grows with the bounding box of all points).
             LogFormat::Carmen => SlamParams {
-                window_linear_m: 0.3,
-                window_angular_rad: 15f64.to_radians(),
+                mixed_pixel_filter: false,
+                window_linear_m: 1.5,
+                window_angular_rad: 0.8,
                 angular_step_rad: 0.25f64.to_radians(),
-                wide_window_linear_m: 1.5,
-                wide_window_angular_rad: 60f64.to_radians(),
+                wide_window_linear_m: 3.0,
+                wide_window_angular_rad: 1.6,
+                min_constraint_ratio: 0.0,
                 deskew: false,
                 ..building
             },

@@ -1,0 +1,150 @@
+//! `odoless replay` on the real logs of `../shared/data/`: exp1.dat replays completely without
+//! losing track, every output is written and readable, the CARMEN fr101 log meets the issue-7
+//! accuracy bound against its own gmapping poses, and overrides and bad input behave.
+
+use odoless::eval::{read_tum, relation_error, relations_k_apart};
+use odoless::logs::LogFormat;
+use odoless::replay::{ReplayConfig, replay_log, write_outputs};
+use std::path::{Path, PathBuf};
+
+fn data(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(rel)
+}
+
+fn out(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("replay_logs")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn exp1_replays_completely_and_writes_every_output() {
+    let path = data("breezyslam/exp1.dat");
+    let mut calls = 0;
+    let (replay, config) = replay_log(&path, &[], false, |_, _| calls += 1).unwrap();
+    let r = &replay.report;
+    assert_eq!(calls, 756);
+    assert_eq!(r.scans, 756);
+    assert!(!r.lost_track, "lost: {:?}", r.lost_runs);
+    assert!(r.uncertain_scans < 40, "{} uncertain", r.uncertain_scans);
+    assert!(r.fit.median > 0.6, "{:?}", r.fit);
+    assert!((config.slam.resolution_m - 0.05).abs() < 1e-12);
+    let dir = out("exp1");
+    write_outputs(&dir, &replay, &config).unwrap();
+    let traj = read_tum(&dir.join("trajectory.tum")).unwrap();
+    assert_eq!(traj.len(), 756);
+    assert!((traj[0].stamp_s - 212.387282).abs() < 1e-6);
+    let pgm = std::fs::read(dir.join("map.pgm")).unwrap();
+    let header = format!("P5\n{} {}\n255\n", r.map_cells.0, r.map_cells.1);
+    assert!(pgm.starts_with(header.as_bytes()));
+    assert_eq!(
+        pgm.len(),
+        header.len() + (r.map_cells.0 * r.map_cells.1) as usize
+    );
+    assert!(
+        pgm.contains(&0) && pgm.contains(&254),
+        "occupied and free cells"
+    );
+    let yaml = std::fs::read_to_string(dir.join("map.yaml")).unwrap();
+    assert!(yaml.contains("image: map.pgm") && yaml.contains("resolution: 0.05"));
+    let png = image::open(dir.join("map.png")).unwrap();
+    assert_eq!(png.width(), r.map_cells.0, "one pixel per cell");
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(json["scans"], 756);
+    assert_eq!(json["laser"]["model"], "URG-04LX");
+    // BreezySLAM odometry is ticks, not poses: no odometry trajectory; no reference either.
+    assert!(!dir.join("reference.tum").exists() && !dir.join("odometry.tum").exists());
+    let back: ReplayConfig =
+        toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(back, config);
+}
+
+#[test]
+fn fr101_meets_the_accuracy_bound_against_its_gmapping_poses() {
+    let (replay, config) = replay_log(
+        &data("carmen/freiburg-101-corrected.log.gz"),
+        &[],
+        false,
+        |_, _| {},
+    )
+    .unwrap();
+    assert!(!replay.report.lost_track);
+    let dir = out("fr101");
+    write_outputs(&dir, &replay, &config).unwrap();
+    let est = read_tum(&dir.join("trajectory.tum")).unwrap();
+    let reference = read_tum(&dir.join("reference.tum")).unwrap();
+    assert_eq!(est.len(), 292);
+    for k in [1, 10] {
+        let e = relation_error(&est, &relations_k_apart(&reference, k), 1e-3);
+        eprintln!("fr101 k={k}: {e:?}");
+        assert_eq!(e.relations_used, 292 - k);
+        assert!(e.translation_m.mean <= 0.05, "k={k}: {e:?}");
+        assert!(e.rotation_deg.mean <= 1.0, "k={k}: {e:?}");
+    }
+    assert!(dir.join("odometry.tum").exists());
+}
+
+#[test]
+fn overrides_are_applied_and_checked() {
+    let c = ReplayConfig::with_overrides(
+        LogFormat::Breezy,
+        &[
+            "slam.resolution_m=0.03".into(),
+            "reader.no_return_m=80".into(),
+        ],
+    )
+    .unwrap();
+    assert!((c.slam.resolution_m - 0.03).abs() < 1e-12);
+    assert!((c.reader.no_return_m - 80.0).abs() < 1e-12);
+    let e =
+        ReplayConfig::with_overrides(LogFormat::Carmen, &["slam.nonsense=1".into()]).unwrap_err();
+    assert!(e.contains("nonsense"), "{e}");
+    let e = ReplayConfig::with_overrides(LogFormat::Carmen, &["slam.resolution_m=-1".into()])
+        .unwrap_err();
+    assert!(e.contains("resolution_m"), "{e}");
+    assert_eq!(
+        ReplayConfig::for_format(LogFormat::Carmen).uniform_period_s,
+        Some(0.1)
+    );
+}
+
+#[test]
+fn the_cli_skips_or_rejects_a_malformed_line() {
+    let dir = out("cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(data("breezyslam/exp1.dat")).unwrap();
+    let mut lines: Vec<&str> = text.lines().take(40).collect();
+    lines[20] = "212 1 2 3 not a scan";
+    let log = dir.join("short.dat");
+    std::fs::write(&log, lines.join("\n")).unwrap();
+    let bin = env!("CARGO_BIN_EXE_odoless");
+    let o = std::process::Command::new(bin)
+        .arg("replay")
+        .arg(&log)
+        .arg("--out")
+        .arg(dir.join("o"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("short.dat:21: skipped"), "{err}");
+    let o = std::process::Command::new(bin)
+        .arg("replay")
+        .arg(&log)
+        .arg("--strict")
+        .arg("--out")
+        .arg(dir.join("o2"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("short.dat:21:") && !err.contains("panicked"),
+        "{err}"
+    );
+}
