@@ -133,13 +133,40 @@ impl SimLaser {
     /// Casts the next beam of the sweep from the laser at `(x_m, y_m)` with heading
     /// `heading_rad` (the true pose at that beam's time).
     pub fn cast_next(&mut self, scene: &SweepScene<'_>, x_m: f64, y_m: f64, heading_rad: f64) {
-        let step = self.cfg.spec.amin + self.hits.len() as u32;
-        let angle = (heading_rad + self.cfg.spec.angle_rad(step)) as f32;
-        let origin = Vector::new(x_m as f32, y_m as f32);
-        let hit = self.cast(scene, origin, angle);
-        self.origins.push(origin);
-        self.angles.push(angle);
-        self.hits.push(hit);
+        self.cast_run(scene, 1, [x_m, y_m, heading_rad], [0.0; 3]);
+    }
+
+    /// Casts the next `count` beams: the first from the pose `start = [x, y, heading]`, each
+    /// following one from the pose advanced by `per_beam` (constant velocity over the run).
+    /// The beam direction is advanced by one rotation per beam rather than a sine and cosine.
+    pub fn cast_run(
+        &mut self,
+        scene: &SweepScene<'_>,
+        count: usize,
+        start: [f64; 3],
+        per_beam: [f64; 3],
+    ) {
+        if count == 0 {
+            return;
+        }
+        let step0 = self.cfg.spec.amin + self.hits.len() as u32;
+        let angle0 = start[2] + self.cfg.spec.angle_rad(step0);
+        let dangle = per_beam[2] + self.cfg.spec.angle_increment_rad();
+        let (mut s, mut c) = angle0.sin_cos();
+        let (ds, dc) = dangle.sin_cos();
+        let max = self.cfg.max_range_m as f32;
+        for k in 0..count {
+            let kf = k as f64;
+            let origin = Vector::new(
+                (start[0] + per_beam[0] * kf) as f32,
+                (start[1] + per_beam[1] * kf) as f32,
+            );
+            let hit = scene.cast(origin, Vector::new(c as f32, s as f32), max);
+            self.origins.push(origin);
+            self.angles.push((angle0 + dangle * kf) as f32);
+            self.hits.push(hit);
+            (s, c) = (s * dc + c * ds, c * dc - s * ds);
+        }
     }
 
     fn cast(&self, scene: &SweepScene<'_>, origin: Vector, angle: f32) -> Option<Hit> {

@@ -5,7 +5,9 @@
 //! own takes part, so a flat list of the colliders' AABBs (objects before walls, so the near
 //! hits come first) with a slab test per beam clipped to the best hit so far, followed by
 //! parry2d's exact ray cast on the shapes whose box the ray enters, finds the same first hit
-//! with much less bookkeeping. The shapes and their poses are the rapier colliders' own.
+//! with much less bookkeeping. The shapes and their poses are the rapier colliders' own. An
+//! axis-aligned cuboid (the arena's walls, unrotated boxes) is its own box: for those the slab
+//! test is the exact ray cast, and its entry face gives the normal.
 
 use rapier2d::prelude::*;
 
@@ -14,6 +16,8 @@ struct Item {
     mins: [f32; 2],
     maxs: [f32; 2],
     handle: ColliderHandle,
+    /// The collider is an axis-aligned cuboid equal to this box.
+    exact_box: bool,
 }
 
 /// The first surface a ray meets.
@@ -39,10 +43,13 @@ impl<'a> SweepScene<'a> {
             .filter(|(h, _)| *h != exclude)
             .map(|(handle, c)| {
                 let b = c.compute_aabb();
+                let exact_box =
+                    c.shape().as_cuboid().is_some() && c.rotation().angle().abs() < 1e-7;
                 Item {
                     mins: [b.mins.x, b.mins.y],
                     maxs: [b.maxs.x, b.maxs.y],
                     handle,
+                    exact_box,
                 }
             })
             .collect();
@@ -70,6 +77,16 @@ impl<'a> SweepScene<'a> {
             let leave = tx1.max(tx2).min(ty1.max(ty2)).min(best_t);
             // A NaN (a ray along a slab boundary) falls through to the exact cast.
             if enter > leave {
+                continue;
+            }
+            if it.exact_box && enter <= leave {
+                // The ray enters through the face of the later slab entry.
+                let x_face = tx1.min(tx2) >= ty1.min(ty2);
+                best_t = enter;
+                best = Some(RayHit {
+                    range_m: enter,
+                    cos_incidence: if x_face { dir.x.abs() } else { dir.y.abs() }.min(1.0),
+                });
                 continue;
             }
             self.cast_one(it.handle, &ray, &mut best, &mut best_t);

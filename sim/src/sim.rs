@@ -270,14 +270,21 @@ impl Sim {
             let (xa, ya, tha) = (pa.x(), pa.y(), pa.theta());
             let (dx, dy, dth) = (pb.x() - xa, pb.y() - ya, pa.between(&pb).theta());
             let scene = SweepScene::new(&self.physics.colliders, self.robot_collider);
-            while self.laser.beams_cast() < n {
-                let t = stamp + self.laser.beams_cast() as f64 * step_time;
-                if t >= tb {
-                    break;
-                }
-                let u = (t - ta) / (tb - ta);
-                self.laser
-                    .cast_next(&scene, xa + dx * u, ya + dy * u, tha + dth * u);
+            // The beams whose time falls in [ta, tb).
+            let first = self.laser.beams_cast();
+            let mut end = first;
+            while end < n && stamp + end as f64 * step_time < tb {
+                end += 1;
+            }
+            if end > first {
+                let u = (stamp + first as f64 * step_time - ta) / (tb - ta);
+                let du = step_time / (tb - ta);
+                self.laser.cast_run(
+                    &scene,
+                    end - first,
+                    [xa + dx * u, ya + dy * u, tha + dth * u],
+                    [dx * du, dy * du, dth * du],
+                );
             }
         }
         // A sweep longer than the period (not the UTM-30LX) finishes at the last pose.

@@ -331,9 +331,23 @@ fn the_sweep_scene_finds_the_same_first_hit_as_every_collider() {
             0.2 + (k % 97) as f32 * 0.017,
             0.1 + (k % 89) as f32 * 0.02,
         );
-        let fast = scene.cast(o, dir, 30.0).map(|h| h.range_m);
-        let all = scene.cast_exhaustive(o, dir, 30.0).map(|h| h.range_m);
-        assert_eq!(fast, all, "ray {k} from {o:?} at {a}");
+        let fast = scene.cast(o, dir, 30.0);
+        let all = scene.cast_exhaustive(o, dir, 30.0);
+        match (fast, all) {
+            (Some(f), Some(e)) => {
+                // The slab test of an axis-aligned box and parry's cast agree to float rounding.
+                assert!(
+                    (f.range_m - e.range_m).abs() < 1e-5,
+                    "ray {k} from {o:?} at {a}: {f:?} vs {e:?}"
+                );
+                assert!(
+                    (f.cos_incidence - e.cos_incidence).abs() < 1e-4,
+                    "ray {k}: {f:?} vs {e:?}"
+                );
+            }
+            (None, None) => {}
+            other => panic!("ray {k} from {o:?} at {a}: {other:?}"),
+        }
     }
 }
 
