@@ -21,7 +21,8 @@ use std::time::Instant;
 /// `odoless replay …`
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
-    /// The log: a CARMEN `.log`/`.clf` (optionally `.gz`) or a BreezySLAM `.dat`.
+    /// The log: an odoless `.mcap` recording, a CARMEN `.log`/`.clf` (optionally `.gz`) or a
+    /// BreezySLAM `.dat`.
     pub file: PathBuf,
     /// Output folder. Default `out/replay/<file stem>`.
     #[arg(long)]
@@ -97,6 +98,8 @@ impl ReplayConfig {
             ..SlamParams::default()
         };
         let slam = match format {
+            // The project's own recordings: the robot's laser and the SLAM's own defaults.
+            LogFormat::Mcap => return Self::default(),
             LogFormat::Breezy => SlamParams {
                 window_linear_m: 0.15,
                 window_angular_rad: 8f64.to_radians(),

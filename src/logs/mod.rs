@@ -1,5 +1,5 @@
 //! Readers for laser logs recorded by others: CARMEN (`FLASER`, `ROBOTLASER1`; plain or gzip)
-//! and BreezySLAM `.dat`. Each turns a file into [`Scan`]s with one [`LaserSpec`], in the
+//! and BreezySLAM `.dat` (and, through [`crate::record`], odoless's own MCAP recordings). Each turns a file into [`Scan`]s with one [`LaserSpec`], in the
 //! device encoding the seam uses (u32 millimetres, error codes below `dmin_mm`).
 //!
 //! What a log says besides the ranges — the laser pose a SLAM of its own produced, wheel
@@ -41,6 +41,9 @@ pub enum LogError {
         /// The file.
         path: PathBuf,
     },
+    /// An odoless MCAP recording that could not be read.
+    #[error(transparent)]
+    Recording(#[from] crate::record::RecordError),
     /// The file's format could not be told from its name or its first lines.
     #[error("{path}: unknown log format (expected a CARMEN .log/.clf[.gz] or a BreezySLAM .dat)")]
     UnknownFormat {
@@ -57,6 +60,9 @@ pub enum LogFormat {
     Carmen,
     /// BreezySLAM / CoreSLAM `.dat`.
     Breezy,
+    /// odoless's own MCAP recording (`odoless run --record`, `odoless scan --out`), read by
+    /// [`crate::record::read_scans`].
+    Mcap,
 }
 
 /// Odometry as a log records it (never used by the SLAM).
@@ -136,11 +142,14 @@ pub(crate) trait LineParser {
     fn spec(&self) -> Option<LaserSpec>;
 }
 
-/// Reads `path`, telling the format from its name (`.dat` BreezySLAM; `.log`, `.clf`, with or
-/// without `.gz`, CARMEN) or, failing that, from its first meaningful line. Gzip is detected
-/// from the content, whatever the name.
+/// Reads `path`, telling the format from its name (`.mcap` an odoless recording, `.dat`
+/// BreezySLAM; `.log`, `.clf`, with or without `.gz`, CARMEN) or, failing that, from its first
+/// meaningful line. Gzip is detected from the content, whatever the name.
 pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
     let format = detect_format(path)?;
+    if format == LogFormat::Mcap {
+        return read_mcap(path);
+    }
     let reader = open(path)?;
     match format {
         LogFormat::Carmen => read_with(
@@ -151,7 +160,34 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
             options,
         ),
         LogFormat::Breezy => read_with(path, reader, breezy::BreezyParser::new(), format, options),
+        LogFormat::Mcap => read_mcap(path),
     }
+}
+
+/// An odoless recording: its lossless scans and laser spec, nothing else.
+fn read_mcap(path: &Path) -> Result<Log, LogError> {
+    let (spec, scans) = crate::record::read_scans(path)?;
+    if scans.is_empty() {
+        return Err(LogError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    let records = scans
+        .into_iter()
+        .enumerate()
+        .map(|(i, scan)| LogRecord {
+            line: i + 1,
+            scan,
+            laser_pose: None,
+            odometry: None,
+        })
+        .collect();
+    Ok(Log {
+        format: LogFormat::Mcap,
+        spec,
+        records,
+        skipped: Vec::new(),
+    })
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> LogError + '_ {
@@ -180,6 +216,9 @@ fn detect_format(path: &Path) -> Result<LogFormat, LogError> {
         .map(|n| n.to_string_lossy().to_lowercase())
         .unwrap_or_default();
     let name = name.strip_suffix(".gz").unwrap_or(&name);
+    if name.ends_with(".mcap") {
+        return Ok(LogFormat::Mcap);
+    }
     if name.ends_with(".dat") {
         return Ok(LogFormat::Breezy);
     }
