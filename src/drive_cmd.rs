@@ -56,6 +56,9 @@ pub struct DriveArgs {
     /// map.pgm + map.yaml.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Record the run (scans, wheel commands, estimated poses) to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Seconds of sensor time between progress lines.
     #[arg(long, default_value_t = 1.0)]
     pub every: f64,
@@ -449,6 +452,10 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         args.goals.len()
     );
 
+    let mut recorder = match &args.record {
+        Some(p) => Some(crate::record::Recorder::create(p)?),
+        None => None,
+    };
     let wall = Instant::now();
     let mut clock = StageClock::default();
     let mut first_stamp: Option<f64> = None;
@@ -460,7 +467,23 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             was_interrupted = true;
             break (Outcome::Error, "interrupted by Ctrl-C".to_string());
         }
-        let info = nav.step(&mut robot, &mut clock);
+        let info = match recorder.as_mut() {
+            Some(rec) => {
+                let info = nav.step(
+                    &mut crate::record::Recording::new(&mut robot, rec),
+                    &mut clock,
+                );
+                if let Err(err) = rec.pose(
+                    "/odoless/pose_estimate",
+                    info.estimate.stamp_s,
+                    &info.estimate.pose,
+                ) {
+                    eprintln!("error: recording: {err}");
+                }
+                info
+            }
+            None => nav.step(&mut robot, &mut clock),
+        };
         let e = &info.estimate;
         if info.finished.is_none() || e.valid_points > 0 {
             let t0 = *first_stamp.get_or_insert(e.stamp_s);
@@ -515,6 +538,12 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     // Whatever the outcome: the motors stop now (the Navigator has stopped them at its end
     // already; after Ctrl-C this is the stop).
     let stopped = robot.stop();
+    if let (Some(rec), Some(p)) = (recorder, &args.record) {
+        match rec.finish() {
+            Ok(()) => println!("recorded the run to {}", p.display()),
+            Err(e) => eprintln!("error: {e}"),
+        }
+    }
     let verdict = if was_interrupted {
         "interrupted"
     } else {
