@@ -72,6 +72,9 @@ pub struct ReplayConfig {
     /// 0 or unset: the log's stamps. Default unset (CARMEN: 0.1, and no deskewing, whose
     /// velocity would then be per scan too).
     pub uniform_period_s: Option<f64>,
+    /// The sensor pose given to the first scan, `[x_m, y_m, theta_rad]` (the map frame; to
+    /// replay a simulator recording in the scenario's frame, its start). Default the origin.
+    pub start_pose: [f64; 3],
 }
 
 impl Default for ReplayConfig {
@@ -81,6 +84,7 @@ impl Default for ReplayConfig {
             reader: ReaderConfig::default(),
             lost_after_uncertain_scans: 10,
             uniform_period_s: None,
+            start_pose: [0.0; 3],
         }
     }
 }
@@ -278,7 +282,12 @@ pub fn replay_log(
     let log = read_log(path, &options)?;
     let config =
         ReplayConfig::with_overrides(log.format, sets).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut slam = Slam::new(config.slam.clone(), log.spec.clone(), Pose2::identity())?;
+    let [x, y, theta] = config.start_pose;
+    let mut slam = Slam::new(
+        config.slam.clone(),
+        log.spec.clone(),
+        Pose2::new(x, y, theta),
+    )?;
     let n = log.records.len();
     let mut times_ms = Vec::with_capacity(n);
     let mut fits = Vec::with_capacity(n);

@@ -1,0 +1,78 @@
+//! A closed-loop run in the simulator recorded with `odoless run --record` replays, with the
+//! scenario's SLAM parameters and start pose, to the trajectory the run estimated.
+
+use odoless::replay::replay_log;
+use std::path::Path;
+
+fn estimated_poses(path: &Path) -> Vec<(f64, f64, f64)> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut out = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/odoless/pose_estimate" {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let p = &v["pose"];
+            let (qz, qw) = (
+                p["orientation"]["z"].as_f64().unwrap(),
+                p["orientation"]["w"].as_f64().unwrap(),
+            );
+            out.push((
+                p["position"]["x"].as_f64().unwrap(),
+                p["position"]["y"].as_f64().unwrap(),
+                2.0 * qz.atan2(qw),
+            ));
+        }
+    }
+    out
+}
+
+#[test]
+fn a_sim_recording_replays_to_the_identical_trajectory() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay_sim_recording");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let rec = dir.join("arena.mcap");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+        .arg("run")
+        .arg(root.join("scenarios/paper-arena.toml"))
+        .arg("--record")
+        .arg(&rec)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(rec.exists(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The run's effective SLAM parameters and start pose, as `--set` overrides.
+    let cfg: toml::Table =
+        toml::from_str(&std::fs::read_to_string(dir.join("run/config.toml")).unwrap()).unwrap();
+    let mut sets: Vec<String> = cfg["slam"]
+        .as_table()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| format!("slam.{k}={v}"))
+        .collect();
+    let start = cfg["robot"]["start"].as_array().unwrap();
+    let f = |i: usize| start[i].as_float().unwrap();
+    sets.push(format!(
+        "start_pose=[{}, {}, {}]",
+        f(0),
+        f(1),
+        f(2).to_radians()
+    ));
+    let (replay, _) = replay_log(&rec, &sets, false, |_, _| {}).unwrap();
+    let recorded = estimated_poses(&rec);
+    let replayed = replay.slam.trajectory();
+    assert!(recorded.len() > 100, "{} poses", recorded.len());
+    assert_eq!(recorded.len(), replayed.len());
+    for (i, (r, t)) in recorded.iter().zip(replayed).enumerate() {
+        assert_eq!(
+            r.0.to_bits(),
+            t.pose.x().to_bits(),
+            "scan {i}: {r:?} vs {}",
+            t.pose
+        );
+        assert_eq!(r.1.to_bits(), t.pose.y().to_bits(), "scan {i}");
+        assert!((r.2 - t.pose.theta()).abs() < 1e-12, "scan {i}");
+    }
+}
