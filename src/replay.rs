@@ -21,7 +21,8 @@ use std::time::Instant;
 /// `odoless replay …`
 #[derive(clap::Args, Debug)]
 pub struct ReplayArgs {
-    /// The log: an odoless `.mcap` recording, a CARMEN `.log`/`.clf` (optionally `.gz`) or a
+    /// The log: an odoless `.mcap` recording, a ROS 2 bag (`.mcap` with
+    /// `sensor_msgs/msg/LaserScan` in CDR), a CARMEN `.log`/`.clf` (optionally `.gz`) or a
     /// BreezySLAM `.dat`.
     pub file: PathBuf,
     /// Output folder. Default `out/replay/<file stem>`.
@@ -34,6 +35,9 @@ pub struct ReplayArgs {
     /// Reject the log at its first malformed line instead of skipping the line.
     #[arg(long)]
     pub strict: bool,
+    /// ROS 2 bags: the `sensor_msgs/msg/LaserScan` topic (default: the first one found).
+    #[arg(long)]
+    pub topic: Option<String>,
 }
 
 /// How the log is read.
@@ -43,12 +47,15 @@ pub struct ReaderConfig {
     /// CARMEN FLASER ranges at or above this are "no return", m. Default 50 (SICK: 81.91,
     /// ACES: 50).
     pub no_return_m: f64,
+    /// ROS 2 bags: the LaserScan topic. Default: the first topic carrying LaserScans.
+    pub ros2_topic: Option<String>,
 }
 
 impl Default for ReaderConfig {
     fn default() -> Self {
         Self {
             no_return_m: ReadOptions::default().carmen_no_return_m,
+            ros2_topic: None,
         }
     }
 }
@@ -103,7 +110,7 @@ impl ReplayConfig {
         };
         let slam = match format {
             // The project's own recordings: the robot's laser and the SLAM's own defaults.
-            LogFormat::Mcap => return Self::default(),
+            LogFormat::Mcap | LogFormat::Ros2 => return Self::default(),
             LogFormat::Breezy => SlamParams {
                 window_linear_m: 0.15,
                 window_angular_rad: 8f64.to_radians(),
@@ -278,6 +285,7 @@ pub fn replay_log(
     let options = ReadOptions {
         strict,
         carmen_no_return_m: probe.reader.no_return_m,
+        ros2_topic: probe.reader.ros2_topic.clone(),
     };
     let log = read_log(path, &options)?;
     let config =
@@ -501,7 +509,11 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         )
         .map_err(|e| anyhow::anyhow!("{e}"))?,
     );
-    let (replay, config) = replay_log(&args.file, &args.sets, args.strict, |i, n| {
+    let mut sets = args.sets.clone();
+    if let Some(t) = &args.topic {
+        sets.push(format!("reader.ros2_topic={t:?}"));
+    }
+    let (replay, config) = replay_log(&args.file, &sets, args.strict, |i, n| {
         bar.set_length(n as u64);
         bar.set_position(i as u64);
     })?;

@@ -9,6 +9,7 @@
 
 pub mod breezy;
 pub mod carmen;
+pub mod ros2;
 
 use odoless_robot::{LaserSpec, Pose2, Scan};
 use std::io::{BufRead, BufReader, Read};
@@ -63,6 +64,8 @@ pub enum LogFormat {
     /// odoless's own MCAP recording (`odoless run --record`, `odoless scan --out`), read by
     /// [`crate::record::read_scans`].
     Mcap,
+    /// A ROS 2 bag in MCAP with `sensor_msgs/msg/LaserScan` in CDR ([`ros2::read_ros2_bag`]).
+    Ros2,
 }
 
 /// Odometry as a log records it (never used by the SLAM).
@@ -123,6 +126,8 @@ pub struct ReadOptions {
     /// CARMEN `FLASER`: ranges at or above this are "no return", m. A SICK reports 81.91 m;
     /// the ACES log 50 m (its real returns reach 49.9 m). Default 50.
     pub carmen_no_return_m: f64,
+    /// ROS 2 bags: the LaserScan topic. Default: the first topic carrying LaserScans.
+    pub ros2_topic: Option<String>,
 }
 
 impl Default for ReadOptions {
@@ -130,6 +135,7 @@ impl Default for ReadOptions {
         Self {
             strict: false,
             carmen_no_return_m: 50.0,
+            ros2_topic: None,
         }
     }
 }
@@ -148,7 +154,13 @@ pub(crate) trait LineParser {
 pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
     let format = detect_format(path)?;
     if format == LogFormat::Mcap {
-        return read_mcap(path);
+        // An odoless recording, or else a ROS 2 bag with LaserScans.
+        return match read_mcap(path) {
+            Err(LogError::Recording(crate::record::RecordError::Content { .. })) => {
+                ros2::read_ros2_bag(path, options.ros2_topic.as_deref(), options.strict)
+            }
+            other => other,
+        };
     }
     let reader = open(path)?;
     match format {
@@ -160,7 +172,7 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
             options,
         ),
         LogFormat::Breezy => read_with(path, reader, breezy::BreezyParser::new(), format, options),
-        LogFormat::Mcap => read_mcap(path),
+        LogFormat::Mcap | LogFormat::Ros2 => read_mcap(path),
     }
 }
 

@@ -1,0 +1,154 @@
+//! ROS 2 bags: LaserScans in CDR inside MCAP, on a chosen topic, replay like any other log.
+
+use odoless::logs::{LogFormat, ReadOptions, read_log};
+use odoless::sim_cmd::load_sim;
+use odoless_robot::{Drive, Laser, WheelCmd};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+const LASER_SCAN_MSG: &str = "std_msgs/Header header\nfloat32 angle_min\nfloat32 angle_max\nfloat32 angle_increment\nfloat32 time_increment\nfloat32 scan_time\nfloat32 range_min\nfloat32 range_max\nfloat32[] ranges\nfloat32[] intensities\n";
+
+/// CDR little endian, as rosbag2 writes it.
+fn cdr(stamp_s: f64, angle_min: f32, inc: f32, ranges: &[f32]) -> Vec<u8> {
+    let mut b = vec![0u8, 1, 0, 0];
+    let sec = stamp_s.floor();
+    b.extend((sec as i32).to_le_bytes());
+    b.extend((((stamp_s - sec) * 1e9).round() as u32).to_le_bytes());
+    b.extend(6u32.to_le_bytes());
+    b.extend(b"laser\0");
+    while (b.len() - 4) % 4 != 0 {
+        b.push(0);
+    }
+    let n = ranges.len() as f32;
+    for v in [
+        angle_min,
+        angle_min + inc * (n - 1.0),
+        inc,
+        0.0,
+        0.025,
+        0.023,
+        60.0,
+    ] {
+        b.extend(v.to_le_bytes());
+    }
+    b.extend((ranges.len() as u32).to_le_bytes());
+    for r in ranges {
+        b.extend(r.to_le_bytes());
+    }
+    b.extend(0u32.to_le_bytes());
+    b
+}
+
+#[test]
+fn a_ros2_bag_of_laser_scans_reads_and_replays() {
+    let (_, mut sim) = load_sim(Path::new("scenarios/paper-arena.toml"), None).unwrap();
+    sim.command(WheelCmd::new(-0.05, 0.05)).unwrap();
+    let spec = sim.spec().clone();
+    let scans: Vec<_> = (0..60).map(|_| sim.next_scan().unwrap()).collect();
+
+    let dir = std::env::temp_dir().join(format!("odoless-ros2-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bag = dir.join("bag.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&bag).unwrap(),
+    ))
+    .unwrap();
+    let schema = w
+        .add_schema(
+            "sensor_msgs/msg/LaserScan",
+            "ros2msg",
+            LASER_SCAN_MSG.as_bytes(),
+        )
+        .unwrap();
+    let scan_ch = w
+        .add_channel(schema, "/scan", "cdr", &BTreeMap::new())
+        .unwrap();
+    let other = w
+        .add_channel(schema, "/scan_rear", "cdr", &BTreeMap::new())
+        .unwrap();
+    let amin = spec.angle_rad(spec.amin) as f32;
+    let inc = spec.angle_increment_rad() as f32;
+    for (k, s) in scans.iter().enumerate() {
+        let ranges: Vec<f32> = s
+            .ranges_mm
+            .iter()
+            .map(|r| {
+                if *r >= spec.dmin_mm {
+                    *r as f32 / 1000.0
+                } else {
+                    f32::INFINITY
+                }
+            })
+            .collect();
+        let t = (s.stamp_s * 1e9) as u64;
+        for (ch, data) in [
+            (scan_ch, cdr(s.stamp_s, amin, inc, &ranges)),
+            (other, cdr(s.stamp_s, 0.0, 0.01, &[1.0; 10])),
+        ] {
+            let h = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: k as u32,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&h, &data).unwrap();
+        }
+    }
+    w.finish().unwrap();
+
+    let opts = ReadOptions {
+        ros2_topic: Some("/scan".into()),
+        ..ReadOptions::default()
+    };
+    let log = read_log(&bag, &opts).unwrap();
+    assert_eq!(log.format, LogFormat::Ros2);
+    assert_eq!(log.records.len(), scans.len());
+    assert_eq!(log.spec.step_count(), 1081);
+    for (r, s) in log.records.iter().zip(&scans) {
+        // Error codes come back as "no return"; every distance comes back to the millimetre.
+        for (a, b) in r.scan.ranges_mm.iter().zip(&s.ranges_mm) {
+            if *b >= spec.dmin_mm {
+                assert_eq!(a, b);
+            } else {
+                assert_eq!(*a, 1);
+            }
+        }
+        assert!((r.scan.stamp_s - s.stamp_s).abs() < 1e-6);
+    }
+    // The other topic holds a different laser; choosing it reads that one.
+    let rear = read_log(
+        &bag,
+        &ReadOptions {
+            ros2_topic: Some("/scan_rear".into()),
+            ..ReadOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(rear.spec.step_count(), 10);
+
+    // The CLI replays the bag on the chosen topic.
+    let out = dir.join("out");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+        .args(["replay"])
+        .arg(&bag)
+        .args([
+            "--topic",
+            "/scan",
+            "--set",
+            "slam.resolution_m=0.01",
+            "--set",
+            "start_pose=[1.0, 0.2, 1.5707963267948966]",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("trajectory.tum").exists());
+    let tum = std::fs::read_to_string(out.join("trajectory.tum")).unwrap();
+    assert_eq!(
+        tum.lines().filter(|l| !l.starts_with('#')).count(),
+        scans.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
