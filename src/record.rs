@@ -281,54 +281,6 @@ pub fn read_scans(path: &Path) -> Result<(LaserSpec, Vec<Scan>), RecordError> {
     Ok((spec, scans))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn scans_round_trip_bit_for_bit() {
-        let dir = std::env::temp_dir().join(format!("odoless-rec-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("t.mcap");
-        let spec = LaserSpec::default();
-        let scans: Vec<Scan> = (0..5)
-            .map(|k| Scan {
-                stamp_s: 0.025 * f64::from(k) + 1e-7,
-                first_step: 0,
-                ranges_mm: (0..1081).map(|i| (i * 7 + k) % 6000).collect(),
-                intensities: (k % 2 == 0).then(|| (0..1081).map(|i| i * 3).collect()),
-            })
-            .collect();
-        let mut r = Recorder::create(&path).unwrap();
-        for s in &scans {
-            r.scan(&spec, s).unwrap();
-            r.pose(
-                "/odoless/pose_estimate",
-                s.stamp_s,
-                &Pose2::new(1.0, 2.0, 0.5),
-            )
-            .unwrap();
-            r.wheels(s.stamp_s, &WheelCmd::new(0.1, 0.2)).unwrap();
-        }
-        r.finish().unwrap();
-        let (spec2, scans2) = read_scans(&path).unwrap();
-        assert_eq!(spec2, spec);
-        assert_eq!(scans2.len(), scans.len());
-        for (a, b) in scans2.iter().zip(&scans) {
-            assert!(
-                a == b,
-                "scan at {} s differs after the round trip",
-                b.stamp_s
-            );
-        }
-        // A truncated file is an error, not a panic.
-        let bytes = std::fs::read(&path).unwrap();
-        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-        assert!(read_scans(&path).is_err());
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
-
 /// A laser + drive that records every scan and wheel command passing through it: the same
 /// loop runs on it unchanged, in simulation or on the robot.
 pub struct Recording<'a, R> {
@@ -381,5 +333,53 @@ impl<R: odoless_robot::Drive> odoless_robot::Drive for Recording<'_, R> {
         let stopped = self.inner.stop();
         let _ = self.recorder.wheels(self.last_stamp_s, &WheelCmd::STOP);
         stopped
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scans_round_trip_bit_for_bit() {
+        let dir = std::env::temp_dir().join(format!("odoless-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.mcap");
+        let spec = LaserSpec::default();
+        let scans: Vec<Scan> = (0..5)
+            .map(|k| Scan {
+                stamp_s: 0.025 * f64::from(k) + 1e-7,
+                first_step: 0,
+                ranges_mm: (0..1081).map(|i| (i * 7 + k) % 6000).collect(),
+                intensities: (k % 2 == 0).then(|| (0..1081).map(|i| i * 3).collect()),
+            })
+            .collect();
+        let mut r = Recorder::create(&path).unwrap();
+        for s in &scans {
+            r.scan(&spec, s).unwrap();
+            r.pose(
+                "/odoless/pose_estimate",
+                s.stamp_s,
+                &Pose2::new(1.0, 2.0, 0.5),
+            )
+            .unwrap();
+            r.wheels(s.stamp_s, &WheelCmd::new(0.1, 0.2)).unwrap();
+        }
+        r.finish().unwrap();
+        let (spec2, scans2) = read_scans(&path).unwrap();
+        assert_eq!(spec2, spec);
+        assert_eq!(scans2.len(), scans.len());
+        for (a, b) in scans2.iter().zip(&scans) {
+            assert!(
+                a == b,
+                "scan at {} s differs after the round trip",
+                b.stamp_s
+            );
+        }
+        // A truncated file is an error, not a panic.
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        assert!(read_scans(&path).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

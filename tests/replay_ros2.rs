@@ -16,7 +16,7 @@ fn cdr(stamp_s: f64, angle_min: f32, inc: f32, ranges: &[f32]) -> Vec<u8> {
     b.extend((((stamp_s - sec) * 1e9).round() as u32).to_le_bytes());
     b.extend(6u32.to_le_bytes());
     b.extend(b"laser\0");
-    while (b.len() - 4) % 4 != 0 {
+    while !(b.len() - 4).is_multiple_of(4) {
         b.push(0);
     }
     let n = ranges.len() as f32;

@@ -268,7 +268,7 @@ pub(crate) mod tests {
         let mut b = vec![0u8, 1, 0, 0];
         let mut body: Vec<u8> = Vec::new();
         let pad = |body: &mut Vec<u8>| {
-            while body.len() % 4 != 0 {
+            while !body.len().is_multiple_of(4) {
                 body.push(0);
             }
         };
