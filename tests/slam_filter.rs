@@ -8,7 +8,6 @@ use odoless_slam::{BeamClass, SlamParams, classify};
 use std::path::Path;
 
 #[test]
-#[ignore = "target not met yet: 92.5 % of mixed pixels removed (≥ 95 % required), 1.3 % of clean points (≤ 2 %)"]
 fn filter_removes_mixed_pixels_and_keeps_clean_points() {
     let rec = record_scenario_survey(Path::new("scenarios/paper-arena.toml"), None).expect("sim");
     let params = SlamParams::default();

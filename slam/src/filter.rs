@@ -56,11 +56,20 @@ impl FilteredScan {
 ///
 /// Mixed pixels: beam i with neighbours a = r(i−1), b = r(i+1) is a mixed pixel when the
 /// neighbours are separated by a depth jump, |a − b| > `mixed_pixel_jump_m` +
-/// `mixed_pixel_jump_ratio`·r(i), and r(i) lies inside the jump by more than a margin from both.
-/// The margin is `mixed_pixel_margin_m` plus the range slope of the surfaces on either side
-/// (|r(i−1) − r(i−2)| and |r(i+2) − r(i+1)|), so that a point on a surface seen at grazing
-/// incidence, whose range changes steadily from beam to beam, is not mistaken for one. A
-/// neighbour that sent an error code (a dropout) is skipped for the next beam on that side.
+/// `mixed_pixel_jump_ratio`·r(i), and either
+/// - r(i) lies off both surfaces by more than a margin (inside the jump: a blend of the two;
+///   beyond both: the footprint's edge reached a third surface). The margin is
+///   `mixed_pixel_margin_m` plus the range slope of that side's surface (|r(i−1) − r(i−2)|,
+///   |r(i+2) − r(i+1)|; 0 when that beam lies across another jump), so that a surface seen at
+///   grazing incidence, whose range changes steadily from beam to beam, is not mistaken for one;
+/// - or r(i) lies on one surface but its intensity (that of the centre-line hit) continues the
+///   other's (see `mixed_pixel_intensity_ratio`): the range is a blend near one end.
+///
+/// A beam with a distance on one side only (error codes on the other, e.g. a surface beyond
+/// the edge seen at grazing incidence) is a mixed pixel when it is off its side's surface by
+/// more than `mixed_pixel_edge_m` plus the slope. A neighbour that sent an error code (a
+/// dropout) is skipped for the next beam on that side. What remains undetected is mostly a
+/// blend within the range noise of one surface, which is as good as a point of it.
 pub fn classify(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Vec<BeamClass> {
     let min_mm = params.min_range_m * 1000.0;
     let max_mm = params.max_range_m * 1000.0;
@@ -85,6 +94,10 @@ pub fn classify(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Vec<BeamC
         return classes;
     }
     let r = &scan.ranges_mm;
+    let intensities = scan
+        .intensities
+        .as_deref()
+        .filter(|v| v.len() == r.len() && params.mixed_pixel_intensity_ratio > 0.0);
     // A neighbour's range in metres, if it is a distance at all.
     let at = |i: isize| -> Option<f64> {
         usize::try_from(i)
@@ -100,33 +113,103 @@ pub fn classify(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Vec<BeamC
         }
         let i = i as isize;
         let Some(ri) = at(i) else { continue };
-        // The nearest distance on each side within two steps (a dropout may sit between), and
-        // the one beyond it for that surface's slope (none: the beam cannot be judged).
+        let jump = params.mixed_pixel_jump_m + params.mixed_pixel_jump_ratio * ri;
+        // The nearest distance on each side within two steps (a dropout may sit between), its
+        // step, and the surface's range slope from the one beyond it (none: the beam cannot be
+        // judged; 0 when that one lies across another, much larger jump: a surface one beam
+        // wide).
         let side = |dir: isize| {
             let (k, a) = (1..=2).find_map(|k| at(i + dir * k).map(|a| (k, a)))?;
-            let slope = at(i + dir * (k + 1)).map(|a2| (a2 - a).abs() / k as f64);
-            Some((a, slope))
+            let slope = at(i + dir * (k + 1)).map(|a2| {
+                let d = (a2 - a).abs();
+                if d > jump && d > 3.0 * (a - ri).abs() {
+                    0.0
+                } else {
+                    d / k as f64
+                }
+            });
+            Some((i + dir * k, a, slope))
         };
-        let (Some((a, sa)), Some((b, sb))) = (side(-1), side(1)) else {
+        let (left, right) = (side(-1), side(1));
+        let (Some((ia, a, sa)), Some((ib, b, sb))) = (left, right) else {
+            // No distance on one side (error codes: the beams beyond an edge saw nothing, e.g.
+            // a surface at grazing incidence): a beam at the edge that left its own surface by
+            // more than `mixed_pixel_edge_m` blended it with what lies beyond.
+            let inside_scan = i > 0 && (i as usize) + 1 < r.len();
+            if let (true, Some((_, a, Some(slope)))) = (inside_scan, left.or(right))
+                && (ri - a).abs() > params.mixed_pixel_edge_m + slope
+            {
+                mixed.push(i as usize);
+            }
             continue;
         };
         let (Some(slope_a), Some(slope_b)) = (sa, sb) else {
             continue;
         };
         let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-        if hi - lo <= params.mixed_pixel_jump_m + params.mixed_pixel_jump_ratio * ri {
+        if hi - lo <= jump {
             continue;
         }
-        let margin_lo = params.mixed_pixel_margin_m + if a < b { slope_a } else { slope_b };
-        let margin_hi = params.mixed_pixel_margin_m + if a < b { slope_b } else { slope_a };
-        if ri > lo + margin_lo && ri < hi - margin_hi {
+        // Off both surfaces: between them (a blend), or beyond them (the footprint's edge
+        // reached a third surface).
+        let (margin_a, margin_b) = (
+            params.mixed_pixel_margin_m + slope_a,
+            params.mixed_pixel_margin_m + slope_b,
+        );
+        if (ri - a).abs() > margin_a && (ri - b).abs() > margin_b {
             mixed.push(i as usize);
+            continue;
+        }
+        // The range says one surface; the intensity (which comes from the beam's centre-line
+        // hit) may say the other: then the range is a blend and the beam a mixed pixel.
+        if let Some(v) = intensities {
+            let range_side_a = (ri - a).abs() < (ri - b).abs();
+            if intensity_side(v, i, ia, ib, params).is_some_and(|side_a| side_a != range_side_a) {
+                mixed.push(i as usize);
+            }
         }
     }
     for i in mixed {
         classes[i] = BeamClass::MixedPixel;
     }
     classes
+}
+
+/// Which neighbour's surface the intensity of beam `i` continues: `Some(true)` for the one at
+/// step `ia`, `Some(false)` for `ib`, `None` when it does not clearly tell. Each side's
+/// intensity is extrapolated to beam i from its two nearest beams (intensity changes steadily
+/// along a surface with range and incidence); the beam belongs to a side when its intensity
+/// misses that side's prediction by less than `mixed_pixel_intensity_ratio` times its miss of
+/// the other's, and the two predictions differ by more than 5 %.
+fn intensity_side(v: &[u32], i: isize, ia: isize, ib: isize, params: &SlamParams) -> Option<bool> {
+    let get = |j: isize| {
+        usize::try_from(j)
+            .ok()
+            .and_then(|j| v.get(j))
+            .filter(|x| **x > 0)
+            .map(|x| f64::from(*x))
+    };
+    let predict = |near: isize, dir: isize| {
+        let n1 = get(near)?;
+        let steps = (near - i).abs() as f64;
+        Some(match get(near + dir) {
+            Some(n2) => n1 + (n1 - n2) * steps,
+            None => n1,
+        })
+    };
+    let (vi, pa, pb) = (get(i)?, predict(ia, -1)?, predict(ib, 1)?);
+    if (pa - pb).abs() <= 0.05 * pa.max(pb) {
+        return None;
+    }
+    let (ea, eb) = ((vi - pa).abs(), (vi - pb).abs());
+    let k = params.mixed_pixel_intensity_ratio;
+    if ea < k * eb {
+        Some(true)
+    } else if eb < k * ea {
+        Some(false)
+    } else {
+        None
+    }
 }
 
 /// The valid points of `scan` in the sensor frame, with their step times.
@@ -201,6 +284,34 @@ mod tests {
             .filter(|i| f.classes[*i] == BeamClass::MixedPixel)
             .collect();
         assert_eq!(mixed, vec![5, 11]);
+    }
+
+    #[test]
+    fn blends_beside_a_sliver_an_unseen_surface_or_with_the_wrong_intensity() {
+        let spec = LaserSpec::default();
+        let p = SlamParams::default();
+        let mixed = |s: Scan| -> Vec<usize> {
+            let f = filter_scan(&s, &spec, &p);
+            (0..f.classes.len())
+                .filter(|i| f.classes[*i] == BeamClass::MixedPixel)
+                .collect()
+        };
+        // Beam 3 blends 1.25 m and 1.84 m, where the far surface is one beam wide (beam 4).
+        assert_eq!(
+            mixed(scan(vec![1210, 1250, 1248, 1602, 1844, 614, 633, 620])),
+            vec![3]
+        );
+        // Beyond beam 3 the beams saw nothing (error code 1); beam 3 left its surface.
+        assert_eq!(mixed(scan(vec![1784, 1785, 1785, 1690, 1, 1, 1])), vec![3]);
+        assert!(mixed(scan(vec![1784, 1785, 1785, 1790, 1, 1, 1])).is_empty());
+        // Beam 3's range is the far surface's, its intensity continues the near one's.
+        let r = vec![1211, 1205, 1208, 1696, 1713, 1734, 1692];
+        let mut s = scan(r.clone());
+        s.intensities = Some(vec![8864, 8860, 8856, 8852, 5061, 5096, 5131]);
+        assert_eq!(mixed(s.clone()), vec![3]);
+        // The same intensity as the far side: a clean first point of the far surface.
+        s.intensities = Some(vec![8864, 8860, 8856, 5026, 5061, 5096, 5131]);
+        assert!(mixed(s).is_empty());
     }
 
     #[test]

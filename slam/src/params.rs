@@ -52,13 +52,24 @@ pub struct SlamParams {
     /// Whether to drop mixed pixels (paper §3, Fig. 12–13). Default true.
     pub mixed_pixel_filter: bool,
     /// A point is a mixed-pixel candidate only when its two neighbours differ in range by more
-    /// than this plus `mixed_pixel_jump_ratio`·range, m. Default 0.03.
+    /// than this plus `mixed_pixel_jump_ratio`·range, m. Default 0.045 (with 1 cm range noise,
+    /// two neighbours on one surface differ by more than 3 cm too often; measured on the paper
+    /// arena survey, tests/slam_filter.rs).
     pub mixed_pixel_jump_m: f64,
     /// Range-proportional part of the depth-jump threshold, dimensionless. Default 0.01.
     pub mixed_pixel_jump_ratio: f64,
-    /// A candidate is a mixed pixel when it lies inside the jump by more than this from both
-    /// neighbours (plus the neighbouring surfaces' own range slope), m. Default 0.008.
+    /// A candidate is a mixed pixel when it lies off both neighbours' surfaces by more than
+    /// this (plus each surface's own range slope), m. Default 0.01.
     pub mixed_pixel_margin_m: f64,
+    /// A candidate whose range lies on one side of the jump is still a mixed pixel when its
+    /// intensity (that of the beam's centre-line hit) continues the other side's: its miss of
+    /// that side's extrapolated intensity is below this fraction of its miss of the range
+    /// side's. 0 turns the test off (and scans without intensities skip it). Default 0.25.
+    pub mixed_pixel_intensity_ratio: f64,
+    /// A beam with a distance on one side only (error codes on the other) is a mixed pixel
+    /// when it is off its side's surface by more than this plus that surface's slope, m.
+    /// Default 0.03.
+    pub mixed_pixel_edge_m: f64,
 
     /// Map cell side, m (paper: 1 cm). Default 0.01. The linear search step equals it.
     pub resolution_m: f64,
@@ -141,9 +152,11 @@ impl Default for SlamParams {
             min_range_m: 0.15,
             max_range_m: 30.0,
             mixed_pixel_filter: true,
-            mixed_pixel_jump_m: 0.03,
+            mixed_pixel_jump_m: 0.045,
             mixed_pixel_jump_ratio: 0.01,
-            mixed_pixel_margin_m: 0.008,
+            mixed_pixel_margin_m: 0.01,
+            mixed_pixel_intensity_ratio: 0.25,
+            mixed_pixel_edge_m: 0.04,
             resolution_m: 0.01,
             map_kind: MapKind::LogOdds,
             log_odds_hit: 0.85,
@@ -223,6 +236,11 @@ impl SlamParams {
             ("mixed_pixel_jump_m", self.mixed_pixel_jump_m),
             ("mixed_pixel_jump_ratio", self.mixed_pixel_jump_ratio),
             ("mixed_pixel_margin_m", self.mixed_pixel_margin_m),
+            (
+                "mixed_pixel_intensity_ratio",
+                self.mixed_pixel_intensity_ratio,
+            ),
+            ("mixed_pixel_edge_m", self.mixed_pixel_edge_m),
             ("insert_min_translation_m", self.insert_min_translation_m),
             ("insert_min_rotation_rad", self.insert_min_rotation_rad),
             ("window_linear_m", self.window_linear_m),
