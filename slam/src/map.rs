@@ -93,6 +93,7 @@ pub struct Map {
     scans: u32,
     dirty: Option<CellRect>,
     grow_margin_m: f64,
+    free_margin_m: f64,
 }
 
 impl Map {
@@ -120,6 +121,7 @@ impl Map {
             scans: 0,
             dirty: None,
             grow_margin_m: 0.5,
+            free_margin_m: params.log_odds_free_margin_m,
         }
     }
 
@@ -212,22 +214,26 @@ impl Map {
                 }
             }
             MapKind::LogOdds => {
-                let ends: Vec<Cell> = world.iter().map(|p| g.cell_of(*p)).collect();
-                for c in &ends {
-                    if let Some(i) = g.index_of(*c) {
+                for p in &world {
+                    let c = g.cell_of(*p);
+                    if let Some(i) = g.index_of(c) {
                         if self.stamps[i] != stamp {
                             self.stamps[i] = stamp;
                             self.values[i] = (self.values[i] + self.hit).min(self.clamp);
                         }
-                        touched.include(*c);
+                        touched.include(c);
                     }
                 }
                 let start = g.cell_of(origin);
                 touched.include(start);
-                for end in &ends {
+                for k in 0..world.len() {
+                    let Some(free_end) = free_end(&world, k, origin, self.free_margin_m) else {
+                        continue;
+                    };
+                    let end = g.cell_of(free_end);
                     let (values, stamps) = (&mut self.values, &mut self.stamps);
                     let (miss, clamp) = (self.miss, self.clamp);
-                    trace_ray(start, *end, |c| {
+                    trace_ray(start, end, |c| {
                         if let Some(i) = g.index_of(c)
                             && stamps[i] != stamp
                         {
@@ -332,6 +338,46 @@ impl Map {
     }
 }
 
+/// Where the free space along the beam to `world[k]` ends: short of the hit by `margin_m`
+/// divided by the sine of the angle between the beam and the surface (estimated from the
+/// neighbouring points), at most 0.3 m short. A beam that meets a wall at a shallow angle runs
+/// within a cell of the wall for a long way before its (noisy) end, and would carve the wall
+/// itself away; the holes it leaves make positions along a corridor look different where they
+/// are not. `None` when nothing is left of the beam.
+fn free_end(
+    world: &[Point2<f64>],
+    k: usize,
+    origin: Point2<f64>,
+    margin_m: f64,
+) -> Option<Point2<f64>> {
+    let p = world[k];
+    let beam = p - origin;
+    let range = beam.norm();
+    let near = |j: Option<usize>| {
+        j.and_then(|j| world.get(j))
+            .filter(|q| (*q - p).norm() < 0.1)
+            .copied()
+    };
+    let (a, b) = (near(k.checked_sub(1)), near(Some(k + 1)));
+    let tangent = match (a, b) {
+        (Some(a), Some(b)) => b - a,
+        (Some(a), None) => p - a,
+        (None, Some(b)) => b - p,
+        (None, None) => beam,
+    };
+    let sine = if tangent.norm() > 0.0 && range > 0.0 {
+        (beam.x * tangent.y - beam.y * tangent.x).abs() / (range * tangent.norm())
+    } else {
+        1.0
+    };
+    let short = if margin_m > 0.0 {
+        (margin_m / sine.max(margin_m / 0.3)).min(0.3)
+    } else {
+        0.0
+    };
+    (range > short).then(|| origin + beam * ((range - short) / range))
+}
+
 /// Calls `visit` on every cell of the integer line from `from` to `to`, excluding `to`
 /// (Bresenham): the cells a beam crossed before it hit.
 pub fn trace_ray(from: Cell, to: Cell, mut visit: impl FnMut(Cell)) {
@@ -391,6 +437,39 @@ mod tests {
                 .iter()
                 .any(|p| (p - Point2::new(-9.0, 7.0)).norm() < 0.0071)
         );
+    }
+
+    /// Issue 5 (corridor): beams meeting a wall at a shallow angle run along the wall's own
+    /// cells for their last centimetres; between their ends (far apart along the wall at such
+    /// an angle) they must not carve the wall away.
+    #[test]
+    fn beams_grazing_a_wall_do_not_carve_it() {
+        let wall: Vec<Point2<f64>> = (0..200)
+            .map(|k| Point2::new(3.5 + 0.005 * f64::from(k), 0.405))
+            .collect();
+        // Seen square on from below, densely...
+        let below = Pose2::new(4.0, 0.0, 0.0);
+        let square: Vec<Point2<f64>> = wall
+            .iter()
+            .map(|p| below.inverse_transform_point(p))
+            .collect();
+        // ...then at about 6° from the origin, one beam every 15 cm along the wall.
+        let grazing: Vec<Point2<f64>> = wall.iter().step_by(30).copied().collect();
+        let occupied_left = |margin: f64| {
+            let mut m = Map::new(&SlamParams {
+                log_odds_free_margin_m: margin,
+                ..params(MapKind::LogOdds)
+            });
+            m.insert(&below, &square);
+            for _ in 0..6 {
+                m.insert(&Pose2::identity(), &grazing);
+            }
+            wall.iter()
+                .filter(|p| m.is_occupied(m.geometry().cell_of(**p)))
+                .count()
+        };
+        assert!(occupied_left(0.02) > 190, "{}", occupied_left(0.02));
+        assert!(occupied_left(0.0) < 150, "{}", occupied_left(0.0));
     }
 
     #[test]

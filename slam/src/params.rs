@@ -81,6 +81,11 @@ pub struct SlamParams {
     pub log_odds_miss: f32,
     /// Log-odds clamp, both signs. Default 3.5.
     pub log_odds_clamp: f32,
+    /// Free space along a beam ends this far short of its hit, divided by the sine of the
+    /// angle between the beam and the surface (at most 0.3 m short), m. A beam at a shallow
+    /// angle to a wall otherwise carves the wall away (holes in a corridor's walls let the
+    /// matcher slide along it). Default 0.02.
+    pub log_odds_free_margin_m: f64,
     /// A log-odds cell counts as occupied above this value. Default 0.5.
     pub log_odds_occupied: f32,
     /// Insert a scan only when the pose moved at least this far since the last insertion, m
@@ -162,6 +167,7 @@ impl Default for SlamParams {
             log_odds_hit: 0.85,
             log_odds_miss: -0.4,
             log_odds_clamp: 3.5,
+            log_odds_free_margin_m: 0.02,
             log_odds_occupied: 0.5,
             insert_min_translation_m: 0.2,
             insert_min_rotation_rad: 0.35,
@@ -241,6 +247,7 @@ impl SlamParams {
                 self.mixed_pixel_intensity_ratio,
             ),
             ("mixed_pixel_edge_m", self.mixed_pixel_edge_m),
+            ("log_odds_free_margin_m", self.log_odds_free_margin_m),
             ("insert_min_translation_m", self.insert_min_translation_m),
             ("insert_min_rotation_rad", self.insert_min_rotation_rad),
             ("window_linear_m", self.window_linear_m),
