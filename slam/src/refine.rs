@@ -8,32 +8,70 @@ use odoless_robot::Pose2;
 use odoless_robot::nalgebra::{Matrix3, Point2, Vector3};
 
 /// g interpolated between cell centres, normalised to [0, 1], and its gradient in world metres.
+#[inline]
 fn sample(grid: &ScoreGrid, p: Point2<f64>) -> (f64, f64, f64) {
     let g = grid.geometry();
     let res = g.resolution_m;
     let u = (p.x - g.origin_m[0]) / res - 0.5;
     let v = (p.y - g.origin_m[1]) / res - 0.5;
-    let (i, j) = (u.floor(), v.floor());
-    let (fx, fy) = (u - i, v - j);
-    let (i, j) = (i as i32, j as i32);
     let scale = 1.0 / f64::from(grid.max_value().max(1));
-    let at = |x: i32, y: i32| f64::from(grid.value(odoless_robot::Cell::new(x, y))) * scale;
-    let (v00, v10, v01, v11) = (at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1));
+    let (w, h) = (g.width as i64, g.height as i64);
+    // Inside the grid (the common case) the four cells are read directly; `u as i64` is the
+    // floor of a non-negative u.
+    let (i, j) = (u as i64, v as i64);
+    let (v00, v10, v01, v11, fx, fy) = if u >= 0.0 && v >= 0.0 && i + 1 < w && j + 1 < h {
+        let level = grid.level(0);
+        let k = (j * w + i) as usize;
+        let at = |k: usize| f64::from(level[k]) * scale;
+        let wu = w as usize;
+        (
+            at(k),
+            at(k + 1),
+            at(k + wu),
+            at(k + wu + 1),
+            u - i as f64,
+            v - j as f64,
+        )
+    } else {
+        let (i, j) = (u.floor(), v.floor());
+        let (fx, fy) = (u - i, v - j);
+        let (i, j) = (i as i32, j as i32);
+        let at = |x: i32, y: i32| f64::from(grid.value(odoless_robot::Cell::new(x, y))) * scale;
+        (
+            at(i, j),
+            at(i + 1, j),
+            at(i, j + 1),
+            at(i + 1, j + 1),
+            fx,
+            fy,
+        )
+    };
     let value = (1.0 - fy) * ((1.0 - fx) * v00 + fx * v10) + fy * ((1.0 - fx) * v01 + fx * v11);
     let dx = ((1.0 - fy) * (v10 - v00) + fy * (v11 - v01)) / res;
     let dy = ((1.0 - fx) * (v01 - v00) + fx * (v11 - v10)) / res;
     (value, dx, dy)
 }
 
-/// Σ (1 − M(T p))² over the points: what the refinement minimises.
-fn cost(grid: &ScoreGrid, points: &[Point2<f64>], pose: &Pose2) -> f64 {
-    points
-        .iter()
-        .map(|p| {
-            let (m, _, _) = sample(grid, pose.transform_point(p));
-            (1.0 - m) * (1.0 - m)
-        })
-        .sum()
+/// One pass over the points at `pose`: Σ (1 − M(T p))² (what the refinement minimises) and the
+/// Gauss–Newton system JᵀJ, Jᵀr.
+fn linearise(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    pose: &Pose2,
+) -> (f64, Matrix3<f64>, Vector3<f64>) {
+    let (s, c) = pose.theta().sin_cos();
+    let (mut cost, mut h, mut b) = (0.0, Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+    for p in points {
+        let (m, gx, gy) = sample(grid, pose.transform_point(p));
+        let r = 1.0 - m;
+        cost += r * r;
+        // ∂(T p)/∂θ = (−s·px − c·py, c·px − s·py); residual derivative is −∇M·∂(T p)/∂ξ.
+        let dth = gx * (-s * p.x - c * p.y) + gy * (c * p.x - s * p.y);
+        let j = Vector3::new(-gx, -gy, -dth);
+        h += j * j.transpose();
+        b += j * r;
+    }
+    (cost, h, b)
 }
 
 /// Refines `start` (the window optimum) within ±`max_shift_m` and ±`max_turn_rad` of it.
@@ -49,20 +87,9 @@ pub fn refine(
         return *start;
     }
     let mut pose = *start;
-    let mut best = cost(grid, points, &pose);
+    // The cost of a step's result and the system for the next step come from one pass.
+    let (mut best, mut h, mut b) = linearise(grid, points, &pose);
     for _ in 0..8 {
-        let (s, c) = pose.theta().sin_cos();
-        let mut h = Matrix3::<f64>::zeros();
-        let mut b = Vector3::<f64>::zeros();
-        for p in points {
-            let (m, gx, gy) = sample(grid, pose.transform_point(p));
-            let r = 1.0 - m;
-            // ∂(T p)/∂θ = (−s·px − c·py, c·px − s·py); residual derivative is −∇M·∂(T p)/∂ξ.
-            let dth = gx * (-s * p.x - c * p.y) + gy * (c * p.x - s * p.y);
-            let j = Vector3::new(-gx, -gy, -dth);
-            h += j * j.transpose();
-            b += j * r;
-        }
         // Levenberg damping keeps the step sane where the grid is flat.
         let damped = h + Matrix3::from_diagonal(&(h.diagonal() * 1e-3 + Vector3::repeat(1e-9)));
         let Some(step) = damped.try_inverse().map(|inv| -(inv * b)) else {
@@ -79,13 +106,13 @@ pub fn refine(
         {
             break;
         }
-        let c_next = cost(grid, points, &next);
+        let (c_next, h_next, b_next) = linearise(grid, points, &next);
         if c_next >= best {
             break;
         }
         let converged = step.x.abs() < 1e-5 && step.y.abs() < 1e-5 && step.z.abs() < 1e-6;
         pose = next;
-        best = c_next;
+        (best, h, b) = (c_next, h_next, b_next);
         if converged {
             break;
         }

@@ -147,55 +147,69 @@ impl ScoreGrid {
     }
 
     /// Recomputes the pooled levels over everything that depends on level-0 cells in `rect`.
+    /// Row by row over slices, so that the maxima vectorise.
     fn pool(&mut self, rect: CellRect) {
         let g = self.geometry;
-        let (w, h) = (g.width as i32, g.height as i32);
+        let (w, h) = (g.width as usize, g.height as usize);
+        let zeros = vec![0u8; w];
         for level in 1..self.levels.len() {
-            let half = 1i32 << (level - 1);
+            let half = 1usize << (level - 1);
             let reach = (1i32 << level) - 1;
             let Some(r) = rect.expanded(reach, 0).clipped(&g) else {
                 continue;
             };
+            let (x0, x1) = (r.min.ix as usize, r.max.ix as usize + 1);
             let (lower, upper) = self.levels.split_at_mut(level);
             let prev = &lower[level - 1];
             let cur = &mut upper[0];
-            for iy in r.min.iy..=r.max.iy {
-                let y2 = iy + half;
-                for ix in r.min.ix..=r.max.ix {
-                    let x2 = ix + half;
-                    let at = |x: i32, y: i32| {
-                        if x < w && y < h {
-                            prev[y as usize * w as usize + x as usize]
-                        } else {
-                            0
-                        }
-                    };
-                    cur[iy as usize * w as usize + ix as usize] =
-                        at(ix, iy).max(at(x2, iy)).max(at(ix, y2)).max(at(x2, y2));
+            for iy in r.min.iy as usize..=r.max.iy as usize {
+                let row = |y: usize| {
+                    if y < h {
+                        &prev[y * w..(y + 1) * w]
+                    } else {
+                        &zeros[..]
+                    }
+                };
+                let (a, b) = (row(iy), row(iy + half));
+                let out = &mut cur[iy * w..(iy + 1) * w];
+                // Columns whose right half lies inside the grid, then the rest.
+                let split = x1.min(w.saturating_sub(half)).max(x0);
+                for x in x0..split {
+                    out[x] = a[x].max(a[x + half]).max(b[x]).max(b[x + half]);
+                }
+                for x in split..x1 {
+                    out[x] = a[x].max(b[x]);
                 }
             }
         }
         for level in 1..self.quads.len() {
-            let half = 1i32 << (level - 1);
+            let half = 1usize << (level - 1);
             let reach = (1i32 << level) - 1;
             let Some(r) = rect.expanded(reach, 0).clipped(&g) else {
                 continue;
             };
+            let (x0, x1) = (r.min.ix as usize, r.max.ix as usize + 1);
             let prev = &self.levels[level - 1];
             let quads = &mut self.quads[level];
-            let at = |x: i32, y: i32| {
-                if x < w && y < h {
-                    u32::from(prev[y as usize * w as usize + x as usize])
-                } else {
-                    0
+            for iy in r.min.iy as usize..=r.max.iy as usize {
+                let row = |y: usize| {
+                    if y < h {
+                        &prev[y * w..(y + 1) * w]
+                    } else {
+                        &zeros[..]
+                    }
+                };
+                let (a, b) = (row(iy), row(iy + half));
+                let out = &mut quads[iy * w..(iy + 1) * w];
+                let split = x1.min(w.saturating_sub(half)).max(x0);
+                let pack = |p: u8, q: u8, r: u8, s: u8| {
+                    u32::from(p) | u32::from(q) << 8 | u32::from(r) << 16 | u32::from(s) << 24
+                };
+                for x in x0..split {
+                    out[x] = pack(a[x], a[x + half], b[x], b[x + half]);
                 }
-            };
-            for iy in r.min.iy..=r.max.iy {
-                for ix in r.min.ix..=r.max.ix {
-                    quads[iy as usize * w as usize + ix as usize] = at(ix, iy)
-                        | at(ix + half, iy) << 8
-                        | at(ix, iy + half) << 16
-                        | at(ix + half, iy + half) << 24;
+                for x in split..x1 {
+                    out[x] = pack(a[x], 0, b[x], 0);
                 }
             }
         }
