@@ -51,7 +51,22 @@ impl Velocity {
     /// A point measured `dt_s` after the scan's start, in the sensor frame of that moment,
     /// expressed in the sensor frame at the scan's start (deskewing).
     pub fn deskew(&self, p: &Point2<f64>, dt_s: f64) -> Point2<f64> {
-        self.motion(dt_s).transform_point(p)
+        let a = self.omega_radps * dt_s;
+        // Within one sweep |a| is a few hundredths of a radian: the Taylor series to a⁷ is
+        // then exact to ~1e-17 and much cheaper than sin and cos for every point.
+        let (s, c) = if a.abs() < 0.05 {
+            let a2 = a * a;
+            (
+                a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
+                1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0 * (1.0 - a2 / 56.0))),
+            )
+        } else {
+            a.sin_cos()
+        };
+        Point2::new(
+            c * p.x - s * p.y + self.vx_mps * dt_s,
+            s * p.x + c * p.y + self.vy_mps * dt_s,
+        )
     }
 }
 

@@ -145,6 +145,10 @@ pub struct SlamParams {
     /// When the normal window fails the gate, search the wide window around the last pose.
     /// Default true (paper: false).
     pub relocalise: bool,
+    /// When the normal window's optimum failed the gate only by lying on its border, the wide
+    /// window's replaces it only if its fit is higher by at least this (a fraction, as `fit`).
+    /// Default 0.02.
+    pub relocalise_min_gain: f64,
     /// Half-width of the wide (relocalisation) window, m. Default 0.5.
     pub wide_window_linear_m: f64,
     /// Half-width of the wide window's rotation, rad. Default 20°.
@@ -189,6 +193,7 @@ impl Default for SlamParams {
             min_constraint_ratio: 0.02,
             min_points: 10,
             relocalise: true,
+            relocalise_min_gain: 0.02,
             wide_window_linear_m: 0.5,
             wide_window_angular_rad: 20f64.to_radians(),
         }
@@ -255,6 +260,7 @@ impl SlamParams {
             ("score_radius_m", self.score_radius_m),
             ("min_fit", self.min_fit),
             ("min_constraint_ratio", self.min_constraint_ratio),
+            ("relocalise_min_gain", self.relocalise_min_gain),
             ("wide_window_linear_m", self.wide_window_linear_m),
             ("wide_window_angular_rad", self.wide_window_angular_rad),
         ];
@@ -287,6 +293,7 @@ impl SlamParams {
         let cells = |m: f64| m / self.resolution_m;
         for (field, m) in [
             ("window_linear_m", self.window_linear_m),
+            ("relocalise_min_gain", self.relocalise_min_gain),
             ("wide_window_linear_m", self.wide_window_linear_m),
         ] {
             if cells(m) > 1000.0 {

@@ -60,18 +60,31 @@ fn linearise(
     pose: &Pose2,
 ) -> (f64, Matrix3<f64>, Vector3<f64>) {
     let (s, c) = pose.theta().sin_cos();
-    let (mut cost, mut h, mut b) = (0.0, Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
+    let (tx, ty) = (pose.x(), pose.y());
+    // The six distinct entries of the symmetric JᵀJ and the three of Jᵀr, as scalars.
+    let (mut cost, mut hxx, mut hxy, mut hxt, mut hyy, mut hyt, mut htt) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut bx, mut by, mut bt) = (0.0, 0.0, 0.0);
     for p in points {
-        let (m, gx, gy) = sample(grid, pose.transform_point(p));
+        let world = Point2::new(c * p.x - s * p.y + tx, s * p.x + c * p.y + ty);
+        let (m, gx, gy) = sample(grid, world);
         let r = 1.0 - m;
         cost += r * r;
         // ∂(T p)/∂θ = (−s·px − c·py, c·px − s·py); residual derivative is −∇M·∂(T p)/∂ξ.
         let dth = gx * (-s * p.x - c * p.y) + gy * (c * p.x - s * p.y);
-        let j = Vector3::new(-gx, -gy, -dth);
-        h += j * j.transpose();
-        b += j * r;
+        let (jx, jy, jt) = (-gx, -gy, -dth);
+        hxx += jx * jx;
+        hxy += jx * jy;
+        hxt += jx * jt;
+        hyy += jy * jy;
+        hyt += jy * jt;
+        htt += jt * jt;
+        bx += jx * r;
+        by += jy * r;
+        bt += jt * r;
     }
-    (cost, h, b)
+    let h = Matrix3::new(hxx, hxy, hxt, hxy, hyy, hyt, hxt, hyt, htt);
+    (cost, h, Vector3::new(bx, by, bt))
 }
 
 /// Refines `start` (the window optimum) within ±`max_shift_m` and ±`max_turn_rad` of it.

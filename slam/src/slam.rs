@@ -176,7 +176,14 @@ impl Slam {
                 let w = match_in_window(&self.grid, &sparse, guess, &wide, &self.params);
                 estimate.lookups += w.lookups;
                 estimate.relocalised = true;
-                if self.gate(&w).is_none() || w.fit > m.fit {
+                // An optimum on the normal window's border with a good fit is kept unless the
+                // wide window fits clearly better: along a corridor the wide window holds many
+                // near-equal poses, and the best of them by a hair is a jump along it.
+                let poor = self.gate(&m) == Some(Uncertainty::PoorFit);
+                let gain = w.fit - m.fit;
+                if (poor && (self.gate(&w).is_none() || gain > 0.0))
+                    || (!poor && gain >= self.params.relocalise_min_gain)
+                {
                     m = w;
                 }
             }
