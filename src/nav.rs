@@ -45,9 +45,22 @@ pub struct NavParams {
     /// narrow for it. Default 0.03.
     pub plan_extra_margin_m: f64,
     /// Reactive stop: when a return of the current scan lies ahead of the robot's front within
-    /// this distance (and within its width plus 1 cm), forward motion stops; turning in place
-    /// is still allowed. Metres; 0 turns it off. Default 0.04.
+    /// this distance (and within its width plus 1 cm) and inside the safety zone, forward motion
+    /// stops; turning in place is still allowed. Metres; 0 turns it off. Default 0.04.
     pub stop_distance_m: f64,
+    /// Scans the reactive stop may hold the robot before the path counts as blocked and is
+    /// replanned. Default 20 (0.5 s).
+    pub stop_replan_scans: u32,
+    /// A turn in place needs this much room beyond the footprint's circumscribed radius to the
+    /// nearest mapped obstacle; with less, the robot backs out straight first. Metres.
+    /// Default 0.01.
+    pub turn_clearance_m: f64,
+    /// Speed of backing out, m/s. Default 0.05.
+    pub back_out_speed_mps: f64,
+    /// When the reactive stop has held the robot for `stop_replan_scans`, the returns of the
+    /// scan within this range go into the occupancy matrix directly before the replan, metres;
+    /// 0 turns it off. Default 0.3.
+    pub live_obstacle_range_m: f64,
     /// The robot's footprint `[length, width]`, metres (for the reactive stop). Default
     /// `[0.20, 0.16]`; set from the scenario's robot.
     pub footprint_m: [f64; 2],
@@ -74,6 +87,10 @@ impl Default for NavParams {
             time_limit_s: 120.0,
             plan_extra_margin_m: 0.03,
             stop_distance_m: 0.04,
+            stop_replan_scans: 20,
+            turn_clearance_m: 0.01,
+            back_out_speed_mps: 0.05,
+            live_obstacle_range_m: 0.3,
             obstacle_min_log_odds: None,
             footprint_m: [0.20, 0.16],
             rebuild_every_inserts: 20,
@@ -220,6 +237,8 @@ pub struct NavStats {
     pub plan_failures: u64,
     /// Scans on which the reactive stop held the robot.
     pub safety_stops: u64,
+    /// Scans on which the robot backed out instead of turning next to an obstacle.
+    pub back_outs: u64,
 }
 
 /// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
@@ -239,6 +258,8 @@ pub struct Navigator {
     goal: usize,
     stats: NavStats,
     uncertain_run: u32,
+    /// Consecutive scans held by the reactive stop.
+    stop_run: u32,
     unreachable_run: u32,
     failures_this_goal: u32,
     finished: Option<Outcome>,
@@ -292,6 +313,7 @@ impl Navigator {
             goal: 0,
             stats: NavStats::default(),
             uncertain_run: 0,
+            stop_run: 0,
             unreachable_run: 0,
             failures_this_goal: 0,
             finished: None,
@@ -409,7 +431,20 @@ impl Navigator {
         };
         let mut planned = false;
         let mut replanned = false;
-        let blocked = self.path.as_ref().map(|p| self.path_blocked(p, &pose));
+        // A path the reactive stop has held for a while counts as blocked: something inside the
+        // safety zone stands in the way (the plan then first escapes the zone).
+        let held = self.stop_run > self.cfg.nav.stop_replan_scans;
+        if held {
+            // What the reactive stop sees is not in the map yet: put it in the matrix.
+            self.add_live_obstacles(&scan, robot.spec(), &pose);
+        }
+        let blocked = self
+            .path
+            .as_ref()
+            .map(|p| held || self.path_blocked(p, &pose));
+        if held {
+            self.stop_run = 0;
+        }
         if blocked != Some(false) {
             match self.plan_to(pose.position(), goal) {
                 Ok(p) => {
@@ -438,11 +473,22 @@ impl Navigator {
         let clearance = self.clearance_m(&pose);
         let step = self.follower.step(&pose, path, tolerance, clearance, dt_s);
         let mut cmd = step.cmd;
-        if cmd.left_mps + cmd.right_mps > 0.0 && self.something_ahead(&scan, robot.spec()) {
+        let [length, width] = self.cfg.nav.footprint_m;
+        let sweep_radius = 0.5 * length.hypot(width);
+        if step.turning_in_place && clearance < sweep_radius + self.cfg.nav.turn_clearance_m {
+            // Turning here would swing the footprint's corners into an obstacle: back out
+            // straight along the way the robot came (driven, hence free) first.
+            let v = -self.cfg.nav.back_out_speed_mps;
+            cmd = WheelCmd::new(v, v);
+            self.stats.back_outs += 1;
+        } else if cmd.left_mps + cmd.right_mps > 0.0 && self.something_ahead(&scan, robot.spec()) {
             // Keep only the turning part of the command.
             let turn = 0.5 * (cmd.right_mps - cmd.left_mps);
             cmd = WheelCmd::new(-turn, turn);
             self.stats.safety_stops += 1;
+            self.stop_run += 1;
+        } else {
+            self.stop_run = 0;
         }
         if step.at_goal {
             self.stats.goals_reached += 1;
@@ -495,6 +541,30 @@ impl Navigator {
         }
     }
 
+    /// The SLAM writes a scan into its map only at keyframes (after enough motion), so a robot
+    /// the reactive stop holds next to something it sees up close would never get it into the
+    /// matrix: then the valid points of this scan within `live_obstacle_range_m` are added
+    /// directly (paper §4: the matrix must follow what the sensor sees).
+    fn add_live_obstacles(
+        &mut self,
+        scan: &odoless_robot::Scan,
+        spec: &odoless_robot::LaserSpec,
+        pose: &Pose2,
+    ) {
+        let range = self.cfg.nav.live_obstacle_range_m;
+        if range <= 0.0 {
+            return;
+        }
+        let points: Vec<Point2<f64>> = odoless_slam::filter_scan(scan, spec, &self.cfg.slam)
+            .points
+            .iter()
+            .filter(|p| p.range_m <= range)
+            .map(|p| pose.transform_point(&p.local))
+            .collect();
+        self.occupancy.add_points(&points);
+        self.plan_occupancy.add_points(&points);
+    }
+
     /// Whether the part of `path` still ahead of the robot crosses a blocked cell.
     fn path_blocked(&self, path: &[Point2<f64>], pose: &Pose2) -> bool {
         let ahead = self.follower.progress().min(path.len().saturating_sub(1));
@@ -502,11 +572,20 @@ impl Navigator {
         if rest.len() < 2 {
             return false;
         }
-        // The segment the robot is on is checked from its end only when the robot itself sits in
-        // the safety zone (after a map update); the rest must be exactly free.
-        let here = pose.position();
-        if self.occupancy.point_free(here) {
-            let mut p = vec![here];
+        // The path itself is checked, from the robot's projection onto its current segment on:
+        // the follower cuts corners, so a line from the robot to the next vertex may graze the
+        // safety zone the path itself keeps clear of. A projection inside the zone (the escape
+        // segment of a start caught in it, or a map update around the robot) is skipped.
+        let (a, b) = (rest[0], rest[1]);
+        let ab = b - a;
+        let u = if ab.norm_squared() > 0.0 {
+            ((pose.position() - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let projection = a + ab * u;
+        if self.occupancy.point_free(projection) {
+            let mut p = vec![projection];
             p.extend_from_slice(&rest[1..]);
             !self.occupancy.path_is_free(&p)
         } else {
@@ -526,34 +605,36 @@ impl Navigator {
         params.seed = params
             .seed
             .wrapping_add(self.stats.plans + self.stats.plan_failures);
-        if self.cfg.nav.plan_extra_margin_m > 0.0
-            && let Ok(p) = plan(&self.plan_occupancy, from, goal, &params)
-            && self
-                .occupancy
-                .path_is_free(&p.smoothed[usize::from(p.escaped_to.is_some())..])
-        {
-            return Ok(p);
+        // A robot caught in the safety zone (a map update around it, a phantom cell under it)
+        // first leaves it straight to the nearest free cell of any region — the cell just
+        // outside the zone it is in, not one beyond a gap too narrow for it — and the plan
+        // starts there.
+        let mut start = from;
+        if !self.occupancy.point_free(from) {
+            let max_m = self.cfg.planner.escape_max_m;
+            start = nearest_free(&self.occupancy, from, max_m).ok_or(PlanError::StartBlocked {
+                x: from.x,
+                y: from.y,
+                escape_max_m: max_m,
+            })?;
         }
-        match plan(&self.occupancy, from, goal, &params) {
-            // The robot centre is physically never inside an obstacle, so an obstacle cell under
-            // it is a map artefact (noise, a mixed pixel): leave it straight to the nearest free
-            // cell and plan from there.
-            Err(PlanError::StartBlocked { .. }) => {
-                let max_m = self.cfg.planner.escape_max_m;
-                let free =
-                    nearest_free(&self.occupancy, from, max_m).ok_or(PlanError::StartBlocked {
-                        x: from.x,
-                        y: from.y,
-                        escape_max_m: max_m,
-                    })?;
-                let mut p = plan(&self.occupancy, free, goal, &params)?;
-                p.raw.insert(0, from);
-                p.smoothed.insert(0, from);
-                p.escaped_to = Some(free);
-                Ok(p)
+        let mut p = match plan(&self.plan_occupancy, start, goal, &params) {
+            Ok(p)
+                if self.cfg.nav.plan_extra_margin_m > 0.0
+                    && self
+                        .occupancy
+                        .path_is_free(&p.smoothed[usize::from(p.escaped_to.is_some())..]) =>
+            {
+                p
             }
-            other => other,
+            _ => plan(&self.occupancy, start, goal, &params)?,
+        };
+        if start != from {
+            p.raw.insert(0, from);
+            p.smoothed.insert(0, from);
+            p.escaped_to = Some(start);
         }
+        Ok(p)
     }
 
     fn plan_failed<R: Drive>(
@@ -588,10 +669,14 @@ impl Navigator {
         }
         let [length, width] = self.cfg.nav.footprint_m;
         let (front, half) = (0.5 * length, 0.5 * width + 0.01);
+        // Only a return inside the safety zone counts: a planned path keeps mapped obstacles
+        // outside it, so this catches what the map does not hold yet (a moving object, an
+        // object first seen up close), and never deadlocks the robot on a valid path.
+        let zone = self.cfg.planner.inflation_m();
         scan.returns(spec).any(|(_, a, r)| {
             let (y, x) = a.sin_cos();
             let (x, y) = (x * r, y * r);
-            x > front && x <= front + d && y.abs() <= half
+            x > front && x <= front + d && y.abs() <= half && r < zone
         })
     }
 
