@@ -584,7 +584,12 @@ impl Navigator {
             0.0
         };
         let projection = a + ab * u;
-        if self.occupancy.point_free(projection) {
+        let escaping = ahead == 0
+            && self
+                .last_plan
+                .as_ref()
+                .is_some_and(|p| p.escaped_to.is_some());
+        if !escaping && self.occupancy.point_free(projection) {
             let mut p = vec![projection];
             p.extend_from_slice(&rest[1..]);
             !self.occupancy.path_is_free(&p)
@@ -621,9 +626,7 @@ impl Navigator {
         let mut p = match plan(&self.plan_occupancy, start, goal, &params) {
             Ok(p)
                 if self.cfg.nav.plan_extra_margin_m > 0.0
-                    && self
-                        .occupancy
-                        .path_is_free(&p.smoothed[usize::from(p.escaped_to.is_some())..]) =>
+                    && self.occupancy.path_is_free(&p.smoothed) =>
             {
                 p
             }
