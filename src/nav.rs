@@ -630,7 +630,23 @@ impl Navigator {
             {
                 p
             }
-            _ => plan(&self.occupancy, start, goal, &params)?,
+            _ => match plan(&self.occupancy, start, goal, &params) {
+                Ok(p) => p,
+                // Cut off from the goal only because the zone the robot stands in closes a
+                // passage (a map update around it): not proven. The planner's own escape, to the
+                // nearest free cell of the goal's region, is the fallback; if that fails too,
+                // the failure counts as an attempt, not as proof.
+                Err(PlanError::Unreachable) if start != from => {
+                    return plan(&self.occupancy, from, goal, &params).map_err(|_| {
+                        PlanError::StartBlocked {
+                            x: from.x,
+                            y: from.y,
+                            escape_max_m: self.cfg.planner.escape_max_m,
+                        }
+                    });
+                }
+                Err(e) => return Err(e),
+            },
         };
         if start != from {
             p.raw.insert(0, from);

@@ -100,6 +100,11 @@ pub struct SlamParams {
     /// Use every N-th valid point for localisation, all of them for mapping (paper §7: 20).
     /// Default 1.
     pub localisation_stride: usize,
+    /// Thin the localisation points to one per square of this side in the sensor frame, m;
+    /// 0 keeps them all. Near surfaces are sampled every few millimetres, far ones every few
+    /// centimetres: thinning by distance keeps every far point (unlike a stride) and drops only
+    /// near points that land in the same square. Default 0.015 (paper: 0).
+    pub localisation_voxel_m: f64,
     /// Half-width of the translational search window, m (paper: 0.05). Default 0.05.
     pub window_linear_m: f64,
     /// Half-width of the rotational search window, rad (paper: 5°). Default 5°.
@@ -176,6 +181,7 @@ impl Default for SlamParams {
             insert_min_translation_m: 0.2,
             insert_min_rotation_rad: 0.35,
             localisation_stride: 1,
+            localisation_voxel_m: 0.015,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
             angular_step_rad: 0.2f64.to_radians(),
@@ -207,6 +213,7 @@ impl SlamParams {
         Self {
             map_kind: MapKind::Hits,
             localisation_stride: 20,
+            localisation_voxel_m: 0.0,
             matcher: MatcherKind::BruteForce,
             score: ScoreKind::Binary,
             refine: false,
@@ -277,6 +284,9 @@ impl SlamParams {
         }
         if self.velocity_window_scans == 0 {
             return bad("velocity_window_scans", "must be at least 1");
+        }
+        if !(self.localisation_voxel_m >= 0.0 && self.localisation_voxel_m.is_finite()) {
+            return bad("localisation_voxel_m", "must be a non-negative number");
         }
         if self.localisation_stride == 0 {
             return bad("localisation_stride", "must be at least 1");

@@ -123,7 +123,9 @@ pub fn refine(
         if c_next >= best {
             break;
         }
-        let converged = step.x.abs() < 1e-5 && step.y.abs() < 1e-5 && step.z.abs() < 1e-6;
+        // 0.1 mm and 0.006°: two orders of magnitude below the 1 cm cell, where further
+        // steps change nothing that matters and only cost passes over the points.
+        let converged = step.x.abs() < 1e-4 && step.y.abs() < 1e-4 && step.z.abs() < 1e-4;
         pose = next;
         (best, h, b) = (c_next, h_next, b_next);
         if converged {

@@ -162,10 +162,8 @@ impl Slam {
             estimate.inserted = true;
         } else {
             // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
-            let sparse: Vec<Point2<f64>> = points
-                .iter()
+            let sparse: Vec<Point2<f64>> = thin(&valid, &points, self.params.localisation_voxel_m)
                 .step_by(self.params.localisation_stride)
-                .copied()
                 .collect();
             let window = SearchWindow::from_params(&self.params);
             let mut m = match_in_window(&self.grid, &sparse, guess, &window, &self.params);
@@ -343,4 +341,29 @@ mod tests {
         let e = Slam::new(p, LaserSpec::default(), Pose2::identity()).unwrap_err();
         assert!(e.to_string().contains("angular_step_rad"));
     }
+}
+
+/// The deskewed `points` (paired with their raw `valid` measurements), keeping only the first of
+/// consecutive points that fall into the same `voxel_m` square of the sensor frame. Scan order
+/// keeps a surface's points consecutive, so comparing with the last kept square suffices.
+fn thin<'a>(
+    valid: &'a [ScanPoint],
+    points: &'a [Point2<f64>],
+    voxel_m: f64,
+) -> impl Iterator<Item = Point2<f64>> + 'a {
+    let mut last: Option<(i64, i64)> = None;
+    valid.iter().zip(points).filter_map(move |(v, p)| {
+        if voxel_m <= 0.0 {
+            return Some(*p);
+        }
+        let key = (
+            (v.local.x / voxel_m).floor() as i64,
+            (v.local.y / voxel_m).floor() as i64,
+        );
+        if last == Some(key) {
+            return None;
+        }
+        last = Some(key);
+        Some(*p)
+    })
 }
