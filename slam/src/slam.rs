@@ -261,6 +261,31 @@ impl Slam {
     }
 }
 
+/// The deskewed `points` (paired with their raw `valid` measurements), keeping only the first of
+/// consecutive points that fall into the same `voxel_m` square of the sensor frame. Scan order
+/// keeps a surface's points consecutive, so comparing with the last kept square suffices.
+fn thin<'a>(
+    valid: &'a [ScanPoint],
+    points: &'a [Point2<f64>],
+    voxel_m: f64,
+) -> impl Iterator<Item = Point2<f64>> + 'a {
+    let mut last: Option<(i64, i64)> = None;
+    valid.iter().zip(points).filter_map(move |(v, p)| {
+        if voxel_m <= 0.0 {
+            return Some(*p);
+        }
+        let key = (
+            (v.local.x / voxel_m).floor() as i64,
+            (v.local.y / voxel_m).floor() as i64,
+        );
+        if last == Some(key) {
+            return None;
+        }
+        last = Some(key);
+        Some(*p)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -341,29 +366,4 @@ mod tests {
         let e = Slam::new(p, LaserSpec::default(), Pose2::identity()).unwrap_err();
         assert!(e.to_string().contains("angular_step_rad"));
     }
-}
-
-/// The deskewed `points` (paired with their raw `valid` measurements), keeping only the first of
-/// consecutive points that fall into the same `voxel_m` square of the sensor frame. Scan order
-/// keeps a surface's points consecutive, so comparing with the last kept square suffices.
-fn thin<'a>(
-    valid: &'a [ScanPoint],
-    points: &'a [Point2<f64>],
-    voxel_m: f64,
-) -> impl Iterator<Item = Point2<f64>> + 'a {
-    let mut last: Option<(i64, i64)> = None;
-    valid.iter().zip(points).filter_map(move |(v, p)| {
-        if voxel_m <= 0.0 {
-            return Some(*p);
-        }
-        let key = (
-            (v.local.x / voxel_m).floor() as i64,
-            (v.local.y / voxel_m).floor() as i64,
-        );
-        if last == Some(key) {
-            return None;
-        }
-        last = Some(key);
-        Some(*p)
-    })
 }
