@@ -34,7 +34,8 @@ pub struct NavParams {
     /// occupancy matrix (the paper's 2 m × 2 m square). Default: the scenario's arena.
     pub area_m: Option<[f64; 4]>,
     /// Radius around the robot searched for the nearest mapped obstacle, metres (the follower
-    /// slows down near obstacles). Default 0.3.
+    /// slows down near obstacles; beyond its `slow_clearance_m` the distance no longer matters).
+    /// Default 0.22.
     pub clearance_search_m: f64,
     /// Simulated or real time after which the run is a `timeout`, seconds. Set from the
     /// scenario's `time_limit_s`. Default 120.
@@ -83,7 +84,7 @@ impl Default for NavParams {
             unreachable_confirm_scans: 8,
             max_plan_failures: 40,
             area_m: None,
-            clearance_search_m: 0.3,
+            clearance_search_m: 0.22,
             time_limit_s: 120.0,
             plan_extra_margin_m: 0.03,
             stop_distance_m: 0.04,
@@ -693,13 +694,18 @@ impl Navigator {
         // object first seen up close), and never deadlocks the robot on a valid path.
         let zone = self.cfg.planner.inflation_m();
         scan.returns(spec).any(|(_, a, r)| {
+            if r >= zone {
+                return false;
+            }
             let (y, x) = a.sin_cos();
             let (x, y) = (x * r, y * r);
             x > front && x <= front + d && y.abs() <= half && r < zone
         })
     }
 
-    /// Distance from the robot to the nearest mapped obstacle within the search radius.
+    /// Distance from the robot to the nearest mapped obstacle within the search radius, behind
+    /// the robot too (where the laser is blind): what the follower slows down for and what a
+    /// turn in place must clear.
     fn clearance_m(&self, pose: &Pose2) -> f64 {
         let map = self.slam.map();
         let g = map.geometry();
