@@ -275,6 +275,10 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
     let mut figures: Vec<Figures> = variants.iter().map(|_| Figures::default()).collect();
     let mut points_per_scan = Vec::new();
     let mut wide_guesses = Vec::new();
+    // The scans and guesses first; then each matcher in a pass of its own over all of them, as
+    // it runs in the loop (interleaving the variants per scan let the brute force and the wide
+    // window evict the fast matcher's working set between its calls, timing it cold).
+    let mut scans_in = Vec::with_capacity(picks.len());
     for (k, &i) in picks.iter().enumerate() {
         let all: Vec<Point2<f64>> = filter_scan(&rec.scans[i], &rec.spec, &params)
             .points
@@ -299,7 +303,10 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
             guess.theta() + off.theta(),
         );
         wide_guesses.push((all.clone(), wide_guess));
-        for (v, f) in variants.iter().zip(figures.iter_mut()) {
+        scans_in.push((all, guess, wide_guess));
+    }
+    for (v, f) in variants.iter().zip(figures.iter_mut()) {
+        for (all, guess, wide_guess) in &scans_in {
             let pts: Vec<Point2<f64>> = all.iter().step_by(v.stride).copied().collect();
             let grid = if v.score == ScoreKind::Binary {
                 &binary
@@ -307,9 +314,9 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
                 &likelihood
             };
             let (window, centre) = if v.wide {
-                (&wide, wide_guess)
+                (&wide, *wide_guess)
             } else {
-                (&narrow, guess)
+                (&narrow, *guess)
             };
             let t = Instant::now();
             let r = if v.brute {
@@ -321,6 +328,8 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
             f.lookups.push(r.lookups as f64);
             f.results.push(r);
         }
+    }
+    for k in 0..scans_in.len() {
         for j in 0..variants.len() {
             if let Some(r) = variants[j].reference {
                 let (a, b) = (figures[j].results[k], figures[r].results[k]);
