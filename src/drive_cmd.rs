@@ -13,7 +13,7 @@
 
 use crate::nav::{NavConfig, NavParams, NavStats, Navigator, Outcome, Profiler, Stage};
 use crate::report::{StageTimes, draw_map, write_ros_map_of};
-use crate::scenario::{ScenarioError, line_column};
+use crate::scenario::ScenarioError;
 use anyhow::Context;
 use odoless_hw::{Endpoint, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial};
 use odoless_planner::PlannerParams;
@@ -172,27 +172,12 @@ pub struct DriveConfig {
 impl DriveConfig {
     /// Reads a configuration file.
     pub fn from_file(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml(&text, path)
+        Self::from_toml(&crate::scenario::read_text(path)?, path)
     }
 
     /// Parses and validates configuration text; errors name `path`, the line and the key.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ScenarioError> {
-        let cfg: DriveConfig = toml::from_str(text).map_err(|e| {
-            let (line, column) = e
-                .span()
-                .map(|s| line_column(text, s.start))
-                .unwrap_or((1, 1));
-            ScenarioError::Parse {
-                path: path.to_path_buf(),
-                line,
-                column,
-                message: e.message().trim().to_string(),
-            }
-        })?;
+        let cfg: DriveConfig = crate::scenario::parse_toml(text, path)?;
         cfg.validate().map_err(|message| ScenarioError::Invalid {
             path: path.to_path_buf(),
             message,
