@@ -265,7 +265,7 @@ pub fn run_scenario_recorded(
         }
     };
     let wall_s = wall.elapsed().as_secs_f64();
-    let (ate_rmse, ate_max, heading_rmse) = trajectory_errors(&truth, &estimate);
+    let errors = trajectory_errors(&truth, &estimate);
     let stats = nav.stats().clone();
     let scans = stats.scans.max(1) as f64;
     let stage = |s: Stage| profiler.total_s.get(&s).copied().unwrap_or(0.0) * 1e3 / scans;
@@ -289,9 +289,9 @@ pub fn run_scenario_recorded(
         } else {
             0.0
         },
-        ate_rmse_m: ate_rmse,
-        ate_max_m: ate_max,
-        heading_rmse_deg: heading_rmse.to_degrees(),
+        ate_rmse_m: errors.ate_rmse_m,
+        ate_max_m: errors.ate_max_m,
+        heading_rmse_deg: errors.heading_rmse_rad.to_degrees(),
         scans: stats.scans,
         uncertain_scans: stats.uncertain_scans,
         stage_ms_per_scan: StageTimes {
@@ -323,21 +323,39 @@ pub fn run_scenario_recorded(
     ))
 }
 
-/// ATE RMSE and max (m) and heading RMSE (rad) of the estimate against the truth, scan by scan.
-pub fn trajectory_errors(truth: &[(f64, Pose2)], estimate: &[(f64, Pose2)]) -> (f64, f64, f64) {
+/// How far an estimated trajectory is from the truth, compared pose by pose (same frame, no
+/// alignment: in simulation the map frame is the world frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrajectoryErrors {
+    /// Absolute trajectory error, RMSE, m.
+    pub ate_rmse_m: f64,
+    /// Absolute trajectory error, max, m.
+    pub ate_max_m: f64,
+    /// Heading error, RMSE, rad.
+    pub heading_rmse_rad: f64,
+    /// Heading error, max, rad.
+    pub heading_max_rad: f64,
+}
+
+/// The errors of `estimate` against `truth`, pose `i` against pose `i`.
+pub fn trajectory_errors(truth: &[(f64, Pose2)], estimate: &[(f64, Pose2)]) -> TrajectoryErrors {
     let n = truth.len().min(estimate.len());
     if n == 0 {
-        return (0.0, 0.0, 0.0);
+        return TrajectoryErrors::default();
     }
-    let (mut se, mut max, mut sh) = (0.0, 0.0f64, 0.0);
-    for (t, e) in truth.iter().zip(estimate).take(n) {
-        let d = t.1.distance_m(&e.1);
+    let mut e = TrajectoryErrors::default();
+    let (mut se, mut sh) = (0.0, 0.0);
+    for (t, p) in truth.iter().zip(estimate).take(n) {
+        let d = t.1.distance_m(&p.1);
+        let h = t.1.heading_error_rad(&p.1);
         se += d * d;
-        max = max.max(d);
-        let h = t.1.heading_error_rad(&e.1);
         sh += h * h;
+        e.ate_max_m = e.ate_max_m.max(d);
+        e.heading_max_rad = e.heading_max_rad.max(h);
     }
-    ((se / n as f64).sqrt(), max, (sh / n as f64).sqrt())
+    e.ate_rmse_m = (se / n as f64).sqrt();
+    e.heading_rmse_rad = (sh / n as f64).sqrt();
+    e
 }
 
 /// Compares a run with its scenario's expectations.

@@ -5,6 +5,7 @@
 //! same scans and their figures printed beside (run with `--nocapture` to see them).
 
 use odoless::bench::matcher::{Recording, record_scenario_survey};
+use odoless::run::trajectory_errors;
 use odoless_slam::{MapKind, ScoreKind, Slam, SlamParams};
 use std::path::Path;
 
@@ -22,26 +23,23 @@ struct Errors {
 
 fn run(rec: &Recording, params: &SlamParams) -> Errors {
     let mut slam = Slam::new(params.clone(), rec.spec.clone(), rec.true_pose(0)).expect("params");
-    let (mut se, mut max, mut sh, mut hmax) = (0.0, 0.0f64, 0.0, 0.0f64);
     let (mut uncertain, mut inserted) = (0, 0);
+    let mut truth = Vec::with_capacity(rec.scans.len());
+    let mut estimate = Vec::with_capacity(rec.scans.len());
     for (i, scan) in rec.scans.iter().enumerate() {
         let e = slam.update(scan);
-        let truth = rec.true_pose(i);
-        let d = e.pose.distance_m(&truth);
-        let h = e.pose.heading_error_rad(&truth).to_degrees();
-        se += d * d;
-        sh += h * h;
-        max = max.max(d);
-        hmax = hmax.max(h);
+        truth.push((scan.stamp_s, rec.true_pose(i)));
+        estimate.push((scan.stamp_s, e.pose));
         uncertain += usize::from(e.uncertain);
         inserted += usize::from(e.inserted);
     }
-    let n = rec.scans.len() as f64;
+    let err = trajectory_errors(&truth, &estimate);
+    let max = err.ate_max_m;
     Errors {
-        rmse_m: (se / n).sqrt(),
+        rmse_m: err.ate_rmse_m,
         max_m: max,
-        heading_rmse_deg: (sh / n).sqrt(),
-        heading_max_deg: hmax,
+        heading_rmse_deg: err.heading_rmse_rad.to_degrees(),
+        heading_max_deg: err.heading_max_rad.to_degrees(),
         uncertain,
         inserted,
         // Lost: an error beyond the search window, from which the paper's search cannot recover.
