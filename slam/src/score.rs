@@ -163,14 +163,10 @@ impl ScoreGrid {
             let prev = &lower[level - 1];
             let cur = &mut upper[0];
             for iy in r.min.iy as usize..=r.max.iy as usize {
-                let row = |y: usize| {
-                    if y < h {
-                        &prev[y * w..(y + 1) * w]
-                    } else {
-                        &zeros[..]
-                    }
-                };
-                let (a, b) = (row(iy), row(iy + half));
+                let (a, b) = (
+                    padded_row(prev, iy, w, h, &zeros),
+                    padded_row(prev, iy + half, w, h, &zeros),
+                );
                 let out = &mut cur[iy * w..(iy + 1) * w];
                 // Columns whose right half lies inside the grid, then the rest.
                 let split = x1.min(w.saturating_sub(half)).max(x0);
@@ -192,14 +188,10 @@ impl ScoreGrid {
             let prev = &self.levels[level - 1];
             let quads = &mut self.quads[level];
             for iy in r.min.iy as usize..=r.max.iy as usize {
-                let row = |y: usize| {
-                    if y < h {
-                        &prev[y * w..(y + 1) * w]
-                    } else {
-                        &zeros[..]
-                    }
-                };
-                let (a, b) = (row(iy), row(iy + half));
+                let (a, b) = (
+                    padded_row(prev, iy, w, h, &zeros),
+                    padded_row(prev, iy + half, w, h, &zeros),
+                );
                 let out = &mut quads[iy * w..(iy + 1) * w];
                 let split = x1.min(w.saturating_sub(half)).max(x0);
                 let pack = |p: u8, q: u8, r: u8, s: u8| {
@@ -297,6 +289,16 @@ fn kernel(params: &SlamParams) -> (Vec<(i32, i32, u8)>, u8) {
             }
             (k, 255)
         }
+    }
+}
+
+/// Row `y` of a `w`-wide level, or a row of zeros below the grid (pooling reaches past its
+/// top edge).
+fn padded_row<'a>(level: &'a [u8], y: usize, w: usize, h: usize, zeros: &'a [u8]) -> &'a [u8] {
+    if y < h {
+        &level[y * w..(y + 1) * w]
+    } else {
+        zeros
     }
 }
 
