@@ -23,6 +23,7 @@ mod params;
 pub mod refine;
 pub mod score;
 mod slam;
+pub mod surface;
 mod window;
 
 #[cfg(test)]

@@ -189,15 +189,25 @@ impl Map {
     /// Hits: each point's cell gains a hit. Log-odds: each point's cell gains `log_odds_hit`
     /// and every cell a beam crossed before it gains `log_odds_miss`, once per scan.
     pub fn insert(&mut self, pose: &Pose2, points: &[Point2<f64>]) {
-        let world: Vec<Point2<f64>> = points
-            .iter()
-            .map(|p| pose.transform_point(p))
-            .filter(|p| p.x.is_finite() && p.y.is_finite())
-            .collect();
+        self.insert_scan(pose, points, &[]);
+    }
+
+    /// [`Map::insert`], and `surface` (sensor frame: the surfaces between neighbouring returns,
+    /// see [`crate::surface`]) written as hits too, without free space along beams to them.
+    pub fn insert_scan(&mut self, pose: &Pose2, points: &[Point2<f64>], surface: &[Point2<f64>]) {
+        let to_world = |pts: &[Point2<f64>]| -> Vec<Point2<f64>> {
+            pts.iter()
+                .map(|p| pose.transform_point(p))
+                .filter(|p| p.x.is_finite() && p.y.is_finite())
+                .collect()
+        };
+        let world = to_world(points);
+        let surface = to_world(surface);
         let origin = pose.position();
         if world.is_empty() || !origin.x.is_finite() || !origin.y.is_finite() {
             return;
         }
+        // The surface lies between returns, inside their bounding box.
         self.grow_to_include(&world, origin);
         self.scans = self.scans.wrapping_add(1).max(1);
         let stamp = self.scans;
@@ -205,7 +215,7 @@ impl Map {
         let mut touched = CellRect::of(g.cell_of(world[0]));
         match self.kind {
             MapKind::Hits => {
-                for p in &world {
+                for p in world.iter().chain(&surface) {
                     let c = g.cell_of(*p);
                     if let Some(i) = g.index_of(c) {
                         self.values[i] += 1.0;
@@ -214,7 +224,7 @@ impl Map {
                 }
             }
             MapKind::LogOdds => {
-                for p in &world {
+                for p in world.iter().chain(&surface) {
                     let c = g.cell_of(*p);
                     if let Some(i) = g.index_of(c) {
                         if self.stamps[i] != stamp {

@@ -88,6 +88,14 @@ pub struct SlamParams {
     pub log_odds_free_margin_m: f64,
     /// A log-odds cell counts as occupied above this value. Default 0.5.
     pub log_odds_occupied: f32,
+    /// Write the surface between two neighbouring returns into the map when they lie on one
+    /// straight surface with their outer neighbours and are at most this far apart, m; 0 never
+    /// (see [`crate::surface`]: sparse returns along a grazing wall otherwise make a dotted
+    /// wall that holds the matcher at the pose that wrote it). Default 0 (paper: 0).
+    pub surface_max_gap_m: f64,
+    /// The largest distance of a joined pair and its outer neighbours from one line, m.
+    /// Default 0.05.
+    pub surface_max_residual_m: f64,
     /// Insert a scan only when the pose moved at least this far since the last insertion, m
     /// (Fig. 3: "if the location has changed"; the paper inserts on any change, 0). Inserting
     /// every scan lets each scan's small pose error thicken the walls and accumulate into
@@ -178,6 +186,8 @@ impl Default for SlamParams {
             log_odds_clamp: 3.5,
             log_odds_free_margin_m: 0.02,
             log_odds_occupied: 0.5,
+            surface_max_gap_m: 0.0,
+            surface_max_residual_m: 0.05,
             insert_min_translation_m: 0.2,
             insert_min_rotation_rad: 0.35,
             localisation_stride: 1,
@@ -260,6 +270,8 @@ impl SlamParams {
             ),
             ("mixed_pixel_edge_m", self.mixed_pixel_edge_m),
             ("log_odds_free_margin_m", self.log_odds_free_margin_m),
+            ("surface_max_gap_m", self.surface_max_gap_m),
+            ("surface_max_residual_m", self.surface_max_residual_m),
             ("insert_min_translation_m", self.insert_min_translation_m),
             ("insert_min_rotation_rad", self.insert_min_rotation_rad),
             ("window_linear_m", self.window_linear_m),

@@ -4,6 +4,7 @@ use crate::filter::{ScanPoint, filter_scan};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::matcher::{MatchResult, match_in_window};
 use crate::motion::Velocity;
+use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2, Scan};
@@ -158,7 +159,7 @@ impl Slam {
             estimate.fit = 1.0;
             estimate.uncertain = degenerate;
             estimate.reason = degenerate.then_some(Uncertainty::Degenerate);
-            self.insert(&self.start.clone(), &points);
+            self.insert(&self.start.clone(), &valid, &points);
             estimate.inserted = true;
         } else {
             // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
@@ -194,7 +195,7 @@ impl Slam {
             estimate.uncertain = estimate.reason.is_some();
             // 7. Map update only when the location changed (Fig. 3) and the match is trusted.
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
-                self.insert(&m.pose, &points);
+                self.insert(&m.pose, &valid, &points);
                 estimate.inserted = true;
             }
         }
@@ -254,8 +255,14 @@ impl Slam {
         })
     }
 
-    fn insert(&mut self, pose: &Pose2, points: &[Point2<f64>]) {
-        self.map.insert(pose, points);
+    fn insert(&mut self, pose: &Pose2, valid: &[ScanPoint], points: &[Point2<f64>]) {
+        let join = SurfaceJoin {
+            max_gap_m: self.params.surface_max_gap_m,
+            max_residual_m: self.params.surface_max_residual_m,
+            spacing_m: self.params.resolution_m / 2.0,
+        };
+        let surface = surface_samples(valid, points, &join);
+        self.map.insert_scan(pose, points, &surface);
         self.grid.update(&mut self.map);
         self.last_inserted = Some(*pose);
     }
