@@ -29,6 +29,15 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+/// A progress line once the robot may be moving: a failing stdout must not cut the run short
+/// before the motors stop and the outputs are written, so the line is dropped instead (a closed
+/// pipe is quiet anyway, see [`crate::stdout`]).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = outln!($($arg)*);
+    }};
+}
+
 /// Half the side of the default `nav.area_m`: a square of ±5 m around the start.
 pub const DEFAULT_AREA_HALF_M: f64 = 5.0;
 
@@ -420,22 +429,23 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         .session()
         .map(|s| s.identity().summary())
         .unwrap_or_default();
-    println!("laser: {endpoint}: {laser_device}");
-    println!(
+    outln!("laser: {endpoint}: {laser_device}")?;
+    outln!(
         "motors: {motors_name}: RoboClaw at 0x{:02x}, watchdog {} ms",
-        cfg.motors.address, cfg.motors.watchdog_ms
-    );
+        cfg.motors.address,
+        cfg.motors.watchdog_ms
+    )?;
     let mut robot = HwRobot { motors, laser };
     let mut nav = Navigator::new(cfg.nav_config(&args.goals), robot.spec().clone())?;
     let start = cfg.robot.start;
-    println!(
+    outln!(
         "start: ({:.3}, {:.3}) m, {:.1}°; area {:?} m; {} goal(s)",
         start[0],
         start[1],
         start[2],
         cfg.nav.area_m.unwrap_or_default(),
         args.goals.len()
-    );
+    )?;
 
     let mut recorder = match &args.record {
         Some(p) => Some(crate::record::Recorder::create(p)?),
@@ -458,11 +468,10 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
                     &mut crate::record::Recording::new(&mut robot, rec),
                     &mut clock,
                 );
-                if let Err(err) = rec.pose(
-                    "/odoless/pose_estimate",
-                    info.estimate.stamp_s,
-                    &info.estimate.pose,
-                ) {
+                let recorded = rec
+                    .estimate(info.estimate.stamp_s, &info.estimate.pose)
+                    .and_then(|()| rec.grid_if_due(info.estimate.stamp_s, nav.slam().map()));
+                if let Err(err) = recorded {
                     eprintln!("error: recording: {err}");
                 }
                 info
@@ -477,7 +486,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             if info.planned {
                 let path = nav.path().unwrap_or_default();
                 let len: f64 = path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
-                println!(
+                say!(
                     "t {t:7.2} s  {} path of {} points, {len:.2} m",
                     if info.replanned {
                         "replanned:"
@@ -489,7 +498,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             }
             if nav.stats().goals_reached > reached {
                 reached = nav.stats().goals_reached;
-                println!(
+                say!(
                     "t {t:7.2} s  goal {reached}/{} reached at {}",
                     args.goals.len(),
                     e.pose
@@ -507,7 +516,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
                         g[1]
                     )
                 });
-                println!(
+                say!(
                     "t {t:7.2} s  pose {}{}{to_goal}  cmd ({:+.2}, {:+.2}) m/s",
                     e.pose,
                     if e.uncertain { " (uncertain)" } else { "" },
@@ -523,9 +532,15 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     // Whatever the outcome: the motors stop now (the Navigator has stopped them at its end
     // already; after Ctrl-C this is the stop).
     let stopped = robot.stop();
-    if let (Some(rec), Some(p)) = (recorder, &args.record) {
+    if let (Some(mut rec), Some(p)) = (recorder, &args.record) {
+        // The map as the drive left it, stamped with its last scan.
+        if let Some(last) = nav.slam().trajectory().last()
+            && let Err(err) = rec.grid(last.stamp_s, nav.slam().map())
+        {
+            eprintln!("error: recording: {err}");
+        }
         match rec.finish() {
-            Ok(()) => println!("recorded the run to {}", p.display()),
+            Ok(()) => say!("recorded the run to {}", p.display()),
             Err(e) => eprintln!("error: {e}"),
         }
     }
@@ -534,7 +549,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     } else {
         outcome.as_str()
     };
-    println!("outcome: {verdict}: {message}");
+    say!("outcome: {verdict}: {message}");
     if let Err(e) = &stopped {
         eprintln!("error: stopping the motors: {e}");
     }
@@ -579,7 +594,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         };
         write_outputs(dir, &cfg, &report, &nav, &trajectory)
             .with_context(|| format!("cannot write the outputs into {}", dir.display()))?;
-        println!("wrote {}", dir.display());
+        say!("wrote {}", dir.display());
     }
     stopped.context("the motors may still be running")?;
     Ok(if was_interrupted {

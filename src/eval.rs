@@ -350,8 +350,8 @@ pub struct EvalReport {
     pub absolute: Option<AbsoluteError>,
 }
 
-fn print_relation(name: &str, e: &RelationError) {
-    println!(
+fn print_relation(name: &str, e: &RelationError) -> std::io::Result<()> {
+    outln!(
         "{name}: {} relations used ({} unmatched); translation {:.4} ± {:.4} m (max {:.4}); rotation {:.3} ± {:.3}° (max {:.3})",
         e.relations_used,
         e.relations_unmatched,
@@ -361,7 +361,7 @@ fn print_relation(name: &str, e: &RelationError) {
         e.rotation_deg.mean,
         e.rotation_deg.std,
         e.rotation_deg.max
-    );
+    )
 }
 
 /// Runs `odoless eval`.
@@ -375,7 +375,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     if let Some(path) = &args.relations {
         let rel = read_relations(path)?;
         let e = relation_error(&traj, &rel, args.tolerance_s);
-        print_relation(&path.display().to_string(), &e);
+        print_relation(&path.display().to_string(), &e)?;
         report.relations.push((path.display().to_string(), e));
     }
     if let Some(path) = &args.reference {
@@ -384,7 +384,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         for &k in &args.k {
             let rel = relations_k_apart(&reference, k);
             let e = relation_error(&traj, &rel, args.tolerance_s);
-            print_relation(&format!("k={k}"), &e);
+            print_relation(&format!("k={k}"), &e)?;
             report.relations.push((format!("k={k}"), e));
             all.extend(rel);
         }
@@ -394,7 +394,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             f.flush()?;
         }
         let a = absolute_error(&traj, &reference, args.tolerance_s);
-        println!(
+        outln!(
             "ATE (first pose aligned): {} poses; translation {:.4} m RMS, {:.4} mean, {:.4} max; rotation {:.3}° mean, {:.3}° max",
             a.poses_used,
             a.translation_m.rms,
@@ -402,7 +402,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             a.translation_m.max,
             a.rotation_deg.mean,
             a.rotation_deg.max
-        );
+        )?;
         report.absolute = Some(a);
     }
     if let Some(out) = &args.json {

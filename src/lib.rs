@@ -2,6 +2,9 @@
 //! (`odoless-robot`), the simulator, the SLAM, the planner and the hardware backend together:
 //! scenario files, the command line, benchmarks and pictures.
 
+// First, so that its `out!` and `outln!` macros are in scope in every module below.
+#[macro_use]
+pub mod stdout;
 pub mod bench;
 pub mod cli;
 pub mod drive_cmd;

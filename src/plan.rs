@@ -137,17 +137,24 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     std::fs::write(&json, serde_json::to_string_pretty(&summary)?)
         .with_context(|| format!("writing {}", json.display()))?;
 
-    println!(
+    outln!(
         "{}: {} (seed {}) from ({:.3}, {:.3}) to ({:.3}, {:.3}) m",
-        map.name, planner, args.seed, start.x, start.y, goal.x, goal.y
-    );
+        map.name,
+        planner,
+        args.seed,
+        start.x,
+        start.y,
+        goal.x,
+        goal.y
+    )?;
     if let Some(e) = result.escaped_to {
-        println!(
+        outln!(
             "start was in the safety zone: escaped to ({:.3}, {:.3}) m",
-            e.x, e.y
-        );
+            e.x,
+            e.y
+        )?;
     }
-    println!(
+    outln!(
         "{} iterations, {} tree nodes; raw path {} points {:.3} m; smoothed {} points {:.3} m",
         summary.iterations,
         summary.tree_nodes,
@@ -155,8 +162,8 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         summary.raw_length_m,
         result.smoothed.len(),
         summary.smoothed_length_m
-    );
-    println!("wrote {} and {}", png.display(), json.display());
+    )?;
+    outln!("wrote {} and {}", png.display(), json.display())?;
     Ok(())
 }
 

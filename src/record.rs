@@ -1,12 +1,21 @@
-//! Recordings in MCAP (the ROS 2 bag format): raw scans with their `LaserSpec`, wheel commands
-//! and poses, so that a run on the robot can be replayed at a desk, bit for bit.
+//! Recordings in MCAP (the ROS 2 bag format): raw scans with their `LaserSpec`, wheel commands,
+//! poses and the SLAM's map, so that a run on the robot can be replayed at a desk, bit for bit,
+//! and watched in Foxglove.
 //!
 //! Every scan is written twice: once losslessly as `odoless.Scan` (the device's millimetres and
-//! error codes, on `/odoless/scan`), and once as the well-known `foxglove.LaserScan` (metres, on
-//! `/scan`) so that the file opens and plays in Foxglove. Poses are `foxglove.PoseInFrame`; the
-//! laser spec is written once as `odoless.LaserSpec`. All messages are JSON with a JSON schema.
+//! error codes, on `/odoless/scan`), and once as the well-known `foxglove.LaserScan` (metres, in
+//! frame `laser`, on `/scan`). The laser spec is written once as `odoless.LaserSpec`. Poses are
+//! `foxglove.PoseInFrame` in frame `map` (`/odoless/pose_estimate`, `/odoless/pose_true`), and
+//! each is also a `foxglove.FrameTransform` on `/tf`: `map` → `laser` for the estimate,
+//! `map` → `laser_truth` for the simulator's truth, so that Foxglove draws each scan at the pose
+//! the SLAM estimated. The map is a `foxglove.Grid` on `/map` in frame `map`, one byte per cell
+//! (field `occupancy`: 255 occupied, 0 free or unknown, so Foxglove's colour map shows the
+//! obstacles at its hot end), written with the first scan of each [`GRID_PERIOD_S`] of scan
+//! time and once at the end of a run. All messages are JSON with a JSON schema; [`read_scans`]
+//! reads back the lossless scans and ignores every other topic.
 
 use odoless_robot::{LaserSpec, Pose2, Scan, WheelCmd};
+use odoless_slam::Map;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -17,6 +26,24 @@ use std::path::{Path, PathBuf};
 pub const SCAN_TOPIC: &str = "/odoless/scan";
 /// The topic of the laser spec.
 pub const SPEC_TOPIC: &str = "/odoless/laser_spec";
+/// The topic of the SLAM's estimated poses (`foxglove.PoseInFrame`).
+pub const POSE_ESTIMATE_TOPIC: &str = "/odoless/pose_estimate";
+/// The topic of the simulator's true poses (`foxglove.PoseInFrame`).
+pub const POSE_TRUE_TOPIC: &str = "/odoless/pose_true";
+/// The topic of the frame transforms (`foxglove.FrameTransform`).
+pub const TF_TOPIC: &str = "/tf";
+/// The topic of the SLAM's map (`foxglove.Grid`).
+pub const MAP_TOPIC: &str = "/map";
+/// The fixed frame: the map's (in simulation, the world's).
+pub const MAP_FRAME: &str = "map";
+/// The laser at its estimated pose; the scans on `/scan` are in it.
+pub const LASER_FRAME: &str = "laser";
+/// The laser at its true pose (simulation only).
+pub const LASER_TRUTH_FRAME: &str = "laser_truth";
+/// Scan time between two maps written by [`Recorder::grid_if_due`], s.
+pub const GRID_PERIOD_S: f64 = 1.0;
+/// The value of an occupied cell in the `/map` grid (every other cell is 0).
+pub const GRID_OCCUPIED: u8 = 255;
 
 /// Why a recording could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -64,12 +91,19 @@ pub struct Recorder {
     channels: HashMap<&'static str, u16>,
     sequence: u32,
     spec: Option<LaserSpec>,
+    /// The stamp of the last map written, s.
+    last_grid_s: Option<f64>,
+    /// When [`Recorder::grid_if_due`] writes the next map: the next whole multiple of
+    /// [`GRID_PERIOD_S`] after the last map, s.
+    next_grid_s: Option<f64>,
 }
 
 const LASER_SCAN_SCHEMA: &str = r#"{"title":"foxglove.LaserScan","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object"},"start_angle":{"type":"number"},"end_angle":{"type":"number"},"ranges":{"type":"array","items":{"type":"number"}},"intensities":{"type":"array","items":{"type":"number"}}}}"#;
 const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}}}}"#;
 const ODOLESS_SCAN_SCHEMA: &str = r#"{"title":"odoless.Scan","type":"object","properties":{"stamp_s":{"type":"number"},"first_step":{"type":"integer"},"ranges_mm":{"type":"array","items":{"type":"integer"}},"intensities":{"type":["array","null"],"items":{"type":"integer"}}}}"#;
 const ODOLESS_SPEC_SCHEMA: &str = r#"{"title":"odoless.LaserSpec","type":"object"}"#;
+const FRAME_TRANSFORM_SCHEMA: &str = r#"{"title":"foxglove.FrameTransform","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"rotation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}"#;
+const GRID_SCHEMA: &str = r#"{"title":"foxglove.Grid","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}},"column_count":{"type":"integer"},"cell_size":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}},"row_stride":{"type":"integer"},"cell_stride":{"type":"integer"},"fields":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"offset":{"type":"integer"},"type":{"type":"integer"}}}},"data":{"type":"string","contentEncoding":"base64"}}}"#;
 const WHEEL_SCHEMA: &str = r#"{"title":"odoless.WheelCmd","type":"object","properties":{"stamp_s":{"type":"number"},"left_mps":{"type":"number"},"right_mps":{"type":"number"}}}"#;
 
 fn nanos(t_s: f64) -> u64 {
@@ -81,12 +115,53 @@ fn timestamp(t_s: f64) -> serde_json::Value {
     serde_json::json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
 }
 
+/// The rotation by `theta` about z as a unit quaternion.
+fn quaternion_json(theta: f64) -> serde_json::Value {
+    let half = 0.5 * theta;
+    serde_json::json!({ "x": 0.0, "y": 0.0, "z": half.sin(), "w": half.cos() })
+}
+
 fn pose_json(p: &Pose2) -> serde_json::Value {
-    let half = 0.5 * p.theta();
     serde_json::json!({
         "position": { "x": p.x(), "y": p.y(), "z": 0.0 },
-        "orientation": { "x": 0.0, "y": 0.0, "z": half.sin(), "w": half.cos() },
+        "orientation": quaternion_json(p.theta()),
     })
+}
+
+/// Standard base64 with padding (RFC 4648 §4), as Foxglove's JSON encoding of `bytes` fields
+/// wants.
+fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            chunk.get(1).copied().unwrap_or(0),
+            chunk.get(2).copied().unwrap_or(0),
+        ];
+        let n = u32::from(b[0]) << 16 | u32::from(b[1]) << 8 | u32::from(b[2]);
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(char::from(ALPHABET[(n >> (18 - 6 * k) & 63) as usize]));
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+/// The map as `foxglove.Grid` cells: one byte per cell, rows of increasing y, each row of
+/// increasing x; [`GRID_OCCUPIED`] where the map holds an obstacle, 0 elsewhere.
+fn grid_bytes(map: &Map) -> Vec<u8> {
+    let g = map.geometry();
+    let mut data = vec![0u8; g.len()];
+    for cell in map.occupied_cells() {
+        if let Some(i) = g.index_of(cell) {
+            data[i] = GRID_OCCUPIED;
+        }
+    }
+    data
 }
 
 impl Recorder {
@@ -106,6 +181,8 @@ impl Recorder {
             channels: HashMap::new(),
             sequence: 0,
             spec: None,
+            last_grid_s: None,
+            next_grid_s: None,
         })
     }
 
@@ -191,7 +268,7 @@ impl Recorder {
             .collect();
         let fox = serde_json::json!({
             "timestamp": timestamp(scan.stamp_s),
-            "frame_id": "laser",
+            "frame_id": LASER_FRAME,
             "pose": pose_json(&Pose2::identity()),
             "start_angle": spec.angle_rad(scan.first_step),
             "end_angle": spec.angle_rad(scan.first_step + n - 1),
@@ -206,11 +283,11 @@ impl Recorder {
         )
     }
 
-    /// Records a pose on `topic` (e.g. `/odoless/pose_estimate`, `/odoless/pose_true`).
+    /// Records a pose on `topic` as `foxglove.PoseInFrame` in frame `map`.
     pub fn pose(&mut self, topic: &'static str, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
         let msg = serde_json::json!({
             "timestamp": timestamp(t_s),
-            "frame_id": "map",
+            "frame_id": MAP_FRAME,
             "pose": pose_json(pose),
         });
         self.write(
@@ -219,6 +296,76 @@ impl Recorder {
             t_s,
             &msg,
         )
+    }
+
+    /// Records `pose` as the transform `map` → `child_frame` on `/tf`.
+    pub fn transform(
+        &mut self,
+        child_frame: &str,
+        t_s: f64,
+        pose: &Pose2,
+    ) -> Result<(), RecordError> {
+        let msg = serde_json::json!({
+            "timestamp": timestamp(t_s),
+            "parent_frame_id": MAP_FRAME,
+            "child_frame_id": child_frame,
+            "translation": { "x": pose.x(), "y": pose.y(), "z": 0.0 },
+            "rotation": quaternion_json(pose.theta()),
+        });
+        self.write(
+            TF_TOPIC,
+            ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
+            t_s,
+            &msg,
+        )
+    }
+
+    /// Records the SLAM's estimate of a scan's pose: on `/odoless/pose_estimate` and as
+    /// `map` → `laser` on `/tf`.
+    pub fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        self.pose(POSE_ESTIMATE_TOPIC, t_s, pose)?;
+        self.transform(LASER_FRAME, t_s, pose)
+    }
+
+    /// Records the simulator's true pose of a scan: on `/odoless/pose_true` and as
+    /// `map` → `laser_truth` on `/tf`.
+    pub fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        self.pose(POSE_TRUE_TOPIC, t_s, pose)?;
+        self.transform(LASER_TRUTH_FRAME, t_s, pose)
+    }
+
+    /// Records the map as a `foxglove.Grid` on `/map`, stamped `t_s`. An empty map (no cells
+    /// yet) writes nothing, and neither does a second call at the stamp of the last map (the
+    /// map changes only with a scan, which brings a new stamp).
+    pub fn grid(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        let g = map.geometry();
+        if g.is_empty() || self.last_grid_s == Some(t_s) {
+            return Ok(());
+        }
+        let msg = serde_json::json!({
+            "timestamp": timestamp(t_s),
+            "frame_id": MAP_FRAME,
+            "pose": pose_json(&Pose2::new(g.origin_m[0], g.origin_m[1], 0.0)),
+            "column_count": g.width,
+            "cell_size": { "x": g.resolution_m, "y": g.resolution_m },
+            "row_stride": g.width,
+            "cell_stride": 1,
+            "fields": [{ "name": "occupancy", "offset": 0, "type": 1 }],
+            "data": base64(&grid_bytes(map)),
+        });
+        self.write(MAP_TOPIC, ("foxglove.Grid", GRID_SCHEMA), t_s, &msg)?;
+        self.last_grid_s = Some(t_s);
+        self.next_grid_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
+        Ok(())
+    }
+
+    /// [`Recorder::grid`] for the first scan of each [`GRID_PERIOD_S`] of scan time (the first
+    /// call always writes): call it after every scan.
+    pub fn grid_if_due(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        if self.next_grid_s.is_some_and(|next| t_s < next) {
+            return Ok(());
+        }
+        self.grid(t_s, map)
     }
 
     /// Records a wheel command.
@@ -341,6 +488,24 @@ mod tests {
     use super::*;
 
     #[test]
+    fn base64_matches_the_rfc_4648_vectors() {
+        for (plain, encoded) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(plain.as_bytes()), encoded, "{plain:?}");
+        }
+        // The last two letters of the alphabet, and bytes with the high bit set.
+        assert_eq!(base64(&[0xfb, 0xef, 0xbe, 0xff, 0xff, 0xff]), "++++////");
+        assert_eq!(base64(&[0xff, 0xfe, 0x00, 0x10]), "//4AEA==");
+    }
+
+    #[test]
     fn scans_round_trip_bit_for_bit() {
         let dir = std::env::temp_dir().join(format!("odoless-rec-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -357,12 +522,8 @@ mod tests {
         let mut r = Recorder::create(&path).unwrap();
         for s in &scans {
             r.scan(&spec, s).unwrap();
-            r.pose(
-                "/odoless/pose_estimate",
-                s.stamp_s,
-                &Pose2::new(1.0, 2.0, 0.5),
-            )
-            .unwrap();
+            r.estimate(s.stamp_s, &Pose2::new(1.0, 2.0, 0.5)).unwrap();
+            r.truth(s.stamp_s, &Pose2::new(1.0, 2.0, 0.4)).unwrap();
             r.wheels(s.stamp_s, &WheelCmd::new(0.1, 0.2)).unwrap();
         }
         r.finish().unwrap();

@@ -528,7 +528,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
-    println!(
+    outln!(
         "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m); written to {}",
         args.file.display(),
         r.scans,
@@ -547,6 +547,6 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.map_size_m.0,
         r.map_size_m.1,
         dir.display()
-    );
+    )?;
     Ok(())
 }

@@ -197,8 +197,8 @@ pub fn run_scenario(
     run_scenario_recorded(scenario, path, progress, None)
 }
 
-/// [`run_scenario`], recording the scans, wheel commands, estimated and true poses into
-/// `recorder` when one is given.
+/// [`run_scenario`], recording the scans, wheel commands, estimated and true poses and the map
+/// (once per simulated second and at the end) into `recorder` when one is given.
 pub fn run_scenario_recorded(
     scenario: &Scenario,
     path: &Path,
@@ -233,12 +233,9 @@ pub fn run_scenario_recorded(
         let t = sim.last_truth();
         if let Some(rec) = recorder.as_deref_mut() {
             let recorded = rec
-                .pose(
-                    "/odoless/pose_estimate",
-                    info.estimate.stamp_s,
-                    &info.estimate.pose,
-                )
-                .and_then(|()| rec.pose("/odoless/pose_true", t.stamp_s, &t.pose_at_start()));
+                .estimate(info.estimate.stamp_s, &info.estimate.pose)
+                .and_then(|()| rec.truth(t.stamp_s, &t.pose_at_start()))
+                .and_then(|()| rec.grid_if_due(info.estimate.stamp_s, nav.slam().map()));
             if let Err(e) = recorded {
                 return Err(RunError::Output {
                     path: path.to_path_buf(),
@@ -264,6 +261,14 @@ pub fn run_scenario_recorded(
             break (Outcome::Collision, format!("touched an obstacle at {now}"));
         }
     };
+    // The map as the run left it, stamped with its last scan.
+    if let (Some(rec), Some(last)) = (recorder, nav.slam().trajectory().last()) {
+        rec.grid(last.stamp_s, nav.slam().map())
+            .map_err(|e| RunError::Output {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+    }
     let wall_s = wall.elapsed().as_secs_f64();
     let errors = trajectory_errors(&truth, &estimate);
     let stats = nav.stats().clone();

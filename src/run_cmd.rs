@@ -119,15 +119,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         };
         let report = run_one(file, &args.sets, &out, progress, args.record.as_deref())?;
         if args.json {
-            println!("{}", serde_json::to_string(&report)?);
+            outln!("{}", serde_json::to_string(&report)?)?;
         } else if !several {
-            print!("{}", report.summary());
-            println!("  wrote {}", out.display());
+            out!("{}", report.summary())?;
+            outln!("  wrote {}", out.display())?;
         }
         reports.push(report);
     }
     if several && !args.json {
-        print_table(&reports);
+        print_table(&reports)?;
     }
     if let Some(j) = &args.junit {
         std::fs::write(j, junit_xml(&reports))
@@ -141,13 +141,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// The suite table.
-pub fn print_table(reports: &[RunReport]) {
-    println!(
+pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
+    outln!(
         "{:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>7} {:>8}",
-        "scenario", "verdict", "outcome", "goals", "ATE cm", "sim s", "coll", "replans", "RTF"
-    );
+        "scenario",
+        "verdict",
+        "outcome",
+        "goals",
+        "ATE cm",
+        "sim s",
+        "coll",
+        "replans",
+        "RTF"
+    )?;
     for r in reports {
-        println!(
+        outln!(
             "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>7} {:>8.0}",
             r.scenario,
             r.verdict(),
@@ -158,9 +166,10 @@ pub fn print_table(reports: &[RunReport]) {
             r.collisions,
             r.replans,
             r.realtime_factor
-        );
+        )?;
     }
     for r in reports.iter().filter(|r| !r.passed) {
-        print!("{}", r.summary());
+        out!("{}", r.summary())?;
     }
+    Ok(())
 }

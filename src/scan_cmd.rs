@@ -1,6 +1,6 @@
 //! `odoless scan --laser DEV`: the real laser (or a virtual one) from the command line — device
 //! identity, then live statistics: scan rate, valid beams, nearest and farthest range.
-//! (`--out FILE`, recording to MCAP, belongs to issue 7 and is not here yet.)
+//! `--out FILE` records the scans (with the laser spec) to MCAP, see `record.rs`.
 
 use anyhow::Context;
 use odoless_hw::{Endpoint, UtmLaser, UtmParams};
@@ -13,7 +13,8 @@ pub struct ScanArgs {
     /// The laser: a serial device (/dev/ttyACM0) or tcp://HOST:PORT.
     #[arg(long)]
     pub laser: String,
-    /// Stop after this many scans (default: run until interrupted).
+    /// Stop after this many scans (default: run until interrupted, or until the reader of
+    /// stdout closes it).
     #[arg(long)]
     pub count: Option<u64>,
     /// Stream distances and intensities (ME) instead of distances only (MD).
@@ -77,9 +78,9 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
     let mut laser = UtmLaser::open(endpoint.clone(), params)
         .with_context(|| format!("cannot open the laser at {endpoint}"))?;
     if let Some(s) = laser.session() {
-        println!("device: {}", s.identity().summary());
+        outln!("device: {}", s.identity().summary())?;
         let spec = s.spec();
-        println!(
+        outln!(
             "model {}: steps {}..{} (front {}), {} per turn, {}..{} mm, {} rpm",
             spec.model,
             spec.amin,
@@ -89,16 +90,16 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
             spec.dmin_mm,
             spec.dmax_mm,
             spec.scan_rpm
-        );
+        )?;
         if let Some(stat) = s.identity().get("STAT") {
-            println!("status: {stat}");
+            outln!("status: {stat}")?;
         }
         if let Some(c) = s.clock_sync() {
-            println!(
+            outln!(
                 "clock: host − sensor = {:.3} s (± {:.0} µs, half the best TM1 round trip)",
                 c.offset_s,
                 c.uncertainty_s * 1e6
-            );
+            )?;
         }
     }
     let spec = laser.spec().clone();
@@ -133,21 +134,27 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
             }
         }
         if window_start.elapsed() >= every {
-            println!("{}", window.line(window_start.elapsed().as_secs_f64()));
+            outln!("{}", window.line(window_start.elapsed().as_secs_f64()))?;
             window = Window::default();
             window_start = Instant::now();
+            if crate::stdout::closed() {
+                // `odoless scan … | head`: the reader has what it wanted; end as if at
+                // `--count`, with the recording closed properly.
+                break;
+            }
         }
     }
     let st = laser.stats();
-    println!("total: {}", total.line(start.elapsed().as_secs_f64()));
+    outln!("total: {}", total.line(start.elapsed().as_secs_f64()))?;
     if let (Some(r), Some(p)) = (recorder, &args.out) {
         r.finish()?;
-        println!("recorded {} scans to {}", total.scans, p.display());
+        outln!("recorded {} scans to {}", total.scans, p.display())?;
     }
-    println!(
+    outln!(
         "frames skipped as corrupt: {}, reopens: {}",
-        st.corrupt, st.reopens
-    );
+        st.corrupt,
+        st.reopens
+    )?;
     Ok(())
 }
 

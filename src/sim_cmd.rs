@@ -67,16 +67,16 @@ pub fn scan(args: &ScanArgs) -> anyhow::Result<()> {
     for l in &sim.last_truth().labels {
         *counts.entry(l.as_str()).or_default() += 1;
     }
-    println!(
+    outln!(
         "{}: one scan of {} steps from {} at t = {:.3} s",
         scenario.name,
         scan.ranges_mm.len(),
         sim.last_truth().pose_at_start(),
         scan.stamp_s
-    );
+    )?;
     let summary: Vec<String> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
-    println!("beams: {}", summary.join(", "));
-    println!("wrote {} and {}", csv.display(), png.display());
+    outln!("beams: {}", summary.join(", "))?;
+    outln!("wrote {} and {}", csv.display(), png.display())?;
     Ok(())
 }
 
@@ -163,14 +163,14 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
     sim.advance(args.seconds);
     sim.stop()?;
     let c = sim.contacts();
-    println!("{}: drove {:.3} s simulated", scenario.name, sim.time_s());
-    println!("start pose: {start}");
-    println!("final pose: {}", sim.true_pose());
-    println!(
+    outln!("{}: drove {:.3} s simulated", scenario.name, sim.time_s())?;
+    outln!("start pose: {start}")?;
+    outln!("final pose: {}", sim.true_pose())?;
+    outln!(
         "contacts: {} (steps in contact {}, touching now: {})",
         c.events,
         c.steps_in_contact,
         if c.touching { "yes" } else { "no" }
-    );
+    )?;
     Ok(())
 }

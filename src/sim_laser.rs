@@ -6,7 +6,6 @@
 
 use anyhow::Context;
 use odoless_hw::{PtyDevice, VirtualUtm, serve_pty, serve_tcp};
-use std::io::Write;
 use std::net::TcpListener;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -34,18 +33,15 @@ pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
     let (scenario, sim) = crate::sim_cmd::load_sim(&args.scenario, args.seed)?;
     let mut device = VirtualUtm::new(sim);
     let stop = AtomicBool::new(false);
-    let mut out = std::io::stdout();
     let end = if let Some(path) = &args.pty {
         let mut pty = PtyDevice::create(Some(path))
             .with_context(|| format!("cannot create a pty at {}", path.display()))?;
-        writeln!(
-            out,
+        outln!(
             "serving on {} ({}): scenario {} as a UTM-30LX",
             pty.path().display(),
             pty.slave_path().display(),
             scenario.name
         )?;
-        out.flush()?;
         serve_pty(&mut device, &mut pty, &stop, |arrived| {
             eprintln!("client {}", if arrived { "connected" } else { "left" });
         })?
@@ -53,13 +49,11 @@ pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
         let addr = args.tcp.as_deref().unwrap_or("127.0.0.1:10940");
         let listener =
             TcpListener::bind(addr).with_context(|| format!("cannot listen on {addr}"))?;
-        writeln!(
-            out,
+        outln!(
             "listening on {}: scenario {} as a UTM-30LX",
             listener.local_addr()?,
             scenario.name
         )?;
-        out.flush()?;
         serve_tcp(&mut device, &listener, &stop, |peer| match peer {
             Some(p) => eprintln!("client {p} connected"),
             None => eprintln!("client left"),

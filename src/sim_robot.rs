@@ -20,7 +20,6 @@ use odoless_hw::virtual_roboclaw::DutySource;
 use odoless_hw::{PtyDevice, RoboClawParams, VirtualRoboClawPty, VirtualUtm, serve_pty, serve_tcp};
 use odoless_robot::{DeviceError, Drive, Laser, LaserSpec, Pose2, Scan};
 use odoless_sim::Sim;
-use std::io::Write;
 use std::net::TcpListener;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -152,39 +151,35 @@ pub fn run(args: &SimRobotArgs) -> anyhow::Result<()> {
     };
     let mut device = VirtualUtm::new(source);
     let stop = AtomicBool::new(false);
-    let mut out = std::io::stdout();
     let report = |arrived: bool| {
         if arrived {
             eprintln!("laser client connected");
         } else {
             let t = *truth.lock().unwrap_or_else(|p| p.into_inner());
-            println!("{}", session_line(&t, &controller));
+            // The server runs until killed: a closed or failing stdout only loses this line.
+            let _ = outln!("{}", session_line(&t, &controller));
         }
     };
     let end = if let Some(path) = &args.pty {
         let mut pty = PtyDevice::create(Some(path))
             .with_context(|| format!("cannot create a pty at {}", path.display()))?;
-        writeln!(
-            out,
+        outln!(
             "laser on {}, motors on {}: scenario {}",
             pty.path().display(),
             controller.path().display(),
             scenario.name
         )?;
-        out.flush()?;
         serve_pty(&mut device, &mut pty, &stop, report)?
     } else {
         let addr = args.tcp.as_deref().unwrap_or("127.0.0.1:10940");
         let listener =
             TcpListener::bind(addr).with_context(|| format!("cannot listen on {addr}"))?;
-        writeln!(
-            out,
+        outln!(
             "laser on {}, motors on {}: scenario {}",
             listener.local_addr()?,
             controller.path().display(),
             scenario.name
         )?;
-        out.flush()?;
         serve_tcp(&mut device, &listener, &stop, |peer| report(peer.is_some()))?
     };
     eprintln!("{end:?}");

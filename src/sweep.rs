@@ -188,14 +188,14 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let csv_path = args.out.join("runs.csv");
     std::fs::write(&csv_path, csv(&results))
         .with_context(|| format!("cannot write {}", csv_path.display()))?;
-    println!(
+    outln!(
         "ran {} of {total} runs ({} failed to start); wrote {} and {}",
         results.len(),
         results.iter().filter(|r| r.error.is_some()).count(),
         jsonl_path.display(),
         csv_path.display()
-    );
-    print!("{}", ranking(&results));
+    )?;
+    out!("{}", ranking(&results))?;
     Ok(())
 }
 

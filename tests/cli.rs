@@ -94,3 +94,44 @@ fn every_subcommand_has_help() {
         assert!(text.contains("Usage:"), "{args:?}: {text}");
     }
 }
+
+/// `odoless eval … | head -1`: a reader that closes the pipe ends the output, not in a panic.
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let dir = temp_dir("pipe");
+    std::fs::create_dir_all(&dir).unwrap();
+    let traj = dir.join("traj.tum");
+    let lines: String = (0..50)
+        .map(|i| {
+            format!(
+                "{:.3} {:.3} 0 0 0 0 0 1\n",
+                0.1 * f64::from(i),
+                0.01 * f64::from(i)
+            )
+        })
+        .collect();
+    std::fs::write(&traj, lines).unwrap();
+    let json = dir.join("eval.json");
+    // A pipe whose reader is gone before the command starts: its first write fails.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = odoless()
+        .arg("eval")
+        .arg(&traj)
+        .arg("--reference")
+        .arg(&traj)
+        .arg("--json")
+        .arg(&json)
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{:?}: {err}", o.status);
+    assert!(err.is_empty(), "{err}");
+    // The command still ran to its end.
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["absolute"]["poses_used"], 50);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,10 +1,122 @@
 //! Recordings: a simulated run recorded to MCAP reads back bit for bit and replays through the
-//! SLAM to the identical trajectory.
+//! SLAM to the identical trajectory, and carries what Foxglove needs to play it: `/tf` and the
+//! map on `/map`.
 
-use odoless::record::{Recorder, read_scans};
+use odoless::record::{GRID_OCCUPIED, GRID_PERIOD_S, Recorder, read_scans};
 use odoless::run::{load_with_overrides, nav_config, run_scenario_recorded};
+use odoless_robot::{Cell, Pose2};
 use odoless_slam::Slam;
+use serde_json::Value;
 use std::path::Path;
+
+/// A recorded message: its topic, schema (name, encoding, title in the schema), message
+/// encoding, log time and JSON body.
+struct Msg {
+    topic: String,
+    schema: (String, String, String),
+    encoding: String,
+    log_time: u64,
+    body: Value,
+}
+
+fn messages(path: &Path) -> Vec<Msg> {
+    let bytes = std::fs::read(path).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            let s = m
+                .channel
+                .schema
+                .as_ref()
+                .expect("every channel has a schema");
+            let schema: Value = serde_json::from_slice(&s.data).unwrap();
+            Msg {
+                topic: m.channel.topic.clone(),
+                schema: (
+                    s.name.clone(),
+                    s.encoding.clone(),
+                    schema["title"].as_str().unwrap_or_default().to_string(),
+                ),
+                encoding: m.channel.message_encoding.clone(),
+                log_time: m.log_time,
+                body: serde_json::from_slice(&m.data).unwrap(),
+            }
+        })
+        .collect()
+}
+
+/// Standard base64 with padding, decoded (written here, apart from the recorder's encoder).
+fn unbase64(text: &str) -> Vec<u8> {
+    let sextet = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("{:?} is not base64", char::from(c)),
+    };
+    assert_eq!(text.len() % 4, 0, "base64 comes in groups of 4");
+    let mut out = Vec::new();
+    for group in text.as_bytes().chunks(4) {
+        let pad = group.iter().filter(|&&c| c == b'=').count();
+        let n = group[..4 - pad]
+            .iter()
+            .enumerate()
+            .fold(0u32, |n, (k, &c)| n | u32::from(sextet(c)) << (18 - 6 * k));
+        out.extend_from_slice(&n.to_be_bytes()[1..4 - pad]);
+    }
+    out
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap()
+}
+
+fn stamp_s(v: &Value) -> f64 {
+    f(&v["sec"]) + 1e-9 * f(&v["nsec"])
+}
+
+fn angle_diff(a: f64, b: f64) -> f64 {
+    (a - b + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// Checks the transforms to `child` against the poses the run recorded, in order.
+fn check_transforms(msgs: &[Msg], child: &str, poses: &[(f64, Pose2)]) {
+    let tf: Vec<&Value> = msgs
+        .iter()
+        .filter(|m| m.topic == "/tf" && m.body["child_frame_id"] == child)
+        .map(|m| &m.body)
+        .collect();
+    assert_eq!(tf.len(), poses.len(), "one map → {child} per pose");
+    for (t, (stamp, pose)) in tf.iter().zip(poses) {
+        assert_eq!(t["parent_frame_id"], "map");
+        assert!((stamp_s(&t["timestamp"]) - stamp).abs() < 1e-9, "{t}");
+        let (tr, q) = (&t["translation"], &t["rotation"]);
+        assert!(
+            (f(&tr["x"]) - pose.x()).abs() < 1e-12,
+            "{child} at {stamp} s: {t}"
+        );
+        assert!(
+            (f(&tr["y"]) - pose.y()).abs() < 1e-12,
+            "{child} at {stamp} s: {t}"
+        );
+        assert_eq!(f(&tr["z"]), 0.0);
+        let (qx, qy, qz, qw) = (f(&q["x"]), f(&q["y"]), f(&q["z"]), f(&q["w"]));
+        let norm = (qx * qx + qy * qy + qz * qz + qw * qw).sqrt();
+        assert!(
+            (norm - 1.0).abs() < 1e-12,
+            "{child} at {stamp} s: |q| = {norm}"
+        );
+        assert_eq!((qx, qy), (0.0, 0.0), "a planar rotation is about z");
+        let yaw = 2.0 * qz.atan2(qw);
+        assert!(
+            angle_diff(yaw, pose.theta()).abs() < 1e-12,
+            "{child} at {stamp} s: yaw {yaw} vs {}",
+            pose.theta()
+        );
+    }
+}
 
 #[test]
 fn a_recorded_run_replays_to_the_identical_trajectory() {
@@ -37,5 +149,105 @@ fn a_recorded_run_replays_to_the_identical_trajectory() {
             l.pose
         );
     }
+
+    let msgs = messages(&mcap);
+    // Every channel is JSON with a JSON schema named by its title.
+    for m in &msgs {
+        assert_eq!(m.encoding, "json", "{}", m.topic);
+        assert_eq!(m.schema.1, "jsonschema", "{}", m.topic);
+        assert_eq!(m.schema.0, m.schema.2, "{}: schema title", m.topic);
+    }
+    let schema_of = |topic: &str| {
+        msgs.iter()
+            .find(|m| m.topic == topic)
+            .map(|m| m.schema.0.clone())
+    };
+    assert_eq!(schema_of("/tf").as_deref(), Some("foxglove.FrameTransform"));
+    assert_eq!(schema_of("/map").as_deref(), Some("foxglove.Grid"));
+    // The scans on /scan are drawn in the laser frame, which /tf places at the estimate.
+    assert!(
+        msgs.iter()
+            .filter(|m| m.topic == "/scan")
+            .all(|m| m.body["frame_id"] == "laser")
+    );
+    assert!(
+        msgs.iter()
+            .filter(|m| m.topic.starts_with("/odoless/pose_"))
+            .all(|m| m.body["frame_id"] == "map")
+    );
+    assert_eq!(art.estimate.len() as u64, report.scans);
+    check_transforms(&msgs, "laser", &art.estimate);
+    check_transforms(&msgs, "laser_truth", &art.truth);
+    assert_eq!(
+        msgs.iter().filter(|m| m.topic == "/tf").count(),
+        art.estimate.len() + art.truth.len(),
+        "/tf holds the estimate and the truth only"
+    );
+
+    // The map: once per simulated second and once at the end.
+    let grids: Vec<&Msg> = msgs.iter().filter(|m| m.topic == "/map").collect();
+    let stamps: Vec<f64> = grids
+        .iter()
+        .map(|m| stamp_s(&m.body["timestamp"]))
+        .collect();
+    assert!(
+        grids.len() >= 3,
+        "a 3 s run writes maps at 0, 1, 2 s and at its end: {stamps:?}"
+    );
+    let periods: Vec<f64> = stamps[..stamps.len() - 1]
+        .iter()
+        .map(|t| (t / GRID_PERIOD_S).floor())
+        .collect();
+    assert!(
+        periods.windows(2).all(|w| w[1] == w[0] + 1.0),
+        "one map in each period: {stamps:?}"
+    );
+    let last_scan_s = art.navigator.slam().trajectory().last().unwrap().stamp_s;
+    assert!((stamps[stamps.len() - 1] - last_scan_s).abs() < 1e-9);
+    assert_eq!(
+        grids[grids.len() - 1].log_time,
+        (last_scan_s * 1e9).round() as u64
+    );
+    for g in &grids {
+        let b = &g.body;
+        assert_eq!(b["frame_id"], "map");
+        assert_eq!(b["cell_stride"], 1);
+        assert_eq!(b["row_stride"], b["column_count"]);
+        assert_eq!(
+            b["fields"],
+            serde_json::json!([{ "name": "occupancy", "offset": 0, "type": 1 }])
+        );
+        let data = unbase64(b["data"].as_str().unwrap());
+        let columns = b["column_count"].as_u64().unwrap() as usize;
+        assert!(
+            columns > 0 && data.len().is_multiple_of(columns),
+            "whole rows"
+        );
+        assert!(data.iter().all(|&v| v == 0 || v == GRID_OCCUPIED));
+        assert!(data.contains(&GRID_OCCUPIED), "the map has obstacles");
+    }
+    // The last map is the run's final map, cell for cell.
+    let map = art.navigator.slam().map();
+    let geometry = map.geometry();
+    let b = &grids[grids.len() - 1].body;
+    assert_eq!(b["column_count"], geometry.width);
+    assert_eq!(f(&b["cell_size"]["x"]), geometry.resolution_m);
+    assert_eq!(f(&b["cell_size"]["y"]), geometry.resolution_m);
+    assert_eq!(f(&b["pose"]["position"]["x"]), geometry.origin_m[0]);
+    assert_eq!(f(&b["pose"]["position"]["y"]), geometry.origin_m[1]);
+    assert_eq!(f(&b["pose"]["orientation"]["w"]), 1.0);
+    let data = unbase64(b["data"].as_str().unwrap());
+    assert_eq!(
+        data.len(),
+        geometry.width as usize * geometry.height as usize
+    );
+    let occupied: Vec<Cell> = map.occupied_cells().collect();
+    assert!(!occupied.is_empty());
+    for c in &occupied {
+        let i = c.iy as usize * geometry.width as usize + c.ix as usize;
+        assert_eq!(data[i], GRID_OCCUPIED, "occupied cell {c:?}");
+    }
+    let marked = data.iter().filter(|&&v| v == GRID_OCCUPIED).count();
+    assert_eq!(marked, occupied.len(), "only the occupied cells are marked");
     let _ = std::fs::remove_dir_all(&dir);
 }

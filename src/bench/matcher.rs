@@ -402,10 +402,10 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
             "wide_same_optimum": { "same": wide_same, "checked": wide_compared },
             "variants": rows,
         });
-        println!("{out}");
+        outln!("{out}")?;
         return Ok(());
     }
-    println!(
+    outln!(
         "{} scans of {} recorded on the survey of {}; median {} valid points per scan; window {} poses (wide {})",
         n,
         rec.scans.len(),
@@ -413,27 +413,35 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
         points_median,
         narrow.len(),
         wide.len()
-    );
-    println!(
+    )?;
+    outln!(
         "{:<42} {:>10} {:>10} {:>14} {:>10}",
-        "matcher", "median ms", "p90 ms", "lookups/scan", "same opt."
-    );
+        "matcher",
+        "median ms",
+        "p90 ms",
+        "lookups/scan",
+        "same opt."
+    )?;
     for (j, (v, s)) in variants.iter().zip(&stats).enumerate() {
         let same = v
             .reference
             .map_or("-".to_string(), |_| format!("{:.1} %", 100.0 * fraction(j)));
-        println!(
+        outln!(
             "{:<42} {:>10.3} {:>10.3} {:>14.0} {:>10}",
-            v.name, s.0, s.1, s.2, same
-        );
+            v.name,
+            s.0,
+            s.1,
+            s.2,
+            same
+        )?;
     }
-    println!(
+    outln!(
         "speedup fast/brute (likelihood, all points): {:.1}×; binary: {:.1}×; wide window checked against brute force: {}/{} same",
         brute_ms / fast_ms.max(1e-12),
         stats[0].0 / stats[2].0.max(1e-12),
         wide_same,
         wide_compared
-    );
+    )?;
     Ok(())
 }
 

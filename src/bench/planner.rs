@@ -185,26 +185,26 @@ pub fn run(args: &PlannerBenchArgs) -> anyhow::Result<()> {
         results,
     };
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        print_table(&report);
+        print_table(&report)?;
     }
     Ok(())
 }
 
-fn print_table(report: &Report) {
+fn print_table(report: &Report) -> std::io::Result<()> {
     let opt = |v: Option<f64>, prec: usize| v.map_or("-".to_string(), |v| format!("{v:.prec$}"));
     let mark = |v: Option<bool>| match v {
         Some(true) => "ok",
         Some(false) => "MISS",
         None => "",
     };
-    println!(
+    outln!(
         "planner benchmark: {} seeds per row, iteration limit {}, release build on this machine",
         report.results.first().map_or(0, |r| r.seeds),
         report.max_iterations
-    );
-    println!(
+    )?;
+    outln!(
         "{:<11} {:<12} {:>7} {:>9} {:>9} {:>9} {:>5} {:>9} {:>8} {:>8} {:>8} {:>5} {:>6}",
         "map",
         "planner",
@@ -219,9 +219,9 @@ fn print_table(report: &Report) {
         "OMPL m",
         "",
         "exact"
-    );
+    )?;
     for r in &report.results {
-        println!(
+        outln!(
             "{:<11} {:<12} {:>6.0}% {:>9.4} {:>9.4} {:>9} {:>5} {:>9.3} {:>8.3} {:>8.3} {:>8} {:>5} {:>5.0}%",
             r.map,
             r.planner,
@@ -236,9 +236,9 @@ fn print_table(report: &Report) {
             opt(r.ompl_smoothed_length_m, 2),
             mark(r.length_target_met),
             100.0 * r.exact_valid_fraction
-        );
+        )?;
     }
-    println!(
+    outln!(
         "plan ms: search only (median, p90); smooth ms: shortcut + corner cutting; targets: plan \
          time ≤ OMPL's median, smoothed length ≤ 1.02 × OMPL's simplified length; exact: raw and \
          smoothed paths pass the brute-force cell check. Setup (matrix + free regions) per map: {}",
@@ -249,5 +249,5 @@ fn print_table(report: &Report) {
             .map(|r| format!("{} {:.2} ms", r.map, r.setup_ms))
             .collect::<Vec<_>>()
             .join(", ")
-    );
+    )
 }

@@ -66,7 +66,7 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
     let rtf_laser = args.drive_seconds / t.elapsed().as_secs_f64();
 
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::json!({
                 "scenario": args.scenario.display().to_string(),
@@ -78,27 +78,33 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
                 "realtime_factor": rtf,
                 "realtime_factor_with_laser": rtf_laser,
             })
-        );
+        )?;
     } else {
-        println!("odoless bench sim — {}", args.scenario.display());
-        println!("{:<48} {:>10} {:>10}", "", "median", "p90");
-        println!(
+        outln!("odoless bench sim — {}", args.scenario.display())?;
+        outln!("{:<48} {:>10} {:>10}", "", "median", "p90")?;
+        outln!(
             "{:<48} {:>10.1} {:>10.1}",
-            "scan: 1081 beams + noise + mixed pixels, µs", scan_med, scan_p90
-        );
-        println!(
+            "scan: 1081 beams + noise + mixed pixels, µs",
+            scan_med,
+            scan_p90
+        )?;
+        outln!(
             "{:<48} {:>10.1} {:>10.1}",
-            "physics step, µs", step_med, step_p90
-        );
-        println!(
+            "physics step, µs",
+            step_med,
+            step_p90
+        )?;
+        outln!(
             "{:<48} {:>10.0}",
-            "open-loop driving, real-time factor (physics)", rtf
-        );
-        println!(
+            "open-loop driving, real-time factor (physics)",
+            rtf
+        )?;
+        outln!(
             "{:<48} {:>10.0}",
-            "open-loop driving with the laser scanning", rtf_laser
-        );
-        println!("targets: scan ≤ 150 µs, open-loop driving ≥ 150× real time");
+            "open-loop driving with the laser scanning",
+            rtf_laser
+        )?;
+        outln!("targets: scan ≤ 150 µs, open-loop driving ≥ 150× real time")?;
     }
     Ok(())
 }
