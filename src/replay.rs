@@ -76,8 +76,7 @@ pub struct ReplayConfig {
     /// constant-velocity prior predict the motion per scan rather than per second, and the
     /// slam's reset of the velocity after a gap of a second or more does not fire. It is a
     /// motion model, not odometry: nothing of the log but ranges reaches the SLAM.
-    /// 0 or unset: the log's stamps. Default unset (CARMEN: 0.1, and no deskewing, whose
-    /// velocity would then be per scan too).
+    /// 0 or unset: the log's stamps. Default unset.
     pub uniform_period_s: Option<f64>,
     /// The sensor pose given to the first scan, `[x_m, y_m, theta_rad]` (the map frame; to
     /// replay a simulator recording in the scenario's frame, its start). Default the origin.
@@ -100,7 +99,7 @@ impl ReplayConfig {
     /// The defaults for a log format. Both are buildings, mapped at 5 cm; the score's reach
     /// and σ scale with the cell. BreezySLAM (URG-04LX, 10 Hz, 5.6 m range): the normal
     /// window. CARMEN corrected logs keep only some scans (about 1 m and up to 80° apart, one
-    /// to forty seconds apart): wide windows on a uniform clock (see `uniform_period_s`).
+    /// to forty seconds apart): a window that holds every step, around the last pose.
     pub fn for_format(format: LogFormat) -> Self {
         let building = SlamParams {
             resolution_m: 0.05,
@@ -118,26 +117,39 @@ impl ReplayConfig {
                 wide_window_angular_rad: 25f64.to_radians(),
                 ..building
             },
-            // Measured on fr101 against its gmapping poses (k = 1 and 10 relations): these
-            // windows keep every step of up to 1.2 m / 34° inside the normal window; the
-            // single-direction gate is off (in a corridor it stopped the map from growing), and
-            // so is the mixed-pixel filter (tuned for the UTM-30LX's 0.25° beams, it drops
-            // good points of 1° beams). The 30 m range limit stays: 50 m scored alike and
-            // doubled the grid (the dense map grows with the bounding box of all points).
+            // Measured on both CARMEN logs against their gmapping poses (k = 1 and 10
+            // relations), no odometry:
+            // - the window is centred on the last pose (no motion prior: the scans are kept by
+            //   distance, up to 1.5 m and 80° apart at uneven times, so a constant velocity
+            //   predicts badly at every corner) and holds every step of the logs;
+            // - sparse 1° returns along corridor walls are joined into continuous walls
+            //   (`surface_max_gap_m`), else the matcher holds the last pose in a corridor;
+            // - scans are matched against a submap of the last 10–20 inserted scans: coming
+            //   back to a corridor mapped long before, the drift since makes a match to it a
+            //   jump;
+            // - the full 49 m range: corridor ends 30–40 m away pin the position along them;
+            // - the single-direction gate is off (in a corridor it stopped the map from
+            //   growing), and so is the mixed-pixel filter (tuned for the UTM-30LX's 0.25°
+            //   beams, it drops good points of 1° beams).
             LogFormat::Carmen => SlamParams {
                 mixed_pixel_filter: false,
-                window_linear_m: 1.5,
-                window_angular_rad: 0.8,
+                max_range_m: 49.0,
+                motion_prior: false,
+                window_linear_m: 1.6,
+                window_angular_rad: 1.4,
                 angular_step_rad: 0.25f64.to_radians(),
                 wide_window_linear_m: 3.0,
                 wide_window_angular_rad: 1.6,
                 min_constraint_ratio: 0.0,
                 deskew: false,
+                surface_max_gap_m: 2.0,
+                submap_scans: 10,
+                score_radius_m: 0.2,
+                likelihood_sigma_m: 0.07,
                 ..building
             },
         };
         Self {
-            uniform_period_s: (format == LogFormat::Carmen).then_some(0.1),
             slam,
             ..Self::default()
         }
@@ -258,6 +270,12 @@ pub struct ReplayReport {
     pub map_size_m: (f64, f64),
     /// Occupied cells.
     pub occupied_cells: usize,
+    /// Memory held by the map (its allocated tiles and their index), MiB. It grows with the
+    /// area observed rather than with `map_cells`, over which a dense grid would take 8 bytes
+    /// a cell.
+    pub map_memory_mib: f64,
+    /// Tiles of the map written (64 × 64 cells each).
+    pub map_tiles: usize,
     /// Peak resident memory of the process (Linux `VmHWM`), MiB, when known.
     pub peak_rss_mib: Option<f64>,
 }
@@ -380,6 +398,8 @@ pub fn replay_log(
             f64::from(g.height) * g.resolution_m,
         ),
         occupied_cells: slam.map().occupied_cells().count(),
+        map_memory_mib: slam.map().memory_bytes() as f64 / (1024.0 * 1024.0),
+        map_tiles: slam.map().allocated_tiles(),
         peak_rss_mib: peak_rss_mib(),
     };
     Ok((Replay { slam, log, report }, config))
@@ -529,7 +549,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
     outln!(
-        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m); written to {}",
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles; written to {}",
         args.file.display(),
         r.scans,
         r.log_duration_s,
@@ -546,6 +566,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.map_cells.1,
         r.map_size_m.0,
         r.map_size_m.1,
+        r.map_memory_mib,
+        r.map_tiles,
         dir.display()
     )?;
     Ok(())

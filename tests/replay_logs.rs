@@ -1,8 +1,9 @@
 //! `odoless replay` on the real logs of `../shared/data/`: exp1.dat replays completely without
-//! losing track, every output is written and readable, the CARMEN fr101 log meets the issue-7
-//! accuracy bound against its own gmapping poses, and overrides and bad input behave.
+//! losing track, every output is written and readable, the CARMEN logs are scored against
+//! their own gmapping poses (fr101 meets the issue-7 bound, ACES between consecutive scans),
+//! and overrides and bad input behave.
 
-use odoless::eval::{read_tum, relation_error, relations_k_apart};
+use odoless::eval::{RelationError, read_tum, relation_error, relations_k_apart};
 use odoless::logs::LogFormat;
 use odoless::replay::{ReplayConfig, replay_log, write_outputs};
 use std::path::{Path, PathBuf};
@@ -64,29 +65,47 @@ fn exp1_replays_completely_and_writes_every_output() {
     assert_eq!(back, config);
 }
 
-#[test]
-fn fr101_meets_the_accuracy_bound_against_its_gmapping_poses() {
-    let (replay, config) = replay_log(
-        &data("carmen/freiburg-101-corrected.log.gz"),
-        &[],
-        false,
-        |_, _| {},
-    )
-    .unwrap();
-    assert!(!replay.report.lost_track);
-    let dir = out("fr101");
+/// Replays a CARMEN log with its defaults and scores it against the gmapping poses it holds:
+/// the relation errors between scans 1 and 10 apart.
+fn carmen_relation_errors(name: &str, scans: usize) -> Vec<(usize, RelationError)> {
+    let (replay, config) =
+        replay_log(&data(&format!("carmen/{name}")), &[], false, |_, _| {}).unwrap();
+    assert!(!replay.report.lost_track, "{name}: lost");
+    let dir = out(name.split('-').next().unwrap());
     write_outputs(&dir, &replay, &config).unwrap();
     let est = read_tum(&dir.join("trajectory.tum")).unwrap();
     let reference = read_tum(&dir.join("reference.tum")).unwrap();
-    assert_eq!(est.len(), 292);
-    for k in [1, 10] {
-        let e = relation_error(&est, &relations_k_apart(&reference, k), 1e-3);
-        eprintln!("fr101 k={k}: {e:?}");
-        assert_eq!(e.relations_used, 292 - k);
+    assert_eq!(est.len(), scans);
+    assert!(dir.join("odometry.tum").exists());
+    [1, 10]
+        .into_iter()
+        .map(|k| {
+            let e = relation_error(&est, &relations_k_apart(&reference, k), 1e-3);
+            eprintln!("{name} k={k}: {e:?}");
+            assert_eq!(e.relations_used, scans - k);
+            (k, e)
+        })
+        .collect()
+}
+
+#[test]
+fn fr101_meets_the_accuracy_bound_against_its_gmapping_poses() {
+    for (k, e) in carmen_relation_errors("freiburg-101-corrected.log.gz", 292) {
         assert!(e.translation_m.mean <= 0.05, "k={k}: {e:?}");
         assert!(e.rotation_deg.mean <= 1.0, "k={k}: {e:?}");
     }
-    assert!(dir.join("odometry.tum").exists());
+}
+
+/// ACES meets the bound between consecutive scans, and in rotation 10 scans apart; 10 scans
+/// apart its translation error is over the bound (issue 7 notes the figure) and not asserted.
+#[test]
+fn aces_meets_the_accuracy_bound_between_consecutive_scans() {
+    for (k, e) in carmen_relation_errors("aces-corrected.log.gz", 440) {
+        if k == 1 {
+            assert!(e.translation_m.mean <= 0.05, "k={k}: {e:?}");
+        }
+        assert!(e.rotation_deg.mean <= 1.0, "k={k}: {e:?}");
+    }
 }
 
 #[test]
@@ -107,10 +126,10 @@ fn overrides_are_applied_and_checked() {
     let e = ReplayConfig::with_overrides(LogFormat::Carmen, &["slam.resolution_m=-1".into()])
         .unwrap_err();
     assert!(e.contains("resolution_m"), "{e}");
-    assert_eq!(
-        ReplayConfig::for_format(LogFormat::Carmen).uniform_period_s,
-        Some(0.1)
-    );
+    // CARMEN logs are replayed on their own clock, the window around the last pose.
+    let carmen = ReplayConfig::for_format(LogFormat::Carmen);
+    assert_eq!(carmen.uniform_period_s, None);
+    assert!(!carmen.slam.motion_prior);
 }
 
 #[test]

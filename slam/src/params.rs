@@ -96,6 +96,13 @@ pub struct SlamParams {
     /// The largest distance of a joined pair and its outer neighbours from one line, m.
     /// Default 0.05.
     pub surface_max_residual_m: f64,
+    /// Match against a local submap — the last `submap_scans` to 2·`submap_scans` inserted
+    /// scans — instead of the whole map; 0 matches against the whole map (the paper). Without
+    /// loop closure a robot that comes back to a place mapped long ago meets that place where
+    /// the drift since has put it, and a match to it is a jump; a local submap (Hess et al.
+    /// 2016) keeps each match consistent with the scans just before it. The whole map is still
+    /// built for the outputs. Default 0.
+    pub submap_scans: usize,
     /// Insert a scan only when the pose moved at least this far since the last insertion, m
     /// (Fig. 3: "if the location has changed"; the paper inserts on any change, 0). Inserting
     /// every scan lets each scan's small pose error thicken the walls and accumulate into
@@ -187,6 +194,7 @@ impl Default for SlamParams {
             log_odds_free_margin_m: 0.02,
             log_odds_occupied: 0.5,
             surface_max_gap_m: 0.0,
+            submap_scans: 0,
             surface_max_residual_m: 0.05,
             insert_min_translation_m: 0.2,
             insert_min_rotation_rad: 0.35,

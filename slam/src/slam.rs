@@ -64,6 +64,35 @@ pub struct TrajectoryPoint {
     pub uncertain: bool,
 }
 
+/// A map and its score grid.
+#[derive(Clone, Debug)]
+struct Submap {
+    map: Map,
+    grid: ScoreGrid,
+}
+
+impl Submap {
+    fn new(params: &SlamParams) -> Self {
+        let map = Map::new(params);
+        let grid = ScoreGrid::build(&map, params);
+        Self { map, grid }
+    }
+
+    fn insert(&mut self, pose: &Pose2, points: &[Point2<f64>], surface: &[Point2<f64>]) {
+        self.map.insert_scan(pose, points, surface);
+        self.grid.update(&mut self.map);
+    }
+}
+
+/// The two local submaps of `SlamParams::submap_scans` = K: scans are matched against
+/// `matching`, which holds the last K to 2K inserted scans; `filling` holds those after the
+/// K-th of `matching` and replaces it when `matching` is full.
+#[derive(Clone, Debug)]
+struct Submaps {
+    matching: Submap,
+    filling: Submap,
+}
+
 /// Odometry-free SLAM: keeps the map and the pose history.
 #[derive(Clone, Debug)]
 pub struct Slam {
@@ -71,7 +100,10 @@ pub struct Slam {
     spec: LaserSpec,
     start: Pose2,
     map: Map,
+    /// The whole map's score grid, when the scans are matched against the whole map.
     grid: ScoreGrid,
+    /// The local submaps, when they are matched against those instead.
+    submaps: Option<Submaps>,
     trajectory: Vec<TrajectoryPoint>,
     velocity: Velocity,
     last_inserted: Option<Pose2>,
@@ -87,12 +119,17 @@ impl Slam {
         })?;
         let map = Map::new(&params);
         let grid = ScoreGrid::build(&map, &params);
+        let submaps = (params.submap_scans > 0).then(|| Submaps {
+            matching: Submap::new(&params),
+            filling: Submap::new(&params),
+        });
         Ok(Self {
             params,
             spec,
             start,
             map,
             grid,
+            submaps,
             trajectory: Vec::new(),
             velocity: Velocity::default(),
             last_inserted: None,
@@ -109,9 +146,12 @@ impl Slam {
         &self.map
     }
 
-    /// The score grid the matcher uses (g of eq. 3 and its pyramid).
+    /// The score grid the matcher uses (g of eq. 3 and its pyramid): the whole map's, or the
+    /// local submap's when `submap_scans` > 0.
     pub fn score_grid(&self) -> &ScoreGrid {
-        &self.grid
+        self.submaps
+            .as_ref()
+            .map_or(&self.grid, |s| &s.matching.grid)
     }
 
     /// Every estimate so far, in order.
@@ -167,12 +207,13 @@ impl Slam {
                 .step_by(self.params.localisation_stride)
                 .collect();
             let window = SearchWindow::from_params(&self.params);
-            let mut m = match_in_window(&self.grid, &sparse, guess, &window, &self.params);
+            let grid = self.score_grid();
+            let mut m = match_in_window(grid, &sparse, guess, &window, &self.params);
             estimate.lookups = m.lookups;
             // 6. Gate; when the normal window fails, search the wide one.
             if self.params.relocalise && self.gate(&m).is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
-                let w = match_in_window(&self.grid, &sparse, guess, &wide, &self.params);
+                let w = match_in_window(grid, &sparse, guess, &wide, &self.params);
                 estimate.lookups += w.lookups;
                 estimate.relocalised = true;
                 // An optimum on the normal window's border with a good fit is kept unless the
@@ -263,7 +304,19 @@ impl Slam {
         };
         let surface = surface_samples(valid, points, &join);
         self.map.insert_scan(pose, points, &surface);
-        self.grid.update(&mut self.map);
+        match &mut self.submaps {
+            None => self.grid.update(&mut self.map),
+            Some(s) => {
+                let k = self.params.submap_scans as u32;
+                s.matching.insert(pose, points, &surface);
+                if s.matching.map.scans_inserted() > k {
+                    s.filling.insert(pose, points, &surface);
+                }
+                if s.matching.map.scans_inserted() >= 2 * k {
+                    s.matching = std::mem::replace(&mut s.filling, Submap::new(&self.params));
+                }
+            }
+        }
         self.last_inserted = Some(*pose);
     }
 }
@@ -362,6 +415,68 @@ mod tests {
         w2.stamp_s = 0.025;
         let e = slam.update(&w2);
         assert!(e.uncertain && !e.inserted, "{e:?}");
+    }
+
+    /// With `submap_scans` = K the matcher sees a submap of the last K to 2K inserted scans
+    /// while the whole map keeps every scan; with 0 it sees the whole map.
+    #[test]
+    fn submaps_hold_the_last_k_to_2k_inserted_scans() {
+        let spec = LaserSpec::default();
+        let k = 3;
+        let params = SlamParams {
+            submap_scans: k,
+            insert_min_translation_m: 0.05,
+            ..SlamParams::default()
+        };
+        let start = Pose2::new(0.6, 0.9, 0.0);
+        let mut whole = Slam::new(
+            SlamParams {
+                submap_scans: 0,
+                ..params.clone()
+            },
+            spec.clone(),
+            start,
+        )
+        .unwrap();
+        let mut slam = Slam::new(params, spec.clone(), start).unwrap();
+        let mut counts = Vec::new();
+        for i in 0..40 {
+            let truth = Pose2::new(0.6 + 0.02 * f64::from(i), 0.9, 0.0);
+            let s = World::arena().scan(
+                &truth,
+                &spec,
+                0.005,
+                i as u64,
+                0.1 * f64::from(i),
+                Pose2::identity(),
+            );
+            let e = slam.update(&s);
+            whole.update(&s);
+            assert!(!e.uncertain, "scan {i}: {e:?}");
+            assert!(
+                e.pose.distance_m(&truth) < 0.02,
+                "scan {i}: {} vs {truth}",
+                e.pose
+            );
+            let sub = slam.submaps.as_ref().unwrap();
+            let held = sub.matching.map.scans_inserted();
+            counts.push(held);
+            assert!(held <= 2 * k as u32);
+            if slam.map().scans_inserted() >= k as u32 {
+                assert!(held >= k as u32, "scan {i}: {held}");
+            }
+            assert_eq!(
+                sub.filling.map.scans_inserted(),
+                held.saturating_sub(k as u32)
+            );
+        }
+        assert!(slam.map().scans_inserted() > 3 * k as u32);
+        // The submap was replaced at least once: its count went down.
+        assert!(counts.windows(2).any(|w| w[1] < w[0]), "{counts:?}");
+        // The whole map is built alike either way; without submaps it is what is matched.
+        assert_eq!(slam.map().scans_inserted(), whole.map().scans_inserted());
+        assert!(std::ptr::eq(whole.score_grid(), &whole.grid));
+        assert!(!std::ptr::eq(slam.score_grid(), &slam.grid));
     }
 
     #[test]
