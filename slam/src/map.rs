@@ -1,11 +1,14 @@
 //! The map the scans are written into (paper §3: "the points at which obstacles in the global
 //! coordinate system were detected", Fig. 3's "put the points on the map").
 //!
-//! Two kinds share one growable dense grid: the paper's bag of hits, and a log-odds occupancy
-//! grid that also records the free space along each beam, so that outliers and moved objects
-//! fade. The grid grows by whole cells when a point falls outside it, so the map is not tied to
-//! a fixed box; all world↔cell conversions go through [`GridGeometry`]. This module knows
-//! nothing about matching.
+//! Two kinds share one growable grid: the paper's bag of hits, and a log-odds occupancy grid
+//! that also records the free space along each beam, so that outliers and moved objects fade.
+//! The grid's frame (a [`GridGeometry`], through which all world↔cell conversions go) grows by
+//! whole cells to the bounding box of everything written, so the map is not tied to a fixed box.
+//! The cells themselves are stored in tiles allocated on their first write, so memory grows
+//! with the area observed rather than with that bounding box: a building's L-shaped corridors,
+//! or two rooms far apart, cost what they cover, and growing the box moves no cell values.
+//! This module knows nothing about matching.
 
 use crate::{MapKind, SlamParams};
 use odoless_robot::nalgebra::Point2;
@@ -72,6 +75,84 @@ impl CellRect {
     }
 }
 
+/// Cells per tile side, log 2: a cell's tile and its place in it are then a shift and a mask,
+/// which keeps the per-cell reads of the score grid cheap. 64 cells is 0.64 m at 1 cm and
+/// 3.2 m at 5 cm: coarse enough that the tile index (one slot per 4096 cells) stays small
+/// beside the tiles, fine enough that a room's edge does not pay for much unseen space.
+const TILE_BITS: u32 = 6;
+/// Cells per tile side.
+const TILE: i32 = 1 << TILE_BITS;
+/// A cell's column (or row) within its tile, from its column (or row) in the tile index.
+const TILE_MASK: usize = TILE as usize - 1;
+/// Cells per tile.
+const TILE_CELLS: usize = 1 << (2 * TILE_BITS);
+
+/// The cells of one tile, row-major, allocated on the tile's first write.
+#[derive(Clone, Debug)]
+struct Tile {
+    cells: Box<TileCells>,
+    /// The scan number that last updated each cell (log-odds: one update per cell per scan).
+    /// Allocated on the first log-odds write: the bag of hits never needs it.
+    stamps: Option<Box<[u32; TILE_CELLS]>>,
+}
+
+/// What every tile holds, in one allocation.
+#[derive(Clone, Debug)]
+struct TileCells {
+    /// Hits: number of hits. Log-odds: the log-odds of occupancy.
+    values: [f32; TILE_CELLS],
+    /// Whether each value is above the map's occupied threshold: bit `x` of word `y` for the
+    /// tile's cell (`x`, `y`). The score grid reads occupancy once per cell of every changed
+    /// rectangle; these bits are 1/32 the size of the values, so more of those reads hit the
+    /// cache (on fr101 its recomputation takes some 8 % less time than on the values), and
+    /// [`Map::occupied_cells`] skips a row's empty words at once.
+    occupied: [u64; TILE as usize],
+}
+
+impl Tile {
+    /// An unwritten tile: every value 0, occupied if 0 is above the map's threshold.
+    fn new(unknown_occupied: bool) -> Self {
+        Self {
+            cells: Box::new(TileCells {
+                values: [0.0; TILE_CELLS],
+                occupied: [if unknown_occupied { u64::MAX } else { 0 }; TILE as usize],
+            }),
+            stamps: None,
+        }
+    }
+
+    /// Sets the value of cell `i` and its occupancy bit against threshold `above`.
+    #[inline]
+    fn set(&mut self, i: usize, value: f32, above: f32) {
+        self.cells.values[i] = value;
+        let word = &mut self.cells.occupied[i >> TILE_BITS];
+        let bit = 1u64 << (i & TILE_MASK);
+        if value > above {
+            *word |= bit;
+        } else {
+            *word &= !bit;
+        }
+    }
+
+    /// Heap bytes held.
+    fn bytes(&self) -> usize {
+        size_of::<TileCells>()
+            + self
+                .stamps
+                .as_ref()
+                .map_or(0, |_| size_of::<[u32; TILE_CELLS]>())
+    }
+}
+
+/// A tile's stamps, all 0 (no scan), allocated zeroed on the heap directly: no 16 KiB
+/// temporary on the stack.
+fn zeroed_stamps() -> Box<[u32; TILE_CELLS]> {
+    vec![0; TILE_CELLS]
+        .into_boxed_slice()
+        .try_into()
+        .unwrap_or_else(|_| unreachable!("a vector of TILE_CELLS elements"))
+}
+
 /// A 2D occupancy map on a growable grid (1 cm cells by default).
 #[derive(Clone, Debug)]
 pub struct Map {
@@ -82,10 +163,20 @@ pub struct Map {
     anchor_m: [f64; 2],
     /// Cell (0, 0) of the current grid, counted in cells from the anchor.
     offset: Cell,
-    /// Hits: number of hits. Log-odds: the log-odds of occupancy.
-    values: Vec<f32>,
-    /// The scan number that last updated each cell (log-odds: one update per cell per scan).
-    stamps: Vec<u32>,
+    /// The tiles covering the grid, row-major, `None` until written. Tiles lie on a fixed
+    /// lattice of `TILE`-cell squares counted from the anchor, so growth only re-lays these
+    /// slots and never moves a cell within its tile.
+    tiles: Vec<Option<Tile>>,
+    /// Lattice position (in tiles from the anchor) of `tiles[0]`.
+    tile_min: Cell,
+    /// Tile columns of `tiles`.
+    tile_cols: usize,
+    /// Position of the grid's cell (0, 0) in the cells of the tile index: `offset` modulo
+    /// `TILE`, on both axes.
+    shift: (usize, usize),
+    /// The grid's cells and width, for [`Map::is_occupied_index`]: kept here because the
+    /// score grid calls it once per cell, and `GridGeometry::len` is not inlined across crates.
+    cells_width: (usize, usize),
     hit: f32,
     miss: f32,
     clamp: f32,
@@ -109,8 +200,11 @@ impl Map {
             },
             anchor_m: [0.0, 0.0],
             offset: Cell::new(0, 0),
-            values: Vec::new(),
-            stamps: Vec::new(),
+            tiles: Vec::new(),
+            tile_min: Cell::new(0, 0),
+            tile_cols: 0,
+            shift: (0, 0),
+            cells_width: (0, 0),
             hit: params.log_odds_hit,
             miss: params.log_odds_miss,
             clamp: params.log_odds_clamp,
@@ -130,7 +224,8 @@ impl Map {
         self.kind
     }
 
-    /// The grid's current extent; it changes when the map grows.
+    /// The grid's current extent, the bounding box of everything written: the frame of cell
+    /// indices. It changes when the map grows; only the observed part of it holds memory.
     pub fn geometry(&self) -> &GridGeometry {
         &self.geometry
     }
@@ -145,31 +240,124 @@ impl Map {
         self.scans == 0
     }
 
-    /// The cell's raw value (hits: hit count; log-odds: log-odds), 0 outside the grid.
+    /// Bytes held by the allocated tiles and the tile index: the map's memory, which grows
+    /// with the area observed.
+    pub fn memory_bytes(&self) -> usize {
+        let tiles: usize = self.tiles.iter().flatten().map(Tile::bytes).sum();
+        tiles + self.tiles.capacity() * size_of::<Option<Tile>>()
+    }
+
+    /// Number of tiles written so far (each `TILE` × `TILE` cells).
+    pub fn allocated_tiles(&self) -> usize {
+        self.tiles.iter().flatten().count()
+    }
+
+    /// The cell's raw value (hits: hit count; log-odds: log-odds), 0 outside the grid and where
+    /// nothing was written (unknown).
     pub fn value(&self, cell: Cell) -> f32 {
-        self.geometry.index_of(cell).map_or(0.0, |i| self.values[i])
+        if self.geometry.contains(cell) {
+            self.stored(cell.ix as usize, cell.iy as usize)
+        } else {
+            0.0
+        }
+    }
+
+    /// The value of grid cell (`ix`, `iy`), which must lie inside the grid.
+    #[inline]
+    fn stored(&self, ix: usize, iy: usize) -> f32 {
+        let (x, y) = (ix + self.shift.0, iy + self.shift.1);
+        match &self.tiles[(y >> TILE_BITS) * self.tile_cols + (x >> TILE_BITS)] {
+            Some(tile) => tile.cells.values[((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK)],
+            None => 0.0,
+        }
+    }
+
+    /// Whether grid cell (`ix`, `iy`), which must lie inside the grid, is occupied: its bit.
+    #[inline]
+    fn occupied_at(&self, ix: usize, iy: usize) -> bool {
+        let (x, y) = (ix + self.shift.0, iy + self.shift.1);
+        match &self.tiles[(y >> TILE_BITS) * self.tile_cols + (x >> TILE_BITS)] {
+            Some(tile) => (tile.cells.occupied[y & TILE_MASK] >> (x & TILE_MASK)) & 1 != 0,
+            None => 0.0 > self.occupied_above,
+        }
+    }
+
+    /// The tile holding grid cell `cell`, allocated if it was not yet, and the cell's index in
+    /// it; `None` outside the grid.
+    fn tile_mut(&mut self, cell: Cell) -> Option<(&mut Tile, usize)> {
+        if !self.geometry.contains(cell) {
+            return None;
+        }
+        let (x, y) = (
+            cell.ix as usize + self.shift.0,
+            cell.iy as usize + self.shift.1,
+        );
+        let slot = &mut self.tiles[(y >> TILE_BITS) * self.tile_cols + (x >> TILE_BITS)];
+        let unknown_occupied = 0.0 > self.occupied_above;
+        let tile = slot.get_or_insert_with(|| Tile::new(unknown_occupied));
+        Some((tile, ((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK)))
     }
 
     /// Whether the cell holds an obstacle (hits: at least one hit; log-odds: above the
     /// occupied threshold).
     pub fn is_occupied(&self, cell: Cell) -> bool {
-        self.value(cell) > self.occupied_above
+        if self.geometry.contains(cell) {
+            self.occupied_at(cell.ix as usize, cell.iy as usize)
+        } else {
+            0.0 > self.occupied_above
+        }
     }
 
     /// Whether the cell of row-major index `index` holds an obstacle.
     pub fn is_occupied_index(&self, index: usize) -> bool {
-        self.values
-            .get(index)
-            .is_some_and(|v| *v > self.occupied_above)
+        let (cells, w) = self.cells_width;
+        if index >= cells {
+            return false;
+        }
+        self.occupied_at(index % w, index / w)
     }
 
-    /// The occupied cells.
+    /// The occupied cells, in row-major order (by row, then by column).
     pub fn occupied_cells(&self) -> impl Iterator<Item = Cell> + '_ {
-        self.values
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| **v > self.occupied_above)
-            .map(|(i, _)| self.geometry.cell_at(i))
+        (0..self.geometry.height as usize).flat_map(move |iy| {
+            self.row_words(iy).flat_map(move |(ix0, bits)| {
+                // The set bits, lowest first.
+                std::iter::successors(Some(bits), |b| Some(b & (b - 1)))
+                    .take_while(|b| *b != 0)
+                    .map(move |b| Cell::new((ix0 + b.trailing_zeros() as usize) as i32, iy as i32))
+            })
+        })
+    }
+
+    /// Row `iy` of the grid's occupancy as words, one per tile, left to right: each the grid
+    /// column of its bit 0 and its bits, cut to the grid; words without a set bit are left
+    /// out, so that a sparse map is read at the cost of what it holds.
+    fn row_words(&self, iy: usize) -> impl Iterator<Item = (usize, u64)> + '_ {
+        let (sx, width) = (self.shift.0, self.geometry.width as usize);
+        let y = iy + self.shift.1;
+        let row = (y >> TILE_BITS) * self.tile_cols;
+        let unknown = if 0.0 > self.occupied_above {
+            u64::MAX
+        } else {
+            0
+        };
+        (0..self.tile_cols).filter_map(move |tx| {
+            // Index-frame columns of this tile, clipped to the grid.
+            let lo = (tx << TILE_BITS).max(sx);
+            let hi = ((tx + 1) << TILE_BITS).min(sx + width);
+            let word = match &self.tiles[row + tx] {
+                Some(tile) => tile.cells.occupied[y & TILE_MASK],
+                None => unknown,
+            };
+            let n = hi - lo;
+            let keep = if n == TILE as usize {
+                u64::MAX
+            } else {
+                (1 << n) - 1
+            };
+            let bits = (word >> (lo & TILE_MASK)) & keep;
+            (bits != 0).then_some((lo - sx, bits))
+        })
     }
 
     /// The centres of the occupied cells in world metres: the obstacle points for the planner.
@@ -215,22 +403,20 @@ impl Map {
         let mut touched = CellRect::of(g.cell_of(world[0]));
         match self.kind {
             MapKind::Hits => {
+                let above = self.occupied_above;
                 for p in world.iter().chain(&surface) {
                     let c = g.cell_of(*p);
-                    if let Some(i) = g.index_of(c) {
-                        self.values[i] += 1.0;
+                    if let Some((tile, i)) = self.tile_mut(c) {
+                        tile.set(i, tile.cells.values[i] + 1.0, above);
                         touched.include(c);
                     }
                 }
             }
             MapKind::LogOdds => {
+                let (hit, miss, clamp) = (self.hit, self.miss, self.clamp);
                 for p in world.iter().chain(&surface) {
                     let c = g.cell_of(*p);
-                    if let Some(i) = g.index_of(c) {
-                        if self.stamps[i] != stamp {
-                            self.stamps[i] = stamp;
-                            self.values[i] = (self.values[i] + self.hit).min(self.clamp);
-                        }
+                    if self.update_once(c, stamp, |v| (v + hit).min(clamp)) {
                         touched.include(c);
                     }
                 }
@@ -241,15 +427,8 @@ impl Map {
                         continue;
                     };
                     let end = g.cell_of(free_end);
-                    let (values, stamps) = (&mut self.values, &mut self.stamps);
-                    let (miss, clamp) = (self.miss, self.clamp);
                     trace_ray(start, end, |c| {
-                        if let Some(i) = g.index_of(c)
-                            && stamps[i] != stamp
-                        {
-                            stamps[i] = stamp;
-                            values[i] = (values[i] + miss).max(-clamp);
-                        }
+                        self.update_once(c, stamp, |v| (v + miss).max(-clamp));
                     });
                 }
             }
@@ -258,6 +437,22 @@ impl Map {
             Some(d) => d.union(&touched),
             None => touched,
         });
+    }
+
+    /// Log-odds: applies `change` to grid cell `c` unless scan `stamp` already changed it, so
+    /// that a cell moves at most once per scan however many beams cross it. Whether `c` lies
+    /// in the grid.
+    fn update_once(&mut self, c: Cell, stamp: u32, change: impl Fn(f32) -> f32) -> bool {
+        let above = self.occupied_above;
+        let Some((tile, i)) = self.tile_mut(c) else {
+            return false;
+        };
+        let stamps = tile.stamps.get_or_insert_with(zeroed_stamps);
+        if stamps[i] != stamp {
+            stamps[i] = stamp;
+            tile.set(i, change(tile.cells.values[i]), above);
+        }
+        true
     }
 
     /// Grows the grid, by whole cells, so that every point and the sensor lie inside it.
@@ -311,10 +506,10 @@ impl Map {
         self.resize(min, max);
     }
 
-    /// Re-lays the grid to cover the current-grid cells `min ..= max`, keeping every value.
+    /// Re-lays the grid to cover the current-grid cells `min ..= max`, keeping every value:
+    /// the tiles stay where they are on the lattice, only their slots in the index move.
     fn resize(&mut self, min: Cell, max: Cell) {
-        let old = self.geometry;
-        let res = old.resolution_m;
+        let res = self.geometry.resolution_m;
         let offset = Cell::new(self.offset.ix + min.ix, self.offset.iy + min.iy);
         let geometry = GridGeometry {
             origin_m: [
@@ -325,22 +520,33 @@ impl Map {
             width: (max.ix - min.ix + 1) as u32,
             height: (max.iy - min.iy + 1) as u32,
         };
-        let mut values = vec![0.0; geometry.len()];
-        let mut stamps = vec![0; geometry.len()];
-        for iy in 0..old.height as i32 {
-            for ix in 0..old.width as i32 {
-                let from = old.index_of(Cell::new(ix, iy));
-                let to = geometry.index_of(Cell::new(ix - min.ix, iy - min.iy));
-                if let (Some(f), Some(t)) = (from, to) {
-                    values[t] = self.values[f];
-                    stamps[t] = self.stamps[f];
-                }
+        let tile_min = Cell::new(offset.ix.div_euclid(TILE), offset.iy.div_euclid(TILE));
+        let tile_max = Cell::new(
+            (offset.ix + geometry.width as i32 - 1).div_euclid(TILE),
+            (offset.iy + geometry.height as i32 - 1).div_euclid(TILE),
+        );
+        let cols = (tile_max.ix - tile_min.ix + 1) as usize;
+        let rows = (tile_max.iy - tile_min.iy + 1) as usize;
+        let mut tiles: Vec<Option<Tile>> =
+            std::iter::repeat_with(|| None).take(cols * rows).collect();
+        // The grid only grows, so every old tile has a slot in the new index.
+        for (k, slot) in std::mem::take(&mut self.tiles).into_iter().enumerate() {
+            if let Some(tile) = slot {
+                let tx = self.tile_min.ix + (k % self.tile_cols) as i32 - tile_min.ix;
+                let ty = self.tile_min.iy + (k / self.tile_cols) as i32 - tile_min.iy;
+                tiles[ty as usize * cols + tx as usize] = Some(tile);
             }
         }
         self.geometry = geometry;
         self.offset = offset;
-        self.values = values;
-        self.stamps = stamps;
+        self.tiles = tiles;
+        self.tile_min = tile_min;
+        self.tile_cols = cols;
+        self.shift = (
+            offset.ix.rem_euclid(TILE) as usize,
+            offset.iy.rem_euclid(TILE) as usize,
+        );
+        self.cells_width = (geometry.len(), geometry.width as usize);
         self.dirty = Some(CellRect {
             min: Cell::new(0, 0),
             max: Cell::new(geometry.width as i32 - 1, geometry.height as i32 - 1),
@@ -411,6 +617,8 @@ pub fn trace_ray(from: Cell, to: Cell, mut visit: impl FnMut(Cell)) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+    use std::collections::{HashMap, HashSet};
 
     fn params(kind: MapKind) -> SlamParams {
         SlamParams {
@@ -516,6 +724,274 @@ mod tests {
         let mut none = 0;
         trace_ray(Cell::new(2, 2), Cell::new(2, 2), |_| none += 1);
         assert_eq!(none, 0);
+    }
+
+    /// A square patch of returns 0.5 m to 1 m ahead of the sensor and up to 0.5 m to its left,
+    /// every 5 cm, each in the middle of a 5 cm cell (the anchor then lies at (−0.5, −0.5) m
+    /// from a first sensor at the origin), so that no two share a cell.
+    fn patch() -> Vec<Point2<f64>> {
+        (0..=10)
+            .flat_map(|i| {
+                (0..=10).map(move |j| {
+                    Point2::new(0.525 + 0.05 * f64::from(i), 0.025 + 0.05 * f64::from(j))
+                })
+            })
+            .collect()
+    }
+
+    /// Two rooms 200 m apart cost two tiles, not the 60 MiB of the box around them.
+    #[test]
+    fn memory_grows_with_the_area_observed_not_the_bounding_box() {
+        for (kind, tile_bytes) in [(MapKind::Hits, 16_896), (MapKind::LogOdds, 33_280)] {
+            let mut m = Map::new(&SlamParams {
+                resolution_m: 0.05,
+                ..params(kind)
+            });
+            assert_eq!((m.memory_bytes(), m.allocated_tiles()), (0, 0));
+            // The anchor is (−0.5, −0.5): the patch and the sensor lie in cells 10..=30 ×
+            // 10..=20 from it, all in tile (0, 0).
+            m.insert(&Pose2::identity(), &patch());
+            assert_eq!(m.allocated_tiles(), 1);
+            // 200 m away (160 m east, 120 m north): cells 3210..=3230 × 2410..=2420, all in
+            // tile (50, 37), which spans cells 3200..3264 × 2368..2432.
+            let far = Pose2::new(160.0, 120.0, 0.0);
+            m.insert(&far, &patch());
+            let g = *m.geometry();
+            // The box grew to the far patch plus a 10-cell margin: 3241 × 2431 cells.
+            assert_eq!((g.width, g.height), (3241, 2431));
+            let dense_bytes = g.len() * (size_of::<f32>() + size_of::<u32>());
+            assert_eq!(dense_bytes, 63_030_968);
+            assert_eq!(m.allocated_tiles(), 2);
+            // Two tiles and an index of 51 × 38 tile slots of 16 bytes.
+            assert_eq!(m.memory_bytes(), 2 * tile_bytes + 51 * 38 * 16);
+            assert!(m.memory_bytes() < 2 * 2 * tile_bytes);
+            assert!(m.memory_bytes() * 600 < dense_bytes, "{}", m.memory_bytes());
+            let expected = match kind {
+                MapKind::Hits => 1.0,
+                MapKind::LogOdds => m.hit,
+            };
+            for pose in [Pose2::identity(), far] {
+                for p in patch() {
+                    let c = g.cell_of(pose.transform_point(&p));
+                    assert_eq!(m.value(c), expected, "{kind:?} {c:?}");
+                }
+            }
+            assert_eq!(m.occupied_cells().count(), 2 * 121);
+        }
+    }
+
+    /// Growth to the left, down, right and up moves the grid's origin by whole cells and keeps
+    /// every cell's value, across tile boundaries and into negative tile columns and rows.
+    #[test]
+    fn values_survive_growth_in_every_direction() {
+        for kind in [MapKind::Hits, MapKind::LogOdds] {
+            for resolution_m in [0.01, 0.05] {
+                let mut m = Map::new(&SlamParams {
+                    resolution_m,
+                    ..params(kind)
+                });
+                // Hits: the patch's cells hold 1, its nearest column 2, one corner 3.
+                m.insert(&Pose2::identity(), &patch());
+                m.insert(&Pose2::identity(), &patch()[..11]);
+                m.insert(&Pose2::identity(), &patch()[..1]);
+                let corner = patch()[0];
+                let one = patch()[60];
+                let expected = |m: &Map, p: Point2<f64>, hits: u32| {
+                    let v = m.value(m.geometry().cell_of(p));
+                    match kind {
+                        MapKind::Hits => assert_eq!(v, hits as f32),
+                        MapKind::LogOdds => {
+                            let once = |v: f32| (v + m.hit).min(m.clamp);
+                            assert_eq!(v, (0..hits).fold(0.0, |v, _| once(v)));
+                        }
+                    }
+                };
+                // Each growth scan: the sensor 6 m away and one return 0.3 m ahead of it.
+                for (dx, dy) in [(-6.0, 0.0), (0.0, -6.0), (6.0, 0.0), (0.0, 6.0)] {
+                    let before = m.clone();
+                    let (old, res) = (*before.geometry(), resolution_m);
+                    m.take_dirty();
+                    m.insert(&Pose2::new(dx, dy, 0.0), &[Point2::new(0.3, 0.0)]);
+                    let new = *m.geometry();
+                    let shift = [
+                        (old.origin_m[0] - new.origin_m[0]) / res,
+                        (old.origin_m[1] - new.origin_m[1]) / res,
+                    ];
+                    assert!(
+                        shift.iter().all(|s| (s - s.round()).abs() < 1e-6),
+                        "{shift:?}"
+                    );
+                    let (sx, sy) = (shift[0].round() as i32, shift[1].round() as i32);
+                    let grew = [
+                        sx > 0,
+                        sy > 0,
+                        new.width as i32 > old.width as i32 + sx,
+                        new.height as i32 > old.height as i32 + sy,
+                    ];
+                    let direction = match (dx, dy) {
+                        (x, _) if x < 0.0 => 0,
+                        (_, y) if y < 0.0 => 1,
+                        (x, _) if x > 0.0 => 2,
+                        _ => 3,
+                    };
+                    // Only on the side of the new return.
+                    let mut only = [false; 4];
+                    only[direction] = true;
+                    assert_eq!(grew, only, "{kind:?} {res}: {old:?} {new:?}");
+                    assert_eq!(
+                        m.take_dirty(),
+                        Some(CellRect {
+                            min: Cell::new(0, 0),
+                            max: Cell::new(new.width as i32 - 1, new.height as i32 - 1),
+                        })
+                    );
+                    for iy in 0..old.height as i32 {
+                        for ix in 0..old.width as i32 {
+                            let (a, b) = (
+                                before.value(Cell::new(ix, iy)),
+                                m.value(Cell::new(ix + sx, iy + sy)),
+                            );
+                            assert_eq!(a.to_bits(), b.to_bits(), "{kind:?} {res}: ({ix}, {iy})");
+                        }
+                    }
+                    expected(&m, corner, 3);
+                    expected(&m, patch()[5], 2);
+                    expected(&m, one, 1);
+                    expected(&m, Point2::new(dx + 0.3, dy), 1);
+                }
+                // The patch and the four far returns; the beams to the patch end short of it.
+                assert_eq!(
+                    m.occupied_cells().count(),
+                    121 + 4,
+                    "{kind:?} {resolution_m}"
+                );
+            }
+        }
+    }
+
+    /// One random insert: the sensor pose and its points and surface points, sensor frame.
+    type Insert = ((f64, f64, f64), Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+    /// A few scans at poses spread over some 300 cells, each point within 80 cells of its
+    /// sensor, so that the map grows in every direction over several tiles.
+    fn inserts_strategy() -> impl Strategy<Value = (f64, Vec<Insert>)> {
+        prop::sample::select(vec![0.01, 0.05]).prop_flat_map(|res| {
+            let (reach, range) = (150.0 * res, 80.0 * res);
+            let point = (-range..range, -range..range);
+            let insert = (
+                (-reach..reach, -reach..reach, -3.2..3.2f64),
+                prop::collection::vec(point.clone(), 1..40),
+                prop::collection::vec(point, 0..10),
+            );
+            (Just(res), prop::collection::vec(insert, 1..7))
+        })
+    }
+
+    fn to_points(v: &[(f64, f64)]) -> Vec<Point2<f64>> {
+        v.iter().map(|&(x, y)| Point2::new(x, y)).collect()
+    }
+
+    /// The cell's position from the anchor, the frame in which the reference keys cells.
+    fn key(m: &Map, c: Cell) -> (i64, i64) {
+        (i64::from(m.offset.ix + c.ix), i64::from(m.offset.iy + c.iy))
+    }
+
+    /// The map against a reference: every cell of the grid reads the reference's value (0 where
+    /// it has none), the reference has nothing outside the grid, and the occupied cells are
+    /// exactly those above the threshold, row by row.
+    fn check_against(m: &Map, reference: &HashMap<(i64, i64), f32>) -> Result<(), TestCaseError> {
+        let g = *m.geometry();
+        let mut occupied = Vec::new();
+        for i in 0..g.len() {
+            let c = g.cell_at(i);
+            let expected = reference.get(&key(m, c)).copied().unwrap_or(0.0);
+            prop_assert_eq!(m.value(c).to_bits(), expected.to_bits(), "{:?}", c);
+            prop_assert_eq!(m.is_occupied_index(i), expected > m.occupied_above);
+            if expected > m.occupied_above {
+                occupied.push(c);
+            }
+        }
+        let inside = |&(x, y): &(i64, i64)| {
+            let (x, y) = (x - i64::from(m.offset.ix), y - i64::from(m.offset.iy));
+            (0..i64::from(g.width)).contains(&x) && (0..i64::from(g.height)).contains(&y)
+        };
+        prop_assert!(reference.keys().all(inside));
+        prop_assert_eq!(m.occupied_cells().collect::<Vec<_>>(), occupied);
+        prop_assert!(!m.is_occupied_index(g.len()));
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Hits: whatever the order of growth, the tiles hold what a map keyed by cell holds.
+        #[test]
+        fn hits_match_a_reference_keyed_by_cell((res, inserts) in inserts_strategy()) {
+            let mut m = Map::new(&SlamParams { resolution_m: res, ..params(MapKind::Hits) });
+            let mut reference = HashMap::new();
+            for ((x, y, theta), points, surface) in &inserts {
+                let pose = Pose2::new(*x, *y, *theta);
+                let (points, surface) = (to_points(points), to_points(surface));
+                m.insert_scan(&pose, &points, &surface);
+                // Surface points outside the returns' box are dropped (random ones may be).
+                let g = *m.geometry();
+                for p in points.iter().chain(&surface) {
+                    let c = g.cell_of(pose.transform_point(p));
+                    if g.contains(c) {
+                        *reference.entry(key(&m, c)).or_insert(0.0) += 1.0;
+                    }
+                }
+            }
+            check_against(&m, &reference)?;
+        }
+
+        /// Log-odds, also with a threshold below 0 (unknown cells then count as occupied): the
+        /// tiles and their lazily allocated stamps hold what a map keyed by cell holds.
+        #[test]
+        fn log_odds_match_a_reference_keyed_by_cell(
+            (res, inserts) in inserts_strategy(),
+            occupied in prop::sample::select(vec![0.5f32, -0.5]),
+        ) {
+            let p = SlamParams {
+                resolution_m: res,
+                log_odds_occupied: occupied,
+                ..params(MapKind::LogOdds)
+            };
+            let mut m = Map::new(&p);
+            let mut reference: HashMap<(i64, i64), f32> = HashMap::new();
+            for (scan, ((x, y, theta), points, surface)) in inserts.iter().enumerate() {
+                let pose = Pose2::new(*x, *y, *theta);
+                let (points, surface) = (to_points(points), to_points(surface));
+                m.insert_scan(&pose, &points, &surface);
+                let g = *m.geometry();
+                // Each cell inside the grid changes once per scan: hits first, then free space.
+                let mut changed = HashSet::new();
+                let mut update = |c: Cell, change: &dyn Fn(f32) -> f32| {
+                    if g.contains(c) && changed.insert(key(&m, c)) {
+                        let v = reference.entry(key(&m, c)).or_insert(0.0);
+                        *v = change(*v);
+                    }
+                };
+                let world: Vec<_> = points.iter().map(|q| pose.transform_point(q)).collect();
+                for q in &world {
+                    update(g.cell_of(*q), &|v| (v + p.log_odds_hit).min(p.log_odds_clamp));
+                }
+                for q in &surface {
+                    let c = g.cell_of(pose.transform_point(q));
+                    update(c, &|v| (v + p.log_odds_hit).min(p.log_odds_clamp));
+                }
+                let start = g.cell_of(pose.position());
+                for k in 0..world.len() {
+                    if let Some(end) = free_end(&world, k, pose.position(), p.log_odds_free_margin_m) {
+                        trace_ray(start, g.cell_of(end), |c| {
+                            update(c, &|v| (v + p.log_odds_miss).max(-p.log_odds_clamp));
+                        });
+                    }
+                }
+                prop_assert_eq!(m.scans_inserted() as usize, scan + 1);
+            }
+            check_against(&m, &reference)?;
+        }
     }
 
     #[test]
