@@ -276,6 +276,10 @@ pub struct ReplayReport {
     pub map_memory_mib: f64,
     /// Tiles of the map written (64 × 64 cells each).
     pub map_tiles: usize,
+    /// Memory held by the SLAM's map and score grids, those of its local submaps included
+    /// ([`Slam::memory_bytes`]), MiB: the score grids' pyramids take some 40 bytes a cell
+    /// where they are allocated, so they, not the map, decide how large a building fits.
+    pub slam_memory_mib: f64,
     /// Peak resident memory of the process (Linux `VmHWM`), MiB, when known.
     pub peak_rss_mib: Option<f64>,
 }
@@ -400,6 +404,7 @@ pub fn replay_log(
         occupied_cells: slam.map().occupied_cells().count(),
         map_memory_mib: slam.map().memory_bytes() as f64 / (1024.0 * 1024.0),
         map_tiles: slam.map().allocated_tiles(),
+        slam_memory_mib: slam.memory_bytes() as f64 / (1024.0 * 1024.0),
         peak_rss_mib: peak_rss_mib(),
     };
     Ok((Replay { slam, log, report }, config))
@@ -549,7 +554,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
     outln!(
-        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles; written to {}",
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
         args.file.display(),
         r.scans,
         r.log_duration_s,
@@ -568,6 +573,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.map_size_m.1,
         r.map_memory_mib,
         r.map_tiles,
+        r.slam_memory_mib,
         dir.display()
     )?;
     Ok(())

@@ -82,13 +82,9 @@ impl Search<'_> {
         // The children inside the window, scored in one pass over the points.
         let (x1, y1) = (n.x0 + half, n.y0 + half);
         let (wide, tall) = (x1 <= w, y1 <= w);
-        let bounds = self.scans.quad_scores(
-            n.angle,
-            self.grid.quads(n.level),
-            self.grid.level(level),
-            (n.x0, n.y0),
-            half,
-        );
+        let bounds = self
+            .scans
+            .quad_scores(n.angle, self.grid, n.level, (n.x0, n.y0));
         let all = [(n.x0, n.y0), (x1, n.y0), (n.x0, y1), (x1, y1)];
         let inside = [true, wide, tall, wide && tall];
         let mut offsets = [(n.x0, n.y0); 4];
@@ -161,7 +157,7 @@ pub fn fast_match(
     let g = grid.geometry();
     let scaled = ScaledPoints::new(points, g);
     // Quads read up to `size` beyond a root's origin (see `RotatedScans::quad_scores`).
-    let scans = RotatedScans::new(&scaled, guess, window, g, w, w + size);
+    let scans = RotatedScans::new(&scaled, guess, window, grid, w, w + size);
     let mut search = Search {
         grid,
         scans,
@@ -172,7 +168,7 @@ pub fn fast_match(
     // The prediction itself first (z = 0): a good best score from the start, so that the
     // roots' bounds prune at once.
     let centre = window.angular_steps as usize;
-    let [s0] = search.scans.scores(centre, grid.level(0), [(0, 0)], 1);
+    let [s0] = search.scans.scores(centre, grid, 0, [(0, 0)]);
     search.lookups += search.scans.len(centre) as u64;
     search.best = Some((s0, WindowIndex::default()));
     // The roots, scored a 2 × 2 group at a time (one pass over the points, one load each).
@@ -181,12 +177,9 @@ pub fn fast_match(
         .flat_map(|y0| (-w..=w).step_by(2 * size as usize).map(move |x0| (x0, y0)))
         .collect();
     let mut roots = Vec::with_capacity(4 * origins.len() * window.angular_count());
-    let (quads, values) = (grid.quads(top + 1), grid.level(top));
     for angle in 0..window.angular_count() {
         for &(x0, y0) in &origins {
-            let bounds = search
-                .scans
-                .quad_scores(angle, quads, values, (x0, y0), size);
+            let bounds = search.scans.quad_scores(angle, grid, top + 1, (x0, y0));
             let group = [
                 (x0, y0),
                 (x0 + size, y0),
@@ -226,7 +219,8 @@ pub fn fast_match(
 mod tests {
     use super::*;
     use crate::brute_force::brute_force_match;
-    use odoless_robot::GridGeometry;
+    use crate::score::Layout;
+    use odoless_robot::{Cell, GridGeometry};
     use proptest::prelude::*;
 
     /// A random map: walls, blobs and noise of random values (binary or 0..=255), so that
@@ -289,7 +283,8 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(400))]
 
         /// The key correctness proof: on any map, scan, guess and window the fast matcher finds
-        /// the brute force's optimum — the same score and the same z.
+        /// the brute force's optimum — the same score and the same z — on a dense grid and on
+        /// a tiled one, with the tile boundaries anywhere.
         #[test]
         fn fast_equals_brute_force(
             (geometry, values, levels) in map_strategy(),
@@ -300,8 +295,12 @@ mod tests {
             linear_cells in 0i32..9,
             angular_steps in 0i32..8,
             step_deg in 0.05..3.0f64,
+            layout in prop::sample::select(vec![Layout::Auto, Layout::Tiled]),
+            offset in (-64i32..64, -64i32..64),
         ) {
-            let grid = ScoreGrid::from_values(geometry, values, levels);
+            let offset = Cell::new(offset.0, offset.1);
+            let grid = ScoreGrid::from_values_in(geometry, values, levels, layout, offset);
+            prop_assert_eq!(grid.is_tiled(), layout == Layout::Tiled);
             let window = SearchWindow {
                 linear_cells,
                 angular_steps,

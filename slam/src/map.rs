@@ -78,8 +78,10 @@ impl CellRect {
 /// Cells per tile side, log 2: a cell's tile and its place in it are then a shift and a mask,
 /// which keeps the per-cell reads of the score grid cheap. 64 cells is 0.64 m at 1 cm and
 /// 3.2 m at 5 cm: coarse enough that the tile index (one slot per 4096 cells) stays small
-/// beside the tiles, fine enough that a room's edge does not pay for much unseen space.
-const TILE_BITS: u32 = 6;
+/// beside the tiles, fine enough that a room's edge does not pay for much unseen space. The
+/// score grid tiles its levels on the same lattice, so that it can read the map a tile row at
+/// a time.
+pub(crate) const TILE_BITS: u32 = 6;
 /// Cells per tile side.
 const TILE: i32 = 1 << TILE_BITS;
 /// A cell's column (or row) within its tile, from its column (or row) in the tile index.
@@ -296,6 +298,38 @@ impl Map {
         let unknown_occupied = 0.0 > self.occupied_above;
         let tile = slot.get_or_insert_with(|| Tile::new(unknown_occupied));
         Some((tile, ((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK)))
+    }
+
+    /// The grid's cell (0, 0) counted in cells from the anchor: where the grid lies on the
+    /// tile lattice. The score grid lays its own tiles on this lattice, so growth moves none of
+    /// its cells either.
+    pub(crate) fn lattice_offset(&self) -> Cell {
+        self.offset
+    }
+
+    /// The occupancy of row `y` of the tile index's frame (grid row `y` minus the shift, which
+    /// must lie in the grid) over tile column `tx`: bit `i` for the frame's column
+    /// `tx · TILE + i`, 0 outside the grid. One word per tile row, so that the score grid skips
+    /// empty space a word at a time.
+    pub(crate) fn occupied_word(&self, tx: usize, y: usize) -> u64 {
+        let (sx, width) = (self.shift.0, self.geometry.width as usize);
+        let lo = (tx << TILE_BITS).max(sx);
+        let hi = ((tx + 1) << TILE_BITS).min(sx + width);
+        if lo >= hi {
+            return 0;
+        }
+        let word = match &self.tiles[(y >> TILE_BITS) * self.tile_cols + tx] {
+            Some(tile) => tile.cells.occupied[y & TILE_MASK],
+            None if 0.0 > self.occupied_above => u64::MAX,
+            None => 0,
+        };
+        let n = hi - lo;
+        let keep = if n == TILE as usize {
+            u64::MAX
+        } else {
+            (1 << n) - 1
+        };
+        word & (keep << (lo & TILE_MASK))
     }
 
     /// Whether the cell holds an obstacle (hits: at least one hit; log-odds: above the

@@ -20,18 +20,9 @@ fn sample(grid: &ScoreGrid, p: Point2<f64>) -> (f64, f64, f64) {
     // floor of a non-negative u.
     let (i, j) = (u as i64, v as i64);
     let (v00, v10, v01, v11, fx, fy) = if u >= 0.0 && v >= 0.0 && i + 1 < w && j + 1 < h {
-        let level = grid.level(0);
-        let k = (j * w + i) as usize;
-        let at = |k: usize| f64::from(level[k]) * scale;
-        let wu = w as usize;
-        (
-            at(k),
-            at(k + 1),
-            at(k + wu),
-            at(k + wu + 1),
-            u - i as f64,
-            v - j as f64,
-        )
+        let [a, b, c, d] = grid.corners(i as usize, j as usize);
+        let at = |v: u8| f64::from(v) * scale;
+        (at(a), at(b), at(c), at(d), u - i as f64, v - j as f64)
     } else {
         let (i, j) = (u.floor(), v.floor());
         let (fx, fy) = (u - i, v - j);
@@ -133,4 +124,57 @@ pub fn refine(
         }
     }
     pose
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::score::Layout;
+    use odoless_robot::{Cell, GridGeometry};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// The refinement reads level 0 bilinearly; on a tiled grid its corners may lie in up
+        /// to four tiles. It returns the same pose, to the bit, as on the dense grid.
+        #[test]
+        fn tiled_and_dense_refine_alike(
+            w in 10u32..150,
+            h in 10u32..150,
+            seed in any::<u64>(),
+            offset in (-64i32..64, -64i32..64),
+            points in prop::collection::vec((-0.6..0.6f64, -0.6..0.6f64), 1..40),
+            start in (-0.1..1.6f64, -0.1..1.6f64, -3.2..3.2f64),
+        ) {
+            let geometry = GridGeometry {
+                origin_m: [0.0, 0.0],
+                resolution_m: 0.01,
+                width: w,
+                height: h,
+            };
+            // Ramps that wrap every 64 steps, so that the gradient steps go somewhere.
+            let values: Vec<u8> = (0..geometry.len())
+                .map(|i| {
+                    let (x, y) = ((i % w as usize) as u64, (i / w as usize) as u64);
+                    let v = (x * 7 + y * 13 + (seed % 97)) % 64;
+                    (v * 4) as u8
+                })
+                .collect();
+            let dense = ScoreGrid::from_values_in(
+                geometry, values.clone(), 3, Layout::Dense, Cell::new(0, 0),
+            );
+            let tiled = ScoreGrid::from_values_in(
+                geometry, values, 3, Layout::Tiled, Cell::new(offset.0, offset.1),
+            );
+            let points: Vec<Point2<f64>> = points.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+            let start = Pose2::new(start.0, start.1, start.2);
+            let a = refine(&dense, &points, &start, 0.01, 0.01);
+            let b = refine(&tiled, &points, &start, 0.01, 0.01);
+            prop_assert_eq!(
+                (a.x().to_bits(), a.y().to_bits(), a.theta().to_bits()),
+                (b.x().to_bits(), b.y().to_bits(), b.theta().to_bits())
+            );
+        }
+    }
 }

@@ -154,6 +154,18 @@ impl Slam {
             .map_or(&self.grid, |s| &s.matching.grid)
     }
 
+    /// Bytes held by the map, its score grid and, with `submap_scans` > 0, both local submaps'
+    /// maps and score grids: what the SLAM's memory grows with, beside its trajectory.
+    pub fn memory_bytes(&self) -> usize {
+        let submaps = self.submaps.as_ref().map_or(0, |s| {
+            [&s.matching, &s.filling]
+                .iter()
+                .map(|m| m.map.memory_bytes() + m.grid.memory_bytes())
+                .sum()
+        });
+        self.map.memory_bytes() + self.grid.memory_bytes() + submaps
+    }
+
     /// Every estimate so far, in order.
     pub fn trajectory(&self) -> &[TrajectoryPoint] {
         &self.trajectory
