@@ -651,6 +651,7 @@ pub fn trace_ray(from: Cell, to: Cell, mut visit: impl FnMut(Cell)) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::synth::patch;
     use proptest::prelude::*;
     use std::collections::{HashMap, HashSet};
 
@@ -758,19 +759,6 @@ mod tests {
         let mut none = 0;
         trace_ray(Cell::new(2, 2), Cell::new(2, 2), |_| none += 1);
         assert_eq!(none, 0);
-    }
-
-    /// A square patch of returns 0.5 m to 1 m ahead of the sensor and up to 0.5 m to its left,
-    /// every 5 cm, each in the middle of a 5 cm cell (the anchor then lies at (−0.5, −0.5) m
-    /// from a first sensor at the origin), so that no two share a cell.
-    fn patch() -> Vec<Point2<f64>> {
-        (0..=10)
-            .flat_map(|i| {
-                (0..=10).map(move |j| {
-                    Point2::new(0.525 + 0.05 * f64::from(i), 0.025 + 0.05 * f64::from(j))
-                })
-            })
-            .collect()
     }
 
     /// Two rooms 200 m apart cost two tiles, not the 60 MiB of the box around them.

@@ -986,6 +986,7 @@ fn kernel(params: &SlamParams) -> (Vec<(i32, i32, u8)>, u8) {
 mod tests {
     use super::*;
     use crate::MapKind;
+    use crate::synth::patch;
     use odoless_robot::Pose2;
     use odoless_robot::nalgebra::Point2;
     use proptest::prelude::*;
@@ -1096,18 +1097,6 @@ mod tests {
         let next = grid.value(Cell::new(c.ix + 1, c.iy));
         assert!(next > 0 && next < 255);
         assert_eq!(grid.value(Cell::new(c.ix + 4, c.iy)), 0);
-    }
-
-    /// A square patch of returns 0.5 m to 1 m ahead of the sensor and up to 0.5 m to its left,
-    /// every 5 cm (the map's test patch: cells 20..=30 × 10..=20 from the anchor).
-    fn patch() -> Vec<Point2<f64>> {
-        (0..=10)
-            .flat_map(|i| {
-                (0..=10).map(move |j| {
-                    Point2::new(0.525 + 0.05 * f64::from(i), 0.025 + 0.05 * f64::from(j))
-                })
-            })
-            .collect()
     }
 
     /// Two patches of walls 200 m apart: the score grid holds the tiles near them, some 1.3 MB,

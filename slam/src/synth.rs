@@ -120,3 +120,15 @@ pub fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     let v: f64 = rng.random_range(0.0..1.0);
     (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
 }
+
+/// A square patch of returns 0.5 m to 1 m ahead of the sensor and up to 0.5 m to its left,
+/// every 5 cm, each in the middle of a 5 cm cell (the anchor then lies at (−0.5, −0.5) m from a
+/// first sensor at the origin: cells 20..=30 × 10..=20 from it), so that no two share a cell.
+pub fn patch() -> Vec<Point2<f64>> {
+    (0..=10)
+        .flat_map(|i| {
+            (0..=10)
+                .map(move |j| Point2::new(0.525 + 0.05 * f64::from(i), 0.025 + 0.05 * f64::from(j)))
+        })
+        .collect()
+}
