@@ -651,7 +651,7 @@ pub fn trace_ray(from: Cell, to: Cell, mut visit: impl FnMut(Cell)) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::patch;
+    use crate::synth::{inserts_strategy, patch, to_points};
     use proptest::prelude::*;
     use std::collections::{HashMap, HashSet};
 
@@ -889,28 +889,6 @@ mod tests {
                 );
             }
         }
-    }
-
-    /// One random insert: the sensor pose and its points and surface points, sensor frame.
-    type Insert = ((f64, f64, f64), Vec<(f64, f64)>, Vec<(f64, f64)>);
-
-    /// A few scans at poses spread over some 300 cells, each point within 80 cells of its
-    /// sensor, so that the map grows in every direction over several tiles.
-    fn inserts_strategy() -> impl Strategy<Value = (f64, Vec<Insert>)> {
-        prop::sample::select(vec![0.01, 0.05]).prop_flat_map(|res| {
-            let (reach, range) = (150.0 * res, 80.0 * res);
-            let point = (-range..range, -range..range);
-            let insert = (
-                (-reach..reach, -reach..reach, -3.2..3.2f64),
-                prop::collection::vec(point.clone(), 1..40),
-                prop::collection::vec(point, 0..10),
-            );
-            (Just(res), prop::collection::vec(insert, 1..7))
-        })
-    }
-
-    fn to_points(v: &[(f64, f64)]) -> Vec<Point2<f64>> {
-        v.iter().map(|&(x, y)| Point2::new(x, y)).collect()
     }
 
     /// The cell's position from the anchor, the frame in which the reference keys cells.

@@ -986,7 +986,7 @@ fn kernel(params: &SlamParams) -> (Vec<(i32, i32, u8)>, u8) {
 mod tests {
     use super::*;
     use crate::MapKind;
-    use crate::synth::patch;
+    use crate::synth::{inserts_strategy, patch, to_points};
     use odoless_robot::Pose2;
     use odoless_robot::nalgebra::Point2;
     use proptest::prelude::*;
@@ -1291,23 +1291,6 @@ mod tests {
         Ok(())
     }
 
-    /// One random insert: the sensor pose and its points, sensor frame.
-    type Insert = ((f64, f64, f64), Vec<(f64, f64)>);
-
-    /// A few scans at poses spread over some 300 cells, each point within 80 cells of its
-    /// sensor, so that the map grows in every direction over several tiles.
-    fn inserts_strategy() -> impl Strategy<Value = (f64, Vec<Insert>)> {
-        prop::sample::select(vec![0.01, 0.05]).prop_flat_map(|res| {
-            let (reach, range) = (150.0 * res, 80.0 * res);
-            let point = (-range..range, -range..range);
-            let insert = (
-                (-reach..reach, -reach..reach, -3.2..3.2f64),
-                prop::collection::vec(point, 1..40),
-            );
-            (Just(res), prop::collection::vec(insert, 1..6))
-        })
-    }
-
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(48))]
 
@@ -1341,10 +1324,9 @@ mod tests {
                 .iter()
                 .map(|&l| ScoreGrid::build_in(&map, &p, l))
                 .collect();
-            for ((x, y, theta), points) in &inserts {
-                let points: Vec<Point2<f64>> =
-                    points.iter().map(|&(x, y)| Point2::new(x, y)).collect();
-                map.insert(&Pose2::new(*x, *y, *theta), &points);
+            for ((x, y, theta), points, surface) in &inserts {
+                let (points, surface) = (to_points(points), to_points(surface));
+                map.insert_scan(&Pose2::new(*x, *y, *theta), &points, &surface);
                 for grid in &mut grids {
                     // Each grid sees the same dirty rectangle.
                     grid.update(&mut map.clone());

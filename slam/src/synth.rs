@@ -132,3 +132,27 @@ pub fn patch() -> Vec<Point2<f64>> {
         })
         .collect()
 }
+
+/// One random insert: the sensor pose and its points and surface points, sensor frame.
+pub type Insert = ((f64, f64, f64), Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+/// A cell side (1 or 5 cm) and a few scans at poses spread over some 300 cells, each point
+/// within 80 cells of its sensor, so that a map grows in every direction over several tiles.
+pub fn inserts_strategy() -> impl proptest::strategy::Strategy<Value = (f64, Vec<Insert>)> {
+    use proptest::prelude::*;
+    prop::sample::select(vec![0.01, 0.05]).prop_flat_map(|res| {
+        let (reach, range) = (150.0 * res, 80.0 * res);
+        let point = (-range..range, -range..range);
+        let insert = (
+            (-reach..reach, -reach..reach, -3.2..3.2f64),
+            prop::collection::vec(point.clone(), 1..40),
+            prop::collection::vec(point, 0..10),
+        );
+        (Just(res), prop::collection::vec(insert, 1..7))
+    })
+}
+
+/// The points of `(x, y)` pairs.
+pub fn to_points(v: &[(f64, f64)]) -> Vec<Point2<f64>> {
+    v.iter().map(|&(x, y)| Point2::new(x, y)).collect()
+}
