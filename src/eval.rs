@@ -318,7 +318,7 @@ pub struct EvalArgs {
     /// A relations file (`t1 t2 x y z roll pitch yaw`).
     #[arg(
         long,
-        required_unless_present = "reference",
+        required_unless_present_any = ["reference", "scans"],
         conflicts_with = "reference"
     )]
     pub relations: Option<PathBuf>,
@@ -337,6 +337,30 @@ pub struct EvalArgs {
     /// With `--reference`: also write the relations generated from it to this file.
     #[arg(long)]
     pub write_relations: Option<PathBuf>,
+    /// The log the trajectory was made from: re-match each of its scans against its
+    /// neighbours placed at the trajectory's poses and report the corrections asked for (laser
+    /// consistency; needs no reference, and scores a reference trajectory as well as an
+    /// estimate).
+    #[arg(long, value_name = "LOG")]
+    pub scans: Option<PathBuf>,
+    /// With `--scans`: the scans on each side of a scan that make its map.
+    #[arg(long, default_value_t = 5, requires = "scans")]
+    pub neighbours: usize,
+    /// With `--scans`: half-width of the re-match window, m.
+    #[arg(long, default_value_t = 0.2, requires = "scans")]
+    pub window_m: f64,
+    /// With `--scans`: half-width of the re-match window, deg.
+    #[arg(long, default_value_t = 2.0, requires = "scans")]
+    pub window_deg: f64,
+    /// With `--scans`: override a configuration key of the log's replay, as for
+    /// `odoless replay --set` (e.g. `slam.resolution_m=0.03`).
+    #[arg(long = "set", value_name = "KEY=VALUE", requires = "scans")]
+    pub sets: Vec<String>,
+    /// With `--scans`: write the re-matched trajectory (TUM) to this file, each pose moved to
+    /// where its scan matched. Feeding it back in is one more pass; two or three remove a
+    /// trajectory's jitter, more let it drift.
+    #[arg(long, value_name = "FILE", requires = "scans")]
+    pub write_rematched: Option<PathBuf>,
     /// Two stamps match when they differ by at most this, s.
     #[arg(long, default_value_t = 1e-3)]
     pub tolerance_s: f64,
@@ -357,6 +381,8 @@ pub struct EvalReport {
     /// With `--third`: the three trajectories' own noise, per `--k` (trajectory, reference,
     /// third, in that order).
     pub noise: Vec<crate::noise::HatEstimate>,
+    /// With `--scans`: the trajectory's laser consistency.
+    pub consistency: Option<crate::consistency::ConsistencyReport>,
 }
 
 fn print_relation(name: &str, e: &RelationError) -> std::io::Result<()> {
@@ -386,6 +412,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         relations: Vec::new(),
         absolute: None,
         noise: Vec::new(),
+        consistency: None,
     };
     if let Some(path) = &args.relations {
         let rel = read_relations(path)?;
@@ -442,6 +469,20 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
                 report.noise.push(h);
             }
         }
+    }
+    if let Some(log) = &args.scans {
+        let options = crate::consistency::ConsistencyOptions {
+            log: log.clone(),
+            sets: args.sets.clone(),
+            neighbours: args.neighbours,
+            window_m: args.window_m,
+            window_deg: args.window_deg,
+            tolerance_s: args.tolerance_s,
+            write_rematched: args.write_rematched.clone(),
+        };
+        let c = crate::consistency::consistency(&traj, &options)?;
+        crate::consistency::print(&c, &args.trajectory)?;
+        report.consistency = Some(c);
     }
     if let Some(out) = &args.json {
         std::fs::write(out, serde_json::to_string_pretty(&report)?)?;

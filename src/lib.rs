@@ -7,6 +7,7 @@
 pub mod stdout;
 pub mod bench;
 pub mod cli;
+pub mod consistency;
 pub mod drive_cmd;
 pub mod eval;
 pub mod logs;

@@ -294,14 +294,9 @@ pub struct Replay {
     pub report: ReplayReport,
 }
 
-/// Reads `path` and runs the SLAM over every scan; `progress` is told after each scan.
-pub fn replay_log(
-    path: &Path,
-    sets: &[String],
-    strict: bool,
-    mut progress: impl FnMut(usize, usize),
-) -> anyhow::Result<(Replay, ReplayConfig)> {
-    // The format decides the defaults; the reader options come from the overrides.
+/// Reads `path` with the configuration of its format and the overrides `sets` (the format
+/// decides the defaults; the reader options come from the overrides).
+pub fn load_log(path: &Path, sets: &[String], strict: bool) -> anyhow::Result<(Log, ReplayConfig)> {
     let probe = ReplayConfig::with_overrides(LogFormat::Carmen, sets)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let options = ReadOptions {
@@ -312,6 +307,17 @@ pub fn replay_log(
     let log = read_log(path, &options)?;
     let config =
         ReplayConfig::with_overrides(log.format, sets).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((log, config))
+}
+
+/// Reads `path` and runs the SLAM over every scan; `progress` is told after each scan.
+pub fn replay_log(
+    path: &Path,
+    sets: &[String],
+    strict: bool,
+    mut progress: impl FnMut(usize, usize),
+) -> anyhow::Result<(Replay, ReplayConfig)> {
+    let (log, config) = load_log(path, sets, strict)?;
     let [x, y, theta] = config.start_pose;
     let mut slam = Slam::new(
         config.slam.clone(),

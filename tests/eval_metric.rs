@@ -285,3 +285,35 @@ fn odoless_eval_third_tells_each_trajectorys_own_noise() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--reference"));
 }
+
+/// `--scans` names what is wrong: options that need it, a trajectory of another log, a window
+/// of no size.
+#[test]
+fn odoless_eval_scans_errors_are_clear() {
+    let log = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/breezyslam/exp1.dat");
+    let traj = tmp("far-stamps.tum");
+    let far: Vec<StampedPose> = (0..5)
+        .map(|i| sp(1e6 + f64::from(i), 0.0, 0.0, 0.0))
+        .collect();
+    write_tum(&mut std::fs::File::create(&traj).unwrap(), &far).unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+            .arg("eval")
+            .arg(&traj)
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let log = log.to_str().unwrap();
+    let err = run(&["--neighbours", "3", "--reference", traj.to_str().unwrap()]);
+    assert!(err.contains("--scans"), "{err}");
+    let err = run(&["--scans", log]);
+    assert!(
+        err.contains("no scan of") && err.contains("exp1.dat"),
+        "{err}"
+    );
+    let err = run(&["--scans", log, "--window-m", "0"]);
+    assert!(err.contains("--window-m"), "{err}");
+}

@@ -167,3 +167,62 @@ fn the_cli_skips_or_rejects_a_malformed_line() {
         "{err}"
     );
 }
+
+/// `odoless eval TRAJ --scans LOG` on both CARMEN logs: the scans agree with the replay's
+/// trajectory better than with the gmapping poses the logs hold (each scan re-matched against
+/// its neighbours asks the replay's poses for under 2.5 cm on average, gmapping's for over
+/// 2.5 cm), and a re-matched gmapping trajectory written with `--write-rematched` is itself
+/// more consistent than the poses it came from.
+#[test]
+fn the_scans_agree_with_the_replay_better_than_with_the_gmapping_poses() {
+    use odoless::consistency::{ConsistencyOptions, consistency};
+    for (name, scans) in [
+        ("freiburg-101-corrected.log.gz", 292),
+        ("aces-corrected.log.gz", 440),
+    ] {
+        let log = data(&format!("carmen/{name}"));
+        let (replay, config) = replay_log(&log, &[], false, |_, _| {}).unwrap();
+        let dir = out(&format!("consistency-{}", name.split('-').next().unwrap()));
+        write_outputs(&dir, &replay, &config).unwrap();
+        let rematched = dir.join("rematched.tum");
+        let options = |write: bool| ConsistencyOptions {
+            log: log.clone(),
+            sets: vec![],
+            neighbours: 5,
+            window_m: 0.2,
+            window_deg: 2.0,
+            tolerance_s: 1e-3,
+            write_rematched: write.then(|| rematched.clone()),
+        };
+        let ours = consistency(
+            &read_tum(&dir.join("trajectory.tum")).unwrap(),
+            &options(false),
+        )
+        .unwrap();
+        let gmapping = consistency(
+            &read_tum(&dir.join("reference.tum")).unwrap(),
+            &options(true),
+        )
+        .unwrap();
+        let again = consistency(&read_tum(&rematched).unwrap(), &options(false)).unwrap();
+        for c in [&ours, &gmapping, &again] {
+            assert_eq!(c.scans, scans, "{name}");
+            assert_eq!(c.without_pose, 0, "{name}");
+            assert_eq!(c.corrections.len(), scans, "{name}");
+        }
+        let (o, g, a) = (
+            ours.translation_m.mean,
+            gmapping.translation_m.mean,
+            again.translation_m.mean,
+        );
+        eprintln!("{name}: mean correction ours {o:.4} m, gmapping {g:.4}, re-matched {a:.4}");
+        assert!(o < 0.025 && g > 0.025, "{name}: ours {o}, gmapping {g}");
+        assert!(a < 0.8 * g, "{name}: re-matched {a}, gmapping {g}");
+        assert!(
+            ours.rotation_deg.mean < gmapping.rotation_deg.mean,
+            "{name}: {:?} {:?}",
+            ours.rotation_deg,
+            gmapping.rotation_deg
+        );
+    }
+}

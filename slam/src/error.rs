@@ -12,4 +12,12 @@ pub enum SlamError {
         /// Why it was rejected.
         reason: String,
     },
+    /// Scans and poses given in pairs do not pair up.
+    #[error("{scans} scans but {poses} poses: each scan needs exactly one pose")]
+    ScansWithoutPoses {
+        /// How many scans.
+        scans: usize,
+        /// How many poses.
+        poses: usize,
+    },
 }

@@ -11,6 +11,7 @@
 //! comes with the scans.
 
 pub mod brute_force;
+pub mod consistency;
 pub mod discrete;
 mod error;
 pub mod fast;
@@ -29,6 +30,7 @@ mod window;
 #[cfg(test)]
 mod synth;
 
+pub use consistency::{Consistency, Correction};
 pub use error::SlamError;
 pub use filter::{BeamClass, FilteredScan, ScanPoint, classify, filter_scan};
 pub use gate::Uncertainty;

@@ -336,7 +336,7 @@ impl Slam {
 /// The deskewed `points` (paired with their raw `valid` measurements), keeping only the first of
 /// consecutive points that fall into the same `voxel_m` square of the sensor frame. Scan order
 /// keeps a surface's points consecutive, so comparing with the last kept square suffices.
-fn thin<'a>(
+pub(crate) fn thin<'a>(
     valid: &'a [ScanPoint],
     points: &'a [Point2<f64>],
     voxel_m: f64,

@@ -1,0 +1,227 @@
+//! `odoless eval TRAJ --scans LOG`: a trajectory's laser consistency, with no reference. Each
+//! scan of the log is matched again against its neighbours placed at the trajectory's poses
+//! (`odoless_slam::consistency`), and the corrections the matches ask for are summarised. Run on
+//! a replay's `trajectory.tum` and on the log's own `reference.tum`, it says which of the two
+//! the scans agree with, which a relative-pose figure between them cannot.
+
+use crate::eval::{StampedPose, find_stamp, write_tum};
+use crate::replay::{Summary, load_log};
+use anyhow::Context;
+use odoless_slam::{Consistency, SearchWindow};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// What to re-match, and how.
+#[derive(Clone, Debug)]
+pub struct ConsistencyOptions {
+    /// The log the trajectory's scans come from.
+    pub log: PathBuf,
+    /// Configuration overrides, as for `odoless replay --set`.
+    pub sets: Vec<String>,
+    /// Scans on each side of a scan that make its map.
+    pub neighbours: usize,
+    /// Half-width of the re-match window, m.
+    pub window_m: f64,
+    /// Half-width of the re-match window, deg.
+    pub window_deg: f64,
+    /// Two stamps match when they differ by at most this, s.
+    pub tolerance_s: f64,
+    /// Write the re-matched trajectory (TUM) here: each pose moved to where its scan matched,
+    /// one Jacobi pass towards a trajectory the scans agree with.
+    pub write_rematched: Option<PathBuf>,
+}
+
+/// One scan's correction.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ScanCorrection {
+    /// Index of the scan in the log.
+    pub scan: usize,
+    /// 1-based line of the scan in the log file (0 for binary formats).
+    pub line: usize,
+    /// Its stamp, s.
+    pub stamp_s: f64,
+    /// How far the re-match moved the pose, m.
+    pub translation_m: f64,
+    /// How far it turned the pose, deg.
+    pub rotation_deg: f64,
+    /// The re-match's fit.
+    pub fit: f64,
+    /// Whether the correction reached the window's border.
+    pub on_border: bool,
+}
+
+/// The figures of `--scans`.
+#[derive(Clone, Debug, Serialize)]
+pub struct ConsistencyReport {
+    /// The log.
+    pub log: PathBuf,
+    /// Scans in the log.
+    pub scans: usize,
+    /// Scans with no pose in the trajectory (stamps unmatched).
+    pub without_pose: usize,
+    /// Scans with a pose but nothing to match (too few points, or no neighbour with any).
+    pub without_match: usize,
+    /// Neighbours on each side.
+    pub neighbours: usize,
+    /// The re-match window, m and deg.
+    pub window_m: f64,
+    /// The re-match window, deg.
+    pub window_deg: f64,
+    /// Corrections that reached the window's border.
+    pub on_border: usize,
+    /// Translation of the corrections, m.
+    pub translation_m: Summary,
+    /// Rotation of the corrections, deg.
+    pub rotation_deg: Summary,
+    /// Every correction, in scan order.
+    pub corrections: Vec<ScanCorrection>,
+}
+
+/// Re-matches every scan of `options.log` that has a pose in `trajectory`.
+pub fn consistency(
+    trajectory: &[StampedPose],
+    options: &ConsistencyOptions,
+) -> anyhow::Result<ConsistencyReport> {
+    anyhow::ensure!(
+        options.window_m > 0.0 && options.window_deg > 0.0,
+        "--window-m and --window-deg must be positive (got {} m, {}°)",
+        options.window_m,
+        options.window_deg
+    );
+    let (log, config) = load_log(&options.log, &options.sets, false)?;
+    // Only the scans with a pose take part, and they are each other's neighbours.
+    let paired: Vec<(usize, &crate::logs::LogRecord, StampedPose)> = log
+        .records
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| {
+            find_stamp(trajectory, r.scan.stamp_s, options.tolerance_s)
+                .map(|j| (i, r, trajectory[j]))
+        })
+        .collect();
+    anyhow::ensure!(
+        !paired.is_empty(),
+        "no scan of {} has a pose in the trajectory (stamps matched within {} s): is it the trajectory of this log?",
+        options.log.display(),
+        options.tolerance_s
+    );
+    let scans: Vec<_> = paired.iter().map(|(_, r, _)| r.scan.clone()).collect();
+    let poses: Vec<_> = paired.iter().map(|(_, _, p)| p.pose).collect();
+    let params = config.slam.clone();
+    let window = SearchWindow::new(
+        options.window_m,
+        options.window_deg.to_radians(),
+        params.angular_step_rad,
+        params.resolution_m,
+    );
+    let c = Consistency::new(params, &log.spec, &scans, &poses)?;
+    let bar = indicatif::ProgressBar::new(c.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} re-match [{bar:40}] {pos}/{len} scans {elapsed_precise} (eta {eta})",
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?,
+    );
+    let found: Vec<_> = (0..c.len())
+        .into_par_iter()
+        .map(|k| {
+            let m = c.correction(k, options.neighbours, &window);
+            bar.inc(1);
+            m
+        })
+        .collect();
+    bar.finish_and_clear();
+    let corrections: Vec<ScanCorrection> = paired
+        .iter()
+        .zip(&found)
+        .filter_map(|((i, r, p), m)| {
+            m.map(|m| ScanCorrection {
+                scan: *i,
+                line: r.line,
+                stamp_s: p.stamp_s,
+                translation_m: m.translation_m,
+                rotation_deg: m.rotation_rad.to_degrees(),
+                fit: m.fit,
+                on_border: m.on_border,
+            })
+        })
+        .collect();
+    if let Some(path) = &options.write_rematched {
+        // Scans with nothing to match keep their pose; scans without one stay absent.
+        let rematched: Vec<StampedPose> = paired
+            .iter()
+            .zip(&found)
+            .map(|((_, _, p), m)| StampedPose {
+                stamp_s: p.stamp_s,
+                pose: m.map_or(p.pose, |m| m.pose),
+            })
+            .collect();
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("cannot create {}", path.display()))?,
+        );
+        write_tum(&mut f, &rematched)?;
+        f.flush()?;
+    }
+    let t: Vec<f64> = corrections.iter().map(|c| c.translation_m).collect();
+    let r: Vec<f64> = corrections.iter().map(|c| c.rotation_deg).collect();
+    Ok(ConsistencyReport {
+        log: options.log.clone(),
+        scans: log.records.len(),
+        without_pose: log.records.len() - paired.len(),
+        without_match: paired.len() - corrections.len(),
+        neighbours: options.neighbours,
+        window_m: options.window_m,
+        window_deg: options.window_deg,
+        on_border: corrections.iter().filter(|c| c.on_border).count(),
+        translation_m: Summary::of(&t),
+        rotation_deg: Summary::of(&r),
+        corrections,
+    })
+}
+
+/// The lines `odoless eval` prints for a consistency report.
+pub fn print(report: &ConsistencyReport, trajectory: &Path) -> std::io::Result<()> {
+    outln!(
+        "laser consistency of {} with {} (each scan re-matched against {} neighbours a side, window ±{} m ±{}°): {} scans re-matched ({} without a pose, {} without a match, {} on the window's border)",
+        trajectory.display(),
+        report.log.display(),
+        report.neighbours,
+        report.window_m,
+        report.window_deg,
+        report.corrections.len(),
+        report.without_pose,
+        report.without_match,
+        report.on_border
+    )?;
+    let (t, r) = (&report.translation_m, &report.rotation_deg);
+    outln!(
+        "  correction: translation {:.4} m mean, {:.4} median, {:.4} p95, {:.4} max; rotation {:.3}° mean, {:.3}° median, {:.3}° p95, {:.3}° max",
+        t.mean,
+        t.median,
+        t.p95,
+        t.max,
+        r.mean,
+        r.median,
+        r.p95,
+        r.max
+    )?;
+    let mut worst: Vec<&ScanCorrection> = report.corrections.iter().collect();
+    worst.sort_by(|a, b| b.translation_m.total_cmp(&a.translation_m));
+    let listed: Vec<String> = worst
+        .iter()
+        .take(5)
+        .map(|c| {
+            format!(
+                "scan {} (line {}, t={:.3} s) {:.3} m {:.2}°",
+                c.scan, c.line, c.stamp_s, c.translation_m, c.rotation_deg
+            )
+        })
+        .collect();
+    if !listed.is_empty() {
+        outln!("  largest: {}", listed.join("; "))?;
+    }
+    Ok(())
+}
