@@ -5,9 +5,13 @@
 //! the scans agree with, which a relative-pose figure between them cannot.
 
 use crate::eval::{StampedPose, find_stamp, write_tum};
+use crate::picture::{Canvas, colour};
 use crate::replay::{Summary, load_log};
 use anyhow::Context;
-use odoless_slam::{Consistency, SearchWindow};
+use image::Rgb;
+use odoless_robot::Pose2;
+use odoless_robot::nalgebra::Point2;
+use odoless_slam::{Consistency, Correction, Map, SearchWindow};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::io::Write;
@@ -31,6 +35,8 @@ pub struct ConsistencyOptions {
     /// Write the re-matched trajectory (TUM) here: each pose moved to where its scan matched,
     /// one Jacobi pass towards a trajectory the scans agree with.
     pub write_rematched: Option<PathBuf>,
+    /// Draw the corrections here (PNG): see [`picture`].
+    pub picture: Option<PathBuf>,
 }
 
 /// One scan's correction.
@@ -165,6 +171,11 @@ pub fn consistency(
         write_tum(&mut f, &rematched)?;
         f.flush()?;
     }
+    if let Some(path) = &options.picture {
+        picture(&c.map(), &poses, &found)
+            .save(path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
     let t: Vec<f64> = corrections.iter().map(|c| c.translation_m).collect();
     let r: Vec<f64> = corrections.iter().map(|c| c.rotation_deg).collect();
     Ok(ConsistencyReport {
@@ -180,6 +191,47 @@ pub fn consistency(
         rotation_deg: Summary::of(&r),
         corrections,
     })
+}
+
+/// The correction at which the picture's colour turns fully red, m.
+pub const PICTURE_RED_M: f64 = 0.05;
+
+/// The map the scans make at the trajectory's poses (gray), and the trajectory coloured by the
+/// correction each scan asks for: green for none, through yellow, to red at
+/// [`PICTURE_RED_M`] and beyond; scans with nothing to match are black.
+pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -> Canvas {
+    let g = *map.geometry();
+    let (min, max) = (Point2::new(g.origin_m[0], g.origin_m[1]), g.max_m());
+    let mut c = if g.width.max(g.height) <= 3000 {
+        Canvas::new(min, max, 1.0 / g.resolution_m)
+    } else {
+        Canvas::fit(min, max, 3000)
+    };
+    for p in map.obstacle_points_m() {
+        let (x, y) = c.to_px(p);
+        c.put(x.floor() as i64, y.floor() as i64, colour::GRAY);
+    }
+    let shade = |k: &Option<Correction>| match k {
+        None => colour::BLACK,
+        Some(k) => {
+            let t = (k.translation_m / PICTURE_RED_M).clamp(0.0, 1.0);
+            // Green to yellow over the first half, yellow to red over the second.
+            let (r, g) = if t < 0.5 {
+                (2.0 * t, 1.0)
+            } else {
+                (1.0, 2.0 - 2.0 * t)
+            };
+            Rgb([(230.0 * r) as u8, (190.0 * g) as u8, 30])
+        }
+    };
+    for (i, pair) in poses.windows(2).enumerate() {
+        let colour = shade(&corrections[i + 1]);
+        c.thick_line(pair[0].position(), pair[1].position(), 1, colour);
+    }
+    for (p, k) in poses.iter().zip(corrections) {
+        c.dot(p.position(), 2, shade(k));
+    }
+    c
 }
 
 /// The lines `odoless eval` prints for a consistency report.

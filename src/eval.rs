@@ -361,6 +361,11 @@ pub struct EvalArgs {
     /// trajectory's jitter, more let it drift.
     #[arg(long, value_name = "FILE", requires = "scans")]
     pub write_rematched: Option<PathBuf>,
+    /// With `--scans`: draw the map the scans make at the trajectory's poses, and the
+    /// trajectory coloured by each scan's correction (green none, yellow 2.5 cm, red 5 cm or
+    /// more, black nothing to match), as PNG.
+    #[arg(long, value_name = "FILE", requires = "scans")]
+    pub picture: Option<PathBuf>,
     /// Two stamps match when they differ by at most this, s.
     #[arg(long, default_value_t = 1e-3)]
     pub tolerance_s: f64,
@@ -479,6 +484,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             window_deg: args.window_deg,
             tolerance_s: args.tolerance_s,
             write_rematched: args.write_rematched.clone(),
+            picture: args.picture.clone(),
         };
         let c = crate::consistency::consistency(&traj, &options)?;
         crate::consistency::print(&c, &args.trajectory)?;

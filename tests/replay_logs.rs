@@ -193,6 +193,7 @@ fn the_scans_agree_with_the_replay_better_than_with_the_gmapping_poses() {
             window_deg: 2.0,
             tolerance_s: 1e-3,
             write_rematched: write.then(|| rematched.clone()),
+            picture: write.then(|| dir.join("consistency.png")),
         };
         let ours = consistency(
             &read_tum(&dir.join("trajectory.tum")).unwrap(),
@@ -205,6 +206,12 @@ fn the_scans_agree_with_the_replay_better_than_with_the_gmapping_poses() {
         )
         .unwrap();
         let again = consistency(&read_tum(&rematched).unwrap(), &options(false)).unwrap();
+        let png = image::open(dir.join("consistency.png")).unwrap().to_rgb8();
+        assert!(png.width() > 500 && png.height() > 500, "{name}");
+        // The trajectory is drawn in colours of the ramp (a red channel, little blue), not only
+        // the map's gray.
+        let ramp = png.pixels().filter(|p| p[2] == 30 && p[0] != p[1]).count();
+        assert!(ramp > 1000, "{name}: {ramp} trajectory pixels");
         for c in [&ours, &gmapping, &again] {
             assert_eq!(c.scans, scans, "{name}");
             assert_eq!(c.without_pose, 0, "{name}");

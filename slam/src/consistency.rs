@@ -96,6 +96,17 @@ impl Consistency {
         })
     }
 
+    /// The map all the scans make at their poses (e.g. to draw the corrections on).
+    pub fn map(&self) -> Map {
+        let mut map = Map::new(&self.params);
+        for (scan, pose) in self.scans.iter().zip(&self.poses) {
+            if !scan.points.is_empty() {
+                map.insert_scan(pose, &scan.points, &scan.surface);
+            }
+        }
+        map
+    }
+
     /// The number of scans.
     pub fn len(&self) -> usize {
         self.scans.len()
@@ -242,6 +253,7 @@ mod tests {
             .map(|i| c.correction(i, 3, &window).unwrap().pose)
             .collect();
         let (before, after) = (error(&jittered), error(&next));
+        assert_eq!(c.map().scans_inserted(), 14);
         assert!(before > 0.015, "{before}");
         assert!(after < 0.6 * before, "{before} -> {after}");
     }
