@@ -6,38 +6,8 @@ use odoless_robot::{Drive, Laser, WheelCmd};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-const LASER_SCAN_MSG: &str = "std_msgs/Header header\nfloat32 angle_min\nfloat32 angle_max\nfloat32 angle_increment\nfloat32 time_increment\nfloat32 scan_time\nfloat32 range_min\nfloat32 range_max\nfloat32[] ranges\nfloat32[] intensities\n";
-
-/// CDR little endian, as rosbag2 writes it.
-fn cdr(stamp_s: f64, angle_min: f32, inc: f32, ranges: &[f32]) -> Vec<u8> {
-    let mut b = vec![0u8, 1, 0, 0];
-    let sec = stamp_s.floor();
-    b.extend((sec as i32).to_le_bytes());
-    b.extend((((stamp_s - sec) * 1e9).round() as u32).to_le_bytes());
-    b.extend(6u32.to_le_bytes());
-    b.extend(b"laser\0");
-    while !(b.len() - 4).is_multiple_of(4) {
-        b.push(0);
-    }
-    let n = ranges.len() as f32;
-    for v in [
-        angle_min,
-        angle_min + inc * (n - 1.0),
-        inc,
-        0.0,
-        0.025,
-        0.023,
-        60.0,
-    ] {
-        b.extend(v.to_le_bytes());
-    }
-    b.extend((ranges.len() as u32).to_le_bytes());
-    for r in ranges {
-        b.extend(r.to_le_bytes());
-    }
-    b.extend(0u32.to_le_bytes());
-    b
-}
+mod ros2_common;
+use ros2_common::{bag_writer, cdr};
 
 #[test]
 fn a_ros2_bag_of_laser_scans_reads_and_replays() {
@@ -49,17 +19,7 @@ fn a_ros2_bag_of_laser_scans_reads_and_replays() {
     let dir = std::env::temp_dir().join(format!("odoless-ros2-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bag = dir.join("bag.mcap");
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(
-        std::fs::File::create(&bag).unwrap(),
-    ))
-    .unwrap();
-    let schema = w
-        .add_schema(
-            "sensor_msgs/msg/LaserScan",
-            "ros2msg",
-            LASER_SCAN_MSG.as_bytes(),
-        )
-        .unwrap();
+    let (mut w, schema) = bag_writer(&bag);
     let scan_ch = w
         .add_channel(schema, "/scan", "cdr", &BTreeMap::new())
         .unwrap();
