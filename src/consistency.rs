@@ -202,14 +202,22 @@ pub const PICTURE_RED_M: f64 = 0.05;
 pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -> Canvas {
     let g = *map.geometry();
     let (min, max) = (Point2::new(g.origin_m[0], g.origin_m[1]), g.max_m());
-    let mut c = if g.width.max(g.height) <= 3000 {
+    // One pixel a cell, within 1200 to 3000 pixels on the longer side.
+    let cells = g.width.max(g.height);
+    let mut c = if (1200..=3000).contains(&cells) {
         Canvas::new(min, max, 1.0 / g.resolution_m)
     } else {
-        Canvas::fit(min, max, 3000)
+        Canvas::fit(min, max, cells.clamp(1200, 3000) as u32)
     };
+    let half = g.resolution_m / 2.0;
     for p in map.obstacle_points_m() {
-        let (x, y) = c.to_px(p);
-        c.put(x.floor() as i64, y.floor() as i64, colour::GRAY);
+        if c.px_per_m() * g.resolution_m > 1.5 {
+            let d = odoless_robot::nalgebra::Vector2::new(half, half);
+            c.rect(p - d, p + d, colour::GRAY);
+        } else {
+            let (x, y) = c.to_px(p);
+            c.put(x.floor() as i64, y.floor() as i64, colour::GRAY);
+        }
     }
     let shade = |k: &Option<Correction>| match k {
         None => colour::BLACK,
@@ -229,7 +237,7 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
         c.thick_line(pair[0].position(), pair[1].position(), 1, colour);
     }
     for (p, k) in poses.iter().zip(corrections) {
-        c.dot(p.position(), 2, shade(k));
+        c.dot(p.position(), 1, shade(k));
     }
     c
 }
