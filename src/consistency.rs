@@ -207,7 +207,7 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
     let mut c = if (1200..=3000).contains(&cells) {
         Canvas::new(min, max, 1.0 / g.resolution_m)
     } else {
-        Canvas::fit(min, max, cells.clamp(1200, 3000) as u32)
+        Canvas::fit(min, max, cells.clamp(1200, 3000))
     };
     let half = g.resolution_m / 2.0;
     for p in map.obstacle_points_m() {
