@@ -53,8 +53,10 @@ pub struct Consistency {
 
 impl Consistency {
     /// Filters each scan with `params` (the same Data_valid and surface joining as the SLAM,
-    /// without deskewing: a trajectory carries no velocity). `scans` and `poses` pair up by
-    /// index; the poses are the laser's.
+    /// without deskewing: a trajectory carries no velocity, and deskewing with its poses'
+    /// finite differences changed nothing on a simulated fast-turns run and raised the
+    /// corrections on exp1.dat). `scans` and `poses` pair up by index; the poses are the
+    /// laser's.
     pub fn new(
         params: SlamParams,
         spec: &LaserSpec,
