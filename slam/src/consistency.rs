@@ -162,7 +162,7 @@ mod tests {
     use crate::synth::World;
     use odoless_robot::nalgebra::Point2 as P;
 
-    /// A corridor-and-rooms world with structure in every direction, 1 cm map.
+    /// The paper's arena with one more box in the middle: structure in every direction.
     fn world() -> World {
         let mut w = World::arena();
         w.add_box(P::new(0.9, 0.9), P::new(1.1, 1.05));
