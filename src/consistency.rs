@@ -44,7 +44,7 @@ pub struct ConsistencyOptions {
 pub struct ScanCorrection {
     /// Index of the scan in the log.
     pub scan: usize,
-    /// 1-based line of the scan in the log file (0 for binary formats).
+    /// 1-based line of the scan in a text log; its 1-based message number in an MCAP file.
     pub line: usize,
     /// Its stamp, s.
     pub stamp_s: f64,
@@ -65,15 +65,17 @@ pub struct ConsistencyReport {
     pub log: PathBuf,
     /// Scans in the log.
     pub scans: usize,
+    /// Malformed lines of the log that were skipped.
+    pub skipped_lines: Vec<crate::logs::SkippedLine>,
     /// Scans with no pose in the trajectory (stamps unmatched).
     pub without_pose: usize,
     /// Scans with a pose but nothing to match (too few points, or no neighbour with any).
     pub without_match: usize,
     /// Neighbours on each side.
     pub neighbours: usize,
-    /// The re-match window, m and deg.
+    /// Half-width of the re-match window, m.
     pub window_m: f64,
-    /// The re-match window, deg.
+    /// Half-width of the re-match window, deg.
     pub window_deg: f64,
     /// Corrections that reached the window's border.
     pub on_border: usize,
@@ -168,8 +170,9 @@ pub fn consistency(
             std::fs::File::create(path)
                 .with_context(|| format!("cannot create {}", path.display()))?,
         );
-        write_tum(&mut f, &rematched)?;
-        f.flush()?;
+        write_tum(&mut f, &rematched)
+            .and_then(|()| f.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &options.picture {
         picture(&c.map(), &poses, &found)
@@ -181,6 +184,7 @@ pub fn consistency(
     Ok(ConsistencyReport {
         log: options.log.clone(),
         scans: log.records.len(),
+        skipped_lines: log.skipped.clone(),
         without_pose: log.records.len() - paired.len(),
         without_match: paired.len() - corrections.len(),
         neighbours: options.neighbours,
@@ -244,6 +248,14 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
 
 /// The lines `odoless eval` prints for a consistency report.
 pub fn print(report: &ConsistencyReport, trajectory: &Path) -> std::io::Result<()> {
+    for s in &report.skipped_lines {
+        errln!(
+            "warning: {}:{}: skipped: {}",
+            report.log.display(),
+            s.line,
+            s.message
+        );
+    }
     outln!(
         "laser consistency of {} with {} (each scan re-matched against {} neighbours a side, window ±{} m ±{}°): {} scans re-matched ({} without a pose, {} without a match, {} on the window's border)",
         trajectory.display(),

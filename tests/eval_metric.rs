@@ -317,3 +317,55 @@ fn odoless_eval_scans_errors_are_clear() {
     let err = run(&["--scans", log, "--window-m", "0"]);
     assert!(err.contains("--window-m"), "{err}");
 }
+
+/// `--scans` on a log with a malformed line skips the line with a warning naming it, and
+/// re-matches the rest: here the gmapping poses of the first 20 freiburg-101 scans.
+#[test]
+fn odoless_eval_scans_warns_of_a_skipped_line() {
+    use odoless::logs::{ReadOptions, read_log};
+    use std::io::Read;
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(
+        std::fs::File::open(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../shared/data/carmen/freiburg-101-corrected.log.gz"),
+        )
+        .unwrap(),
+    )
+    .read_to_string(&mut text)
+    .unwrap();
+    let mut lines: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("FLASER"))
+        .take(20)
+        .collect();
+    lines.insert(5, "FLASER 3 1 2");
+    let log = tmp("short.log");
+    std::fs::write(&log, lines.join("\n") + "\n").unwrap();
+    let poses: Vec<StampedPose> = read_log(&log, &ReadOptions::default())
+        .unwrap()
+        .records
+        .iter()
+        .map(|r| StampedPose {
+            stamp_s: r.scan.stamp_s,
+            pose: r.laser_pose.unwrap(),
+        })
+        .collect();
+    assert_eq!(poses.len(), 20);
+    let traj = tmp("short.tum");
+    write_tum(&mut std::fs::File::create(&traj).unwrap(), &poses).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+        .arg("eval")
+        .arg(&traj)
+        .arg("--scans")
+        .arg(&log)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("short.log:6: skipped"), "{stderr}");
+    assert!(stdout.contains("20 scans re-matched"), "{stdout}");
+}
