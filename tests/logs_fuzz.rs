@@ -14,7 +14,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 mod ros2_common;
-use ros2_common::{bag_writer, cdr};
+use ros2_common::{bag_writer, cdr, write_message};
 
 fn data(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -145,14 +145,7 @@ fn bag(path: &Path, corrupt: impl Fn(usize, &mut Vec<u8>)) {
         let ranges: Vec<f32> = (0..181).map(|i| 1.0 + (i % 17) as f32 * 0.1).collect();
         let mut data = cdr(k as f64 * 0.1, -1.57, 0.0174, &ranges);
         corrupt(k, &mut data);
-        let t = k as u64 * 100_000_000;
-        let h = mcap::records::MessageHeader {
-            channel_id: ch,
-            sequence: k as u32,
-            log_time: t,
-            publish_time: t,
-        };
-        w.write_to_known_channel(&h, &data).unwrap();
+        write_message(&mut w, ch, k as u32, k as u64 * 100_000_000, &data);
     }
     w.finish().unwrap();
 }

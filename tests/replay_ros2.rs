@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 mod ros2_common;
-use ros2_common::{bag_writer, cdr};
+use ros2_common::{bag_writer, cdr, write_message};
 
 #[test]
 fn a_ros2_bag_of_laser_scans_reads_and_replays() {
@@ -45,13 +45,7 @@ fn a_ros2_bag_of_laser_scans_reads_and_replays() {
             (scan_ch, cdr(s.stamp_s, amin, inc, &ranges)),
             (other, cdr(s.stamp_s, 0.0, 0.01, &[1.0; 10])),
         ] {
-            let h = mcap::records::MessageHeader {
-                channel_id: ch,
-                sequence: k as u32,
-                log_time: t,
-                publish_time: t,
-            };
-            w.write_to_known_channel(&h, &data).unwrap();
+            write_message(&mut w, ch, k as u32, t, &data);
         }
     }
     w.finish().unwrap();

@@ -16,6 +16,23 @@ pub fn bag_writer(path: &Path) -> (mcap::Writer<BufWriter<std::fs::File>>, u16) 
     (w, schema)
 }
 
+/// Writes `data` on `channel` as message `sequence`, logged and published at `t_ns`.
+pub fn write_message(
+    w: &mut mcap::Writer<BufWriter<std::fs::File>>,
+    channel: u16,
+    sequence: u32,
+    t_ns: u64,
+    data: &[u8],
+) {
+    let h = mcap::records::MessageHeader {
+        channel_id: channel,
+        sequence,
+        log_time: t_ns,
+        publish_time: t_ns,
+    };
+    w.write_to_known_channel(&h, data).unwrap();
+}
+
 /// The LaserScan message definition, as rosbag2 stores it in the schema.
 pub const LASER_SCAN_MSG: &str = "std_msgs/Header header\nfloat32 angle_min\nfloat32 angle_max\nfloat32 angle_increment\nfloat32 time_increment\nfloat32 scan_time\nfloat32 range_min\nfloat32 range_max\nfloat32[] ranges\nfloat32[] intensities\n";
 
