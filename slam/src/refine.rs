@@ -7,40 +7,67 @@ use crate::ScoreGrid;
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::{Matrix3, Point2, Vector3};
 
-/// g interpolated between cell centres, normalised to [0, 1], and its gradient in world metres.
-#[inline]
-fn sample(grid: &ScoreGrid, p: Point2<f64>) -> (f64, f64, f64) {
-    let g = grid.geometry();
-    let res = g.resolution_m;
-    let u = (p.x - g.origin_m[0]) / res - 0.5;
-    let v = (p.y - g.origin_m[1]) / res - 0.5;
-    let scale = 1.0 / f64::from(grid.max_value().max(1));
-    let (w, h) = (g.width as i64, g.height as i64);
-    // Inside the grid (the common case) the four cells are read directly; `u as i64` is the
-    // floor of a non-negative u.
-    let (i, j) = (u as i64, v as i64);
-    let (v00, v10, v01, v11, fx, fy) = if u >= 0.0 && v >= 0.0 && i + 1 < w && j + 1 < h {
-        let [a, b, c, d] = grid.corners(i as usize, j as usize);
-        let at = |v: u8| f64::from(v) * scale;
-        (at(a), at(b), at(c), at(d), u - i as f64, v - j as f64)
-    } else {
-        let (i, j) = (u.floor(), v.floor());
-        let (fx, fy) = (u - i, v - j);
-        let (i, j) = (i as i32, j as i32);
-        let at = |x: i32, y: i32| f64::from(grid.value(odoless_robot::Cell::new(x, y))) * scale;
-        (
-            at(i, j),
-            at(i + 1, j),
-            at(i, j + 1),
-            at(i + 1, j + 1),
-            fx,
-            fy,
-        )
-    };
-    let value = (1.0 - fy) * ((1.0 - fx) * v00 + fx * v10) + fy * ((1.0 - fx) * v01 + fx * v11);
-    let dx = ((1.0 - fy) * (v10 - v00) + fy * (v11 - v01)) / res;
-    let dy = ((1.0 - fx) * (v01 - v00) + fx * (v11 - v10)) / res;
-    (value, dx, dy)
+/// Reads g between cell centres: the grid's frame and scale taken once per pass, so that a
+/// sample is multiplications only (the refinement samples every point four or five times).
+struct Sampler<'a> {
+    grid: &'a ScoreGrid,
+    /// Cells per metre.
+    inv_res: f64,
+    origin_m: [f64; 2],
+    /// Normalises a stored value to [0, 1].
+    scale: f64,
+    width: i64,
+    height: i64,
+}
+
+impl<'a> Sampler<'a> {
+    fn new(grid: &'a ScoreGrid) -> Self {
+        let g = grid.geometry();
+        Self {
+            grid,
+            inv_res: 1.0 / g.resolution_m,
+            origin_m: g.origin_m,
+            scale: 1.0 / f64::from(grid.max_value().max(1)),
+            width: g.width as i64,
+            height: g.height as i64,
+        }
+    }
+
+    /// g interpolated between cell centres, normalised to [0, 1], and its gradient in world
+    /// metres.
+    #[inline]
+    fn sample(&self, p: Point2<f64>) -> (f64, f64, f64) {
+        let u = (p.x - self.origin_m[0]) * self.inv_res - 0.5;
+        let v = (p.y - self.origin_m[1]) * self.inv_res - 0.5;
+        // Inside the grid (the common case) the four cells are read directly; `u as i64` is
+        // the floor of a non-negative u.
+        let (i, j) = (u as i64, v as i64);
+        let (v00, v10, v01, v11, fx, fy) =
+            if u >= 0.0 && v >= 0.0 && i + 1 < self.width && j + 1 < self.height {
+                let [a, b, c, d] = self.grid.corners(i as usize, j as usize);
+                let (a, b, c, d) = (f64::from(a), f64::from(b), f64::from(c), f64::from(d));
+                (a, b, c, d, u - i as f64, v - j as f64)
+            } else {
+                let (i, j) = (u.floor(), v.floor());
+                let (fx, fy) = (u - i, v - j);
+                let (i, j) = (i as i32, j as i32);
+                let at =
+                    |x: i32, y: i32| f64::from(self.grid.value(odoless_robot::Cell::new(x, y)));
+                (
+                    at(i, j),
+                    at(i + 1, j),
+                    at(i, j + 1),
+                    at(i + 1, j + 1),
+                    fx,
+                    fy,
+                )
+            };
+        let value = (1.0 - fy) * ((1.0 - fx) * v00 + fx * v10) + fy * ((1.0 - fx) * v01 + fx * v11);
+        let dx = (1.0 - fy) * (v10 - v00) + fy * (v11 - v01);
+        let dy = (1.0 - fx) * (v01 - v00) + fx * (v11 - v10);
+        let gradient = self.scale * self.inv_res;
+        (value * self.scale, dx * gradient, dy * gradient)
+    }
 }
 
 /// One pass over the points at `pose`: Σ (1 − M(T p))² (what the refinement minimises) and the
@@ -50,6 +77,7 @@ fn linearise(
     points: &[Point2<f64>],
     pose: &Pose2,
 ) -> (f64, Matrix3<f64>, Vector3<f64>) {
+    let sampler = Sampler::new(grid);
     let (s, c) = pose.theta().sin_cos();
     let (tx, ty) = (pose.x(), pose.y());
     // The six distinct entries of the symmetric JᵀJ and the three of Jᵀr, as scalars.
@@ -58,7 +86,7 @@ fn linearise(
     let (mut bx, mut by, mut bt) = (0.0, 0.0, 0.0);
     for p in points {
         let world = Point2::new(c * p.x - s * p.y + tx, s * p.x + c * p.y + ty);
-        let (m, gx, gy) = sample(grid, world);
+        let (m, gx, gy) = sampler.sample(world);
         let r = 1.0 - m;
         cost += r * r;
         // ∂(T p)/∂θ = (−s·px − c·py, c·px − s·py); residual derivative is −∇M·∂(T p)/∂ξ.
