@@ -12,6 +12,10 @@ use rand_chacha::ChaCha8Rng;
 use rapier2d::prelude::*;
 use std::collections::BTreeSet;
 
+/// Separation at or below which two colliders touch, m: rapier's allowed penetration (1 mm),
+/// within which its solver keeps resting contacts.
+const TOUCH_M: f32 = 1e-3;
+
 /// Contacts between the robot and anything else.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ContactStats {
@@ -227,21 +231,32 @@ impl Sim {
         }
     }
 
+    /// Counts the colliders the robot touches after a step. Rapier's narrow phase also holds
+    /// speculative contacts ahead of a possible impact, with solver contacts, at a distance that
+    /// grows with the bodies' speeds (a robot turning in place at full rate has one 1.4 cm from
+    /// a post it never reaches): a pair counts only when the shapes are within [`TOUCH_M`].
     fn update_contacts(&mut self) {
         let me = self.robot_collider;
+        let colliders = &self.physics.colliders;
+        let mine = &colliders[me];
         let now: BTreeSet<(u32, u32)> = self
             .physics
             .narrow_phase
             .contact_pairs_with(me)
             .filter(|p| p.has_any_active_contact())
             .map(|p| {
-                let other = if p.collider1 == me {
+                if p.collider1 == me {
                     p.collider2
                 } else {
                     p.collider1
-                };
-                other.into_raw_parts()
+                }
             })
+            .filter(|&other| {
+                let o = &colliders[other];
+                parry2d::query::distance(mine.position(), mine.shape(), o.position(), o.shape())
+                    .is_ok_and(|d| d.distance <= TOUCH_M)
+            })
+            .map(|other| other.into_raw_parts())
             .collect();
         self.contacts.events += now.difference(&self.touching).count() as u64;
         self.contacts.touching = !now.is_empty();

@@ -288,6 +288,49 @@ fn opposite_wheel_speeds_turn_in_place_at_the_icr_rate() {
     );
 }
 
+/// The robot turns in place at full rate for `seconds` next to a post of radius 0.08 m whose
+/// surface is `gap_m` beyond the footprint's corners (circumscribed radius 0.128 m); returns the
+/// contact events and the smallest clearance seen after each physics step.
+fn turn_beside_a_post(gap_m: f64, seconds: f64) -> (u64, f64) {
+    let reach = 0.5 * 0.20f64.hypot(0.16);
+    let cfg = config(
+        vec![ObjectConfig::Cylinder {
+            center_m: [1.0 + reach + gap_m + 0.08, 1.0],
+            radius_m: 0.08,
+        }],
+        [1.0, 1.0, 0.0],
+        true,
+    );
+    let mut sim = Sim::new(&cfg, 1).unwrap();
+    sim.command(WheelCmd::new(1.0, -1.0)).unwrap();
+    let mut closest = f64::INFINITY;
+    while sim.time_s() < seconds {
+        sim.step_physics();
+        closest = closest.min(sim.clearance_m());
+    }
+    (sim.contacts().events, closest)
+}
+
+#[test]
+fn a_turn_that_clears_a_post_is_not_a_collision_and_one_that_does_not_is() {
+    // 1.4 cm clear (paper-arena seed 7): rapier keeps a speculative contact with the post at
+    // that distance while the corners sweep past it at full rate, which once counted as a
+    // collision.
+    let (events, closest) = turn_beside_a_post(0.014, 3.0);
+    assert!(closest > 0.012, "closest approach {closest} m");
+    assert_eq!(
+        events, 0,
+        "a turn {closest} m clear of the post counted as a contact"
+    );
+    // 1 cm inside the corners' circle: the turn hits the post.
+    let (events, closest) = turn_beside_a_post(-0.01, 3.0);
+    assert!(
+        events >= 1,
+        "no contact reported; closest approach {closest} m"
+    );
+    assert!(closest < 1e-3, "closest approach {closest} m");
+}
+
 #[test]
 fn start_inside_an_obstacle_is_an_error() {
     let cfg = config(
