@@ -242,6 +242,13 @@ pub fn csv(results: &[SweepResult]) -> String {
     s
 }
 
+/// `passed` of `runs` with its share, rounded down to 0.1 % so that a failed run never reads as
+/// 100 %.
+fn passed_cell(passed: usize, runs: usize) -> String {
+    let permille = (passed * 1000).checked_div(runs).unwrap_or(0);
+    format!("{passed}/{runs} ({}.{} %)", permille / 10, permille % 10)
+}
+
 /// Parameter sets ranked by success rate (expectations held), then mean ATE, then mean wall
 /// time per run.
 pub fn ranking(results: &[SweepResult]) -> String {
@@ -269,32 +276,47 @@ pub fn ranking(results: &[SweepResult]) -> String {
             a.ate += f64::INFINITY;
         }
     }
-    let mut rows: Vec<(String, f64, f64, f64, usize)> = by_set
+    let mut rows: Vec<(String, usize, f64, f64, usize)> = by_set
         .into_iter()
         .map(|(k, a)| {
             let n = a.runs.max(1) as f64;
-            (k, a.passed as f64 / n, a.ate / n, a.wall / n, a.runs)
+            (k, a.passed, a.ate / n, a.wall / n, a.runs)
         })
         .collect();
+    // Success rate first (compared exactly, as passed₁·runs₂ against passed₂·runs₁).
     rows.sort_by(|a, b| {
-        b.1.total_cmp(&a.1)
+        (b.1 * a.4)
+            .cmp(&(a.1 * b.4))
             .then(a.2.total_cmp(&b.2))
             .then(a.3.total_cmp(&b.3))
     });
     let mut s = format!(
-        "{:>4}  {:>8}  {:>9}  {:>8}  {:>5}  parameters\n",
-        "rank", "success", "ATE cm", "wall s", "runs"
+        "{:>4}  {:>16}  {:>9}  {:>8}  parameters\n",
+        "rank", "passed", "ATE cm", "wall s"
     );
-    for (i, (k, ok, ate, wall, n)) in rows.iter().enumerate() {
+    for (i, (k, passed, ate, wall, n)) in rows.iter().enumerate() {
         let _ = writeln!(
             s,
-            "{:>4}  {:>7.0}%  {:>9.2}  {:>8.2}  {:>5}  {k}",
+            "{:>4}  {:>16}  {:>9.2}  {:>8.2}  {k}",
             i + 1,
-            ok * 100.0,
+            passed_cell(*passed, *n),
             ate * 100.0,
             wall,
-            n
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::passed_cell;
+
+    #[test]
+    fn the_passed_column_never_rounds_a_failure_up_to_all() {
+        assert_eq!(passed_cell(200, 200), "200/200 (100.0 %)");
+        assert_eq!(passed_cell(199, 200), "199/200 (99.5 %)");
+        assert_eq!(passed_cell(1999, 2000), "1999/2000 (99.9 %)");
+        assert_eq!(passed_cell(2, 3), "2/3 (66.6 %)");
+        assert_eq!(passed_cell(0, 0), "0/0 (0.0 %)");
+    }
 }
