@@ -22,7 +22,8 @@ pub struct SweepArgs {
     /// Repeat for a grid.
     #[arg(long = "param", value_name = "KEY=V1,V2,…")]
     pub params: Vec<String>,
-    /// Seeds per scenario and parameter set: the scenario's seed, +1, +2, …
+    /// Seeds per scenario and parameter set: the scenario's seed (or a `--param seed=…` value),
+    /// +1, +2, …
     #[arg(long, default_value_t = 1)]
     pub seeds: u64,
     /// Run only the K-th of N deterministic slices of the grid (1-based), e.g. `2/4`.
@@ -109,8 +110,9 @@ pub fn grid(args: &SweepArgs) -> anyhow::Result<Vec<SweepRun>> {
     }
     let mut runs = Vec::new();
     for file in &files {
-        let base = load_with_overrides(file, &[])?.seed;
         for set in &sets {
+            // The seeds count from the scenario's seed, or from the set's `seed=` if it has one.
+            let base = load_with_overrides(file, set)?.seed;
             for k in 0..args.seeds.max(1) {
                 runs.push(SweepRun {
                     index: runs.len(),
@@ -309,7 +311,29 @@ pub fn ranking(results: &[SweepResult]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::passed_cell;
+    use super::{SweepArgs, grid, passed_cell};
+
+    #[test]
+    fn seeds_count_from_a_swept_seed() {
+        let args = |params: &[&str]| SweepArgs {
+            scenarios: vec!["scenarios/paper-arena.toml".into()],
+            params: params.iter().map(|p| p.to_string()).collect(),
+            seeds: 3,
+            shard: None,
+            jobs: None,
+            out: "unused".into(),
+        };
+        let seeds = |params: &[&str]| -> Vec<u64> {
+            grid(&args(params))
+                .unwrap()
+                .iter()
+                .map(|r| r.seed)
+                .collect()
+        };
+        // paper-arena.toml has seed = 1.
+        assert_eq!(seeds(&[]), [1, 2, 3]);
+        assert_eq!(seeds(&["seed=100,7"]), [100, 101, 102, 7, 8, 9]);
+    }
 
     #[test]
     fn the_passed_column_never_rounds_a_failure_up_to_all() {
