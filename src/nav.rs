@@ -811,16 +811,5 @@ fn device_message(which: &str, e: &DeviceError) -> String {
 }
 
 fn empty_estimate(pose: Pose2) -> Estimate {
-    Estimate {
-        stamp_s: 0.0,
-        pose,
-        score: 0,
-        fit: 0.0,
-        uncertain: true,
-        reason: None,
-        inserted: false,
-        relocalised: false,
-        valid_points: 0,
-        lookups: 0,
-    }
+    Estimate::uncertain(0.0, pose, None)
 }

@@ -101,10 +101,14 @@ impl ReplayConfig {
     /// window. CARMEN corrected logs keep only some scans (about 1 m and up to 80° apart, one
     /// to forty seconds apart): a window that holds every step, around the last pose.
     pub fn for_format(format: LogFormat) -> Self {
+        // The surface settings are the ones the logs were measured with (the robot's defaults
+        // join only near-exact 1 cm-cell surfaces).
         let building = SlamParams {
             resolution_m: 0.05,
             score_radius_m: 0.15,
             likelihood_sigma_m: 0.05,
+            surface_max_gap_m: 0.0,
+            surface_max_residual_m: 0.05,
             ..SlamParams::default()
         };
         let slam = match format {
@@ -252,6 +256,9 @@ pub struct ReplayReport {
     pub uncertain_by_reason: std::collections::BTreeMap<String, usize>,
     /// Stamps of the uncertain scans, s.
     pub uncertain_stamps_s: Vec<f64>,
+    /// Scans whose normal window was searched again past its border (the motion outran the
+    /// prediction; `slam.border_searches`).
+    pub border_searched_scans: usize,
     /// Scans that needed the wide window.
     pub relocalised_scans: usize,
     /// Scans written into the map.
@@ -329,7 +336,7 @@ pub fn replay_log(
     let mut fits = Vec::with_capacity(n);
     let mut by_reason = std::collections::BTreeMap::new();
     let mut uncertain_stamps_s = Vec::new();
-    let (mut relocalised, mut inserted) = (0, 0);
+    let (mut relocalised, mut inserted, mut border_searched) = (0, 0, 0);
     let mut runs = Vec::new();
     let (mut run_len, mut longest) = (0usize, 0usize);
     for (i, record) in log.records.iter().enumerate() {
@@ -352,6 +359,7 @@ pub fn replay_log(
         }
         relocalised += usize::from(e.relocalised);
         inserted += usize::from(e.inserted);
+        border_searched += usize::from(e.border_searches > 0);
         if e.uncertain {
             uncertain_stamps_s.push(record.scan.stamp_s);
             let reason = e.reason.map_or("unknown".to_string(), |r| format!("{r:?}"));
@@ -385,6 +393,7 @@ pub fn replay_log(
         uncertain_scans: uncertain_stamps_s.len(),
         uncertain_by_reason: by_reason,
         uncertain_stamps_s,
+        border_searched_scans: border_searched,
         relocalised_scans: relocalised,
         inserted_scans: inserted,
         longest_uncertain_run: longest,
@@ -560,7 +569,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
     outln!(
-        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} followed past the window's border, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
         args.file.display(),
         r.scans,
         r.log_duration_s,
@@ -570,6 +579,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.fit.median,
         r.fit.min,
         r.uncertain_scans,
+        r.border_searched_scans,
         r.relocalised_scans,
         r.longest_uncertain_run,
         if r.lost_track { "LOST" } else { "kept" },

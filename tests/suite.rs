@@ -37,6 +37,27 @@ scenario_test!(moving_obstacle, "moving-obstacle");
 scenario_test!(corridor, "corridor");
 scenario_test!(unreachable, "unreachable");
 
+/// Runs that once failed in a 20-seed sweep (`odoless sweep scenarios/ --seeds 20`), kept as
+/// regressions: a speculative physics contact counted as a collision with 1.4–1.7 cm of
+/// clearance (paper-arena seeds 7 and 20, noisy-sensor seed 12), and in the corridor a jump
+/// of 0.31 m back to the wide window's best pose along the walls (seed 21), after which the
+/// SLAM never caught up.
+#[test]
+fn runs_that_once_failed_in_a_sweep_pass() {
+    for (name, seed) in [
+        ("paper-arena", 7),
+        ("paper-arena", 20),
+        ("noisy-sensor", 12),
+        ("corridor", 21),
+    ] {
+        let file = format!("scenarios/{name}.toml");
+        let s = load_with_overrides(Path::new(&file), &[format!("seed={seed}")]).unwrap();
+        let (r, _) = run_scenario(&s, Path::new(&file), &mut |_| {}).unwrap();
+        assert!(r.passed, "{name} seed {seed}: {}", r.summary());
+        assert_eq!(r.collisions, 0, "{name} seed {seed}");
+    }
+}
+
 #[test]
 fn every_scenario_file_has_a_test() {
     let mut names: Vec<String> = std::fs::read_dir("scenarios")

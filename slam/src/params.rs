@@ -91,10 +91,13 @@ pub struct SlamParams {
     /// Write the surface between two neighbouring returns into the map when they lie on one
     /// straight surface with their outer neighbours and are at most this far apart, m; 0 never
     /// (see [`crate::surface`]: sparse returns along a grazing wall otherwise make a dotted
-    /// wall that holds the matcher at the pose that wrote it). Default 0 (paper: 0).
+    /// wall that holds the matcher at the pose that wrote it: a 6 m corridor scanned from its
+    /// start pulled a later scan 0.15–0.3 m back towards where the map's scans were taken, and
+    /// the robot was lost in 3 of 50 seeds). Default 0.1 (paper: 0).
     pub surface_max_gap_m: f64,
-    /// The largest distance of a joined pair and its outer neighbours from one line, m.
-    /// Default 0.05.
+    /// The largest distance of a joined pair and its outer neighbours from one line, m: low
+    /// enough that noisy returns (the 25 mm of `noisy-sensor`) are not joined into thick
+    /// bands that close passages. Default 0.02.
     pub surface_max_residual_m: f64,
     /// Match against a local submap — the last `submap_scans` to 2·`submap_scans` inserted
     /// scans — instead of the whole map; 0 matches against the whole map (the paper). Without
@@ -162,6 +165,12 @@ pub struct SlamParams {
     pub min_constraint_ratio: f64,
     /// Quality gate: fewer valid points than this make the estimate uncertain. Default 10.
     pub min_points: usize,
+    /// An optimum on the window's border with a good fit means the motion outran the prediction
+    /// (a robot speeding up, a log's uneven steps): search the window again centred on it, up
+    /// to this many times, before the border gate sends the scan to the wide window. Moving on
+    /// from the last optimum finds the pose the motion continued to; a jump to the wide
+    /// window's best can land anywhere along a corridor's near-equal poses. Default 2 (paper: 0).
+    pub border_searches: u32,
     /// When the normal window fails the gate, search the wide window around the last pose.
     /// Default true (paper: false).
     pub relocalise: bool,
@@ -193,9 +202,9 @@ impl Default for SlamParams {
             log_odds_clamp: 3.5,
             log_odds_free_margin_m: 0.02,
             log_odds_occupied: 0.5,
-            surface_max_gap_m: 0.0,
+            surface_max_gap_m: 0.1,
             submap_scans: 0,
-            surface_max_residual_m: 0.05,
+            surface_max_residual_m: 0.02,
             insert_min_translation_m: 0.2,
             insert_min_rotation_rad: 0.35,
             localisation_stride: 1,
@@ -216,6 +225,7 @@ impl Default for SlamParams {
             reject_on_border: true,
             min_constraint_ratio: 0.02,
             min_points: 10,
+            border_searches: 2,
             relocalise: true,
             relocalise_min_gain: 0.02,
             wide_window_linear_m: 0.5,
@@ -241,7 +251,9 @@ impl SlamParams {
             reject_on_border: false,
             min_constraint_ratio: 0.0,
             min_points: 1,
+            border_searches: 0,
             relocalise: false,
+            surface_max_gap_m: 0.0,
             insert_min_translation_m: 0.0,
             insert_min_rotation_rad: 0.0,
             ..Self::default()
@@ -381,7 +393,8 @@ mod tests {
         assert_eq!(p.localisation_stride, 20);
         assert_eq!(p.score, ScoreKind::Binary);
         assert_eq!(p.map_kind, MapKind::Hits);
-        assert!(!p.motion_prior && !p.deskew && !p.refine);
+        assert!(!p.motion_prior && !p.deskew && !p.refine && !p.relocalise);
+        assert_eq!((p.surface_max_gap_m, p.border_searches), (0.0, 0));
         assert!((p.window_linear_m - 0.05).abs() < 1e-12);
         assert!((p.resolution_m - 0.01).abs() < 1e-12);
         assert!((p.window_angular_rad.to_degrees() - 5.0).abs() < 1e-9);

@@ -26,6 +26,9 @@ pub struct Estimate {
     pub reason: Option<Uncertainty>,
     /// Whether the scan was written into the map.
     pub inserted: bool,
+    /// Searches of the normal window re-centred on an optimum on its border (see
+    /// [`SlamParams::border_searches`]).
+    pub border_searches: u32,
     /// Whether the wide window was needed.
     pub relocalised: bool,
     /// Data_valid: valid points in the scan (all of them, before taking every N-th).
@@ -46,6 +49,7 @@ impl Estimate {
             uncertain: true,
             reason,
             inserted: false,
+            border_searches: 0,
             relocalised: false,
             valid_points: 0,
             lookups: 0,
@@ -222,7 +226,16 @@ impl Slam {
             let grid = self.score_grid();
             let mut m = match_in_window(grid, &sparse, guess, &window, &self.params);
             estimate.lookups = m.lookups;
-            // 6. Gate; when the normal window fails, search the wide one.
+            // 6. A good fit on the border: the motion went on past the window; follow it.
+            while estimate.border_searches < self.params.border_searches
+                && m.on_border
+                && m.fit >= self.params.min_fit
+            {
+                m = match_in_window(grid, &sparse, m.pose, &window, &self.params);
+                estimate.lookups += m.lookups;
+                estimate.border_searches += 1;
+            }
+            // 7. Gate; when the normal window fails, search the wide one.
             if self.params.relocalise && self.gate(&m).is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
                 let w = match_in_window(grid, &sparse, guess, &wide, &self.params);
@@ -246,13 +259,13 @@ impl Slam {
                 .gate(&m)
                 .or(degenerate.then_some(Uncertainty::Degenerate));
             estimate.uncertain = estimate.reason.is_some();
-            // 7. Map update only when the location changed (Fig. 3) and the match is trusted.
+            // 8. Map update only when the location changed (Fig. 3) and the match is trusted.
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
                 self.insert(&m.pose, &valid, &points);
                 estimate.inserted = true;
             }
         }
-        // 8. Velocity (over the last few scans: two poses 25 ms apart differ by little more
+        // 9. Velocity (over the last few scans: two poses 25 ms apart differ by little more
         // than their noise) and trajectory.
         let k = self.params.velocity_window_scans.min(self.trajectory.len());
         if dt.is_some() && k > 0 && estimate.reason != Some(Uncertainty::TooFewPoints) {
@@ -427,6 +440,45 @@ mod tests {
         w2.stamp_s = 0.025;
         let e = slam.update(&w2);
         assert!(e.uncertain && !e.inserted, "{e:?}");
+    }
+
+    /// A step longer than the normal window (8 cm against ±5 cm, from a standing start, so the
+    /// prediction is the last pose) is followed past the window's border to the true pose; with
+    /// no border searches the same scan needs the wide window. (Within one 1 cm cell.)
+    #[test]
+    fn a_step_past_the_window_is_followed_not_relocalised() {
+        let spec = LaserSpec::default();
+        let start = Pose2::new(1.0, 0.9, 0.3);
+        let moved = start * Pose2::new(0.08, 0.0, 0.0);
+        let world = World::arena();
+        let first = world.scan(&start, &spec, 0.0, 1, 0.0, Pose2::identity());
+        let mut second = world.scan(&moved, &spec, 0.0, 2, 0.0, Pose2::identity());
+        second.stamp_s = 0.025;
+        let params = SlamParams {
+            motion_prior: false,
+            deskew: false,
+            ..SlamParams::default()
+        };
+        assert!(params.window_linear_m < 0.08);
+        let run = |border_searches: u32| {
+            let p = SlamParams {
+                border_searches,
+                ..params.clone()
+            };
+            let mut slam = Slam::new(p, spec.clone(), start).unwrap();
+            slam.update(&first);
+            slam.update(&second)
+        };
+        let e = run(2);
+        assert!(!e.uncertain && !e.relocalised, "{e:?}");
+        assert_eq!(e.border_searches, 1, "{e:?}");
+        assert!(
+            e.pose.distance_m(&moved) < 0.01,
+            "{} against {moved}",
+            e.pose
+        );
+        let e = run(0);
+        assert!(e.relocalised && e.border_searches == 0, "{e:?}");
     }
 
     /// With `submap_scans` = K the matcher sees a submap of the last K to 2K inserted scans
