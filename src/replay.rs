@@ -289,6 +289,9 @@ pub struct ReplayReport {
     pub slam_memory_mib: f64,
     /// Peak resident memory of the process (Linux `VmHWM`), MiB, when known.
     pub peak_rss_mib: Option<f64>,
+    /// What the loop closure did (`slam.loop_closure.enabled`): keyframes, submaps, searches
+    /// tried, closures accepted and those the robust loss rejected.
+    pub loop_closure: Option<odoless_slam::loop_closure::LoopClosureStats>,
 }
 
 /// What a replay leaves in memory besides its report.
@@ -421,6 +424,7 @@ pub fn replay_log(
         map_tiles: slam.map().allocated_tiles(),
         slam_memory_mib: slam.memory_bytes() as f64 / (1024.0 * 1024.0),
         peak_rss_mib: peak_rss_mib(),
+        loop_closure: slam.loop_closure_stats(),
     };
     Ok((Replay { slam, log, report }, config))
 }
@@ -433,13 +437,20 @@ fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
-/// The estimated trajectory, stamped with the log's stamps.
+/// The estimated trajectory, stamped with the log's stamps: the loop closure's optimised one
+/// when it is on.
 pub fn estimated(replay: &Replay) -> Vec<StampedPose> {
-    replay
-        .slam
-        .trajectory()
-        .iter()
-        .zip(&replay.log.records)
+    stamped(&replay.slam.global_trajectory(), &replay.log)
+}
+
+/// The local SLAM's trajectory before any loop closure, stamped with the log's stamps.
+pub fn estimated_local(replay: &Replay) -> Vec<StampedPose> {
+    stamped(replay.slam.trajectory(), &replay.log)
+}
+
+fn stamped(traj: &[odoless_slam::TrajectoryPoint], log: &Log) -> Vec<StampedPose> {
+    traj.iter()
+        .zip(&log.records)
         .map(|(t, r)| StampedPose {
             stamp_s: r.scan.stamp_s,
             pose: t.pose,
@@ -475,9 +486,14 @@ pub fn logged_odometry(log: &Log) -> Vec<StampedPose> {
 }
 
 /// The map's occupied cells in black (one pixel per cell when the map is small enough), the
-/// trajectory in red, the start in green.
+/// trajectory in red, the start in green. With loop closure the map is the one rebuilt from
+/// the optimised poses, the trajectory before optimisation is drawn in orange beneath the
+/// optimised one, and each accepted closure is a line between its two scans: blue when the
+/// optimised graph kept it, gray when the robust loss turned it down.
 pub fn map_picture(slam: &Slam) -> Canvas {
-    let g = *slam.map().geometry();
+    let global = slam.global_map();
+    let map = global.as_ref().unwrap_or(slam.map());
+    let g = *map.geometry();
     let min = Point2::new(g.origin_m[0], g.origin_m[1]);
     let max = g.max_m();
     let cells = g.width.max(g.height);
@@ -486,15 +502,28 @@ pub fn map_picture(slam: &Slam) -> Canvas {
     } else {
         Canvas::fit(min, max, 3000)
     };
-    for p in slam.map().obstacle_points_m() {
+    for p in map.obstacle_points_m() {
         let (x, y) = c.to_px(p);
         c.put(x.floor() as i64, y.floor() as i64, colour::BLACK);
     }
-    let path: Vec<Point2<f64>> = slam
-        .trajectory()
-        .iter()
-        .map(|t| t.pose.position())
-        .collect();
+    let global = slam.global_trajectory();
+    let path: Vec<Point2<f64>> = global.iter().map(|t| t.pose.position()).collect();
+    if global.as_slice() != slam.trajectory() {
+        let local: Vec<Point2<f64>> = slam
+            .trajectory()
+            .iter()
+            .map(|t| t.pose.position())
+            .collect();
+        c.polyline(&local, 0, colour::ORANGE);
+    }
+    let rejected = slam.params().loop_closure.rejected_weight;
+    for closure in slam.closures() {
+        let (Some(a), Some(b)) = (path.get(closure.from_scan), path.get(closure.to_scan)) else {
+            continue;
+        };
+        let kept = closure.weight >= rejected;
+        c.line(*a, *b, if kept { colour::BLUE } else { colour::GRAY });
+    }
     c.polyline(&path, 0, colour::RED);
     if let Some(first) = path.first() {
         c.dot(*first, 3, colour::GREEN);
@@ -512,7 +541,13 @@ fn write_tum_file(path: &Path, traj: &[StampedPose]) -> std::io::Result<()> {
 pub fn write_outputs(dir: &Path, replay: &Replay, config: &ReplayConfig) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     map_picture(&replay.slam).save(&dir.join("map.png"))?;
-    crate::report::write_slam_map(dir, replay.slam.map())?;
+    match replay.slam.global_map() {
+        Some(map) => {
+            crate::report::write_slam_map(dir, &map)?;
+            write_tum_file(&dir.join("trajectory_local.tum"), &estimated_local(replay))?;
+        }
+        None => crate::report::write_slam_map(dir, replay.slam.map())?,
+    }
     write_tum_file(&dir.join("trajectory.tum"), &estimated(replay))?;
     let reference = logged_poses(&replay.log);
     if !reference.is_empty() {

@@ -3,7 +3,7 @@
 //! Σ g(i) (eq. 3) is largest, so the search maximises the integer Data_fit.
 
 use crate::discrete::ScaledPoints;
-use crate::{ScoreGrid, SearchWindow, WindowIndex};
+use crate::{Penalty, ScoreGrid, SearchWindow, WindowIndex};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Cell, Pose2};
 
@@ -18,24 +18,27 @@ pub struct WindowOptimum {
     pub lookups: u64,
 }
 
-/// Whether `(score, z)` beats `(best_score, best_z)`: a higher score, or the same score and a
-/// smaller [`WindowIndex::tie_key`].
-pub fn better(score: u32, z: WindowIndex, best: Option<(u32, WindowIndex)>) -> bool {
+/// Whether `(value, z)` beats `(best_value, best_z)`: a higher (penalised) value, or the same
+/// value and a smaller [`WindowIndex::tie_key`].
+pub fn better(value: i64, z: WindowIndex, best: Option<(i64, WindowIndex)>) -> bool {
     match best {
         None => true,
-        Some((s, b)) => score > s || (score == s && z.tie_key() < b.tie_key()),
+        Some((s, b)) => value > s || (value == s && z.tie_key() < b.tie_key()),
     }
 }
 
-/// Scores all `window.len()` candidates with one bounds-checked lookup per point each.
+/// Scores all `window.len()` candidates with one bounds-checked lookup per point each, and
+/// keeps the best by score minus `penalty` (the paper: no penalty, the best score).
 pub fn brute_force_match(
     grid: &ScoreGrid,
     points: &[Point2<f64>],
     guess: &Pose2,
     window: &SearchWindow,
+    penalty: &Penalty,
 ) -> WindowOptimum {
     let g = grid.geometry();
-    let mut best: Option<(u32, WindowIndex)> = None;
+    let mut best: Option<(i64, WindowIndex)> = None;
+    let mut best_score = 0u32;
     let mut lookups = 0u64;
     let scaled = ScaledPoints::new(points, g);
     for da in -window.angular_steps..=window.angular_steps {
@@ -48,12 +51,18 @@ pub fn brute_force_match(
                     .sum();
                 lookups += cells.len() as u64;
                 let z = WindowIndex { dx, dy, da };
-                if better(score, z, best) {
-                    best = Some((score, z));
+                let value = penalty.value(score, z);
+                if better(value, z, best) {
+                    best = Some((value, z));
+                    best_score = score;
                 }
             }
         }
     }
-    let (score, z) = best.unwrap_or((0, WindowIndex::default()));
-    WindowOptimum { z, score, lookups }
+    let z = best.map_or(WindowIndex::default(), |(_, z)| z);
+    WindowOptimum {
+        z,
+        score: best_score,
+        lookups,
+    }
 }

@@ -9,10 +9,14 @@
 //!   and its bound Σ pool_h(cell + (x0, y0)) is at least the score of each of them,
 //! - a node is dropped only when its bound is below the best score found, or equal to it while
 //!   no candidate inside it can have a smaller tie key than the best one.
+//!
+//! With a [`Penalty`] (the motion prior) the search maximises score · SCALE − cost(z); a node's
+//! bound is then its score bound less the smallest cost of its candidates, which is still at
+//! least the value of each of them, so the optimum is again the brute force's.
 
 use crate::brute_force::{WindowOptimum, better};
 use crate::discrete::{RotatedScans, ScaledPoints};
-use crate::{ScoreGrid, SearchWindow, WindowIndex};
+use crate::{Penalty, ScoreGrid, SearchWindow, WindowIndex};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 
@@ -29,7 +33,10 @@ struct Search<'a> {
     grid: &'a ScoreGrid,
     scans: RotatedScans,
     window: SearchWindow,
-    best: Option<(u32, WindowIndex)>,
+    penalty: Penalty,
+    /// The best (penalised value, z) so far, and its score.
+    best: Option<(i64, WindowIndex)>,
+    best_score: u32,
     lookups: u64,
 }
 
@@ -57,10 +64,25 @@ impl Search<'_> {
         (sq + i64::from(da) * i64::from(da), da, n.x0, n.y0)
     }
 
+    /// An upper bound of the penalised value of the node's candidates: its score bound less
+    /// the smallest cost over its translations (all of one angle).
+    fn value_bound(&self, n: &Node) -> i64 {
+        let w = self.window.linear_cells;
+        let size = 1i32 << n.level;
+        let da = i64::from(self.da(n.angle));
+        let sq = min_sq(n.x0, (n.x0 + size - 1).min(w)) + min_sq(n.y0, (n.y0 + size - 1).min(w));
+        i64::from(n.bound) * Penalty::SCALE
+            - self.penalty.per_cell2 * sq
+            - self.penalty.per_step2 * da * da
+    }
+
     fn prunable(&self, n: &Node) -> bool {
         match self.best {
             None => false,
-            Some((s, z)) => n.bound < s || (n.bound == s && self.lower_key(n) >= z.tie_key()),
+            Some((s, z)) => {
+                let b = self.value_bound(n);
+                b < s || (b == s && self.lower_key(n) >= z.tie_key())
+            }
         }
     }
 
@@ -71,8 +93,10 @@ impl Search<'_> {
                 dy: n.y0,
                 da: self.da(n.angle),
             };
-            if better(n.bound, z, self.best) {
-                self.best = Some((n.bound, z));
+            let value = self.penalty.value(n.bound, z);
+            if better(value, z, self.best) {
+                self.best = Some((value, z));
+                self.best_score = n.bound;
             }
             return;
         }
@@ -121,8 +145,8 @@ impl Search<'_> {
     /// Most promising first: highest bound, then smallest lower key.
     fn order(&self, nodes: &mut [Node]) {
         nodes.sort_unstable_by(|a, b| {
-            b.bound
-                .cmp(&a.bound)
+            self.value_bound(b)
+                .cmp(&self.value_bound(a))
                 .then_with(|| self.lower_key(a).cmp(&self.lower_key(b)))
         });
     }
@@ -149,8 +173,56 @@ pub fn fast_match(
     points: &[Point2<f64>],
     guess: &Pose2,
     window: &SearchWindow,
+    penalty: &Penalty,
     max_level: Option<u32>,
 ) -> WindowOptimum {
+    search_window(grid, points, guess, window, penalty, max_level, None).unwrap_or(WindowOptimum {
+        z: WindowIndex::default(),
+        score: 0,
+        lookups: 0,
+    })
+}
+
+/// The best candidate of the window whose score is at least `min_score`, or `None` when no
+/// candidate reaches it (no penalty). Starting from the threshold as the best value found
+/// prunes every node whose bound is below it, so a window that holds no match is rejected
+/// after the roots' bounds alone: what makes a loop-closure search over several metres and
+/// many older submaps affordable (Hess et al. 2016, §V-C). Its optimum, when there is one, is
+/// the brute force's.
+pub fn fast_match_at_least(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    window: &SearchWindow,
+    min_score: u32,
+) -> Option<WindowOptimum> {
+    search_window(
+        grid,
+        points,
+        guess,
+        window,
+        &Penalty::default(),
+        None,
+        Some(min_score),
+    )
+}
+
+/// A candidate no real one ties with: its tie key is larger than any window's.
+const NO_CANDIDATE: WindowIndex = WindowIndex {
+    dx: 1 << 24,
+    dy: 1 << 24,
+    da: 1 << 24,
+};
+
+fn search_window(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    window: &SearchWindow,
+    penalty: &Penalty,
+    max_level: Option<u32>,
+    min_score: Option<u32>,
+) -> Option<WindowOptimum> {
     let top = max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
     let size = 1i32 << top;
     let w = window.linear_cells;
@@ -162,7 +234,9 @@ pub fn fast_match(
         grid,
         scans,
         window: *window,
+        penalty: *penalty,
         best: None,
+        best_score: 0,
         lookups: 0,
     };
     // The prediction itself first (z = 0): a good best score from the start, so that the
@@ -170,7 +244,15 @@ pub fn fast_match(
     let centre = window.angular_steps as usize;
     let [s0] = search.scans.scores(centre, grid, 0, [(0, 0)]);
     search.lookups += search.scans.len(centre) as u64;
-    search.best = Some((s0, WindowIndex::default()));
+    search.best = Some((
+        penalty.value(s0, WindowIndex::default()),
+        WindowIndex::default(),
+    ));
+    search.best_score = s0;
+    if let Some(min) = min_score.filter(|&m| s0 < m) {
+        search.best = Some((i64::from(min) * Penalty::SCALE - 1, NO_CANDIDATE));
+        search.best_score = 0;
+    }
     // The roots, scored a 2 × 2 group at a time (one pass over the points, one load each).
     let origins: Vec<(i32, i32)> = (-w..=w)
         .step_by(2 * size as usize)
@@ -207,12 +289,15 @@ pub fn fast_match(
             search.descend(n);
         }
     }
-    let (score, z) = search.best.unwrap_or((0, WindowIndex::default()));
-    WindowOptimum {
-        z,
-        score,
-        lookups: search.lookups,
+    let z = search.best.map_or(WindowIndex::default(), |(_, z)| z);
+    if z == NO_CANDIDATE || min_score.is_some_and(|m| search.best_score < m) {
+        return None;
     }
+    Some(WindowOptimum {
+        z,
+        score: search.best_score,
+        lookups: search.lookups,
+    })
 }
 
 #[cfg(test)]
@@ -297,7 +382,13 @@ mod tests {
             step_deg in 0.05..3.0f64,
             layout in prop::sample::select(vec![Layout::Auto, Layout::Tiled]),
             offset in (-64i32..64, -64i32..64),
+            penalty in prop_oneof![
+                Just((0i64, 0i64)),
+                (0i64..5000, 0i64..5000),
+                (0i64..400_000, 0i64..400_000),
+            ],
         ) {
+            let penalty = Penalty { per_cell2: penalty.0, per_step2: penalty.1 };
             let offset = Cell::new(offset.0, offset.1);
             let grid = ScoreGrid::from_values_in(geometry, values, levels, layout, offset);
             prop_assert_eq!(grid.is_tiled(), layout == Layout::Tiled);
@@ -307,12 +398,23 @@ mod tests {
                 angular_step_rad: step_deg.to_radians(),
             };
             let guess = Pose2::new(gx - 0.3, gy - 0.25, gt);
-            let brute = brute_force_match(&grid, &points, &guess, &window);
-            let fast = fast_match(&grid, &points, &guess, &window, None);
+            let brute = brute_force_match(&grid, &points, &guess, &window, &penalty);
+            let fast = fast_match(&grid, &points, &guess, &window, &penalty, None);
             prop_assert_eq!((fast.score, fast.z), (brute.score, brute.z));
+            // With a threshold: the same optimum when it reaches it, none when it does not.
+            let min = brute.score.saturating_sub(3) + (gx * 7.0) as u32;
+            if penalty.is_zero() {
+                let above = fast_match_at_least(&grid, &points, &guess, &window, min);
+                if brute.score >= min {
+                    let a = above.expect("the optimum reaches the threshold");
+                    prop_assert_eq!((a.score, a.z), (brute.score, brute.z));
+                } else {
+                    prop_assert!(above.is_none());
+                }
+            }
             // And with every possible cap on the pyramid.
             for cap in 0..=levels {
-                let f = fast_match(&grid, &points, &guess, &window, Some(cap));
+                let f = fast_match(&grid, &points, &guess, &window, &penalty, Some(cap));
                 prop_assert_eq!((f.score, f.z), (brute.score, brute.z), "cap {}", cap);
             }
         }
@@ -330,7 +432,14 @@ mod tests {
         let w = SearchWindow::paper();
         let p = [Point2::new(0.1, 0.1)];
         for pts in [&p[..], &[]] {
-            let f = fast_match(&grid, pts, &Pose2::new(0.15, 0.15, 0.0), &w, None);
+            let f = fast_match(
+                &grid,
+                pts,
+                &Pose2::new(0.15, 0.15, 0.0),
+                &w,
+                &Penalty::default(),
+                None,
+            );
             assert_eq!((f.score, f.z), (0, WindowIndex::default()));
         }
     }

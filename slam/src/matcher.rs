@@ -6,7 +6,7 @@
 use crate::brute_force::{WindowOptimum, brute_force_match};
 use crate::fast::fast_match;
 use crate::refine::refine;
-use crate::{MatcherKind, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
+use crate::{MatcherKind, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 
@@ -48,7 +48,7 @@ pub fn match_scan(
 }
 
 /// Matches in an explicit window (e.g. the wide relocalisation window); the matcher kind and
-/// refinement come from `params`.
+/// refinement come from `params`. No motion prior: the best score wins.
 pub fn match_in_window(
     grid: &ScoreGrid,
     points: &[Point2<f64>],
@@ -56,9 +56,31 @@ pub fn match_in_window(
     window: &SearchWindow,
     params: &SlamParams,
 ) -> MatchResult {
+    match_with_prior(grid, points, guess, window, params, 0.0)
+}
+
+/// Matches in an explicit window with the motion prior of `params`
+/// (`prior_translation_weight`, `prior_rotation_weight`) around `guess`, scaled by
+/// `prior_scale` (0: none, 1: as given): the optimum maximises the fit less the prior's cost.
+pub fn match_with_prior(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+    prior_scale: f64,
+) -> MatchResult {
+    let penalty = Penalty::from_fit_weights(
+        params.prior_translation_weight * prior_scale,
+        params.prior_rotation_weight * prior_scale,
+        points.len(),
+        u32::from(grid.max_value()),
+        grid.geometry().resolution_m,
+        window.angular_step_rad,
+    );
     let opt: WindowOptimum = match params.matcher {
-        MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window),
-        MatcherKind::Fast => fast_match(grid, points, &guess, window, None),
+        MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window, &penalty),
+        MatcherKind::Fast => fast_match(grid, points, &guess, window, &penalty, None),
     };
     let res = grid.geometry().resolution_m;
     let window_pose = window.pose_of(&guess, opt.z, res);

@@ -171,6 +171,18 @@ pub struct SlamParams {
     /// from the last optimum finds the pose the motion continued to; a jump to the wide
     /// window's best can land anywhere along a corridor's near-equal poses. Default 2 (paper: 0).
     pub border_searches: u32,
+    /// The motion prior as a cost on the match, in units of the normalised fit per m² of
+    /// distance from the prediction: a candidate d m from it loses `weight·d²` of fit. Where
+    /// the scan pins the pose (a corner, a room) the score's peak outweighs it; where it does
+    /// not (along a corridor, between symmetric headings) the prior decides, instead of the
+    /// best score by a hair metres away. Default 0 (paper: 0).
+    pub prior_translation_weight: f64,
+    /// The motion prior's cost per rad² of heading away from the prediction, in fit units.
+    /// Default 0 (paper: 0).
+    pub prior_rotation_weight: f64,
+    /// Loop closure over a pose graph (`slam.loop_closure.*`; off by default, and in the
+    /// paper).
+    pub loop_closure: crate::loop_closure::LoopClosureParams,
     /// When the normal window fails the gate, search the wide window around the last pose.
     /// Default true (paper: false).
     pub relocalise: bool,
@@ -226,6 +238,9 @@ impl Default for SlamParams {
             min_constraint_ratio: 0.02,
             min_points: 10,
             border_searches: 2,
+            prior_translation_weight: 0.0,
+            prior_rotation_weight: 0.0,
+            loop_closure: crate::loop_closure::LoopClosureParams::default(),
             relocalise: true,
             relocalise_min_gain: 0.02,
             wide_window_linear_m: 0.5,
@@ -302,11 +317,16 @@ impl SlamParams {
             ("relocalise_min_gain", self.relocalise_min_gain),
             ("wide_window_linear_m", self.wide_window_linear_m),
             ("wide_window_angular_rad", self.wide_window_angular_rad),
+            ("prior_translation_weight", self.prior_translation_weight),
+            ("prior_rotation_weight", self.prior_rotation_weight),
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(field, format!("must be finite and ≥ 0, got {v}"));
             }
+        }
+        if let Err((field, reason)) = self.loop_closure.validate() {
+            return bad(field, reason);
         }
         if self.min_range_m >= self.max_range_m {
             return bad("min_range_m", "must be less than max_range_m");

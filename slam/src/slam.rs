@@ -2,7 +2,8 @@
 
 use crate::filter::{ScanPoint, filter_scan};
 use crate::gate::{Uncertainty, constraint_ratio};
-use crate::matcher::{MatchResult, match_in_window};
+use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
+use crate::matcher::{MatchResult, match_in_window, match_with_prior};
 use crate::motion::Velocity;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
@@ -111,6 +112,8 @@ pub struct Slam {
     trajectory: Vec<TrajectoryPoint>,
     velocity: Velocity,
     last_inserted: Option<Pose2>,
+    /// The pose graph over the inserted scans, when loop closure is on.
+    closer: Option<LoopCloser>,
 }
 
 impl Slam {
@@ -127,6 +130,10 @@ impl Slam {
             matching: Submap::new(&params),
             filling: Submap::new(&params),
         });
+        let closer = params
+            .loop_closure
+            .enabled
+            .then(|| LoopCloser::new(&params));
         Ok(Self {
             params,
             spec,
@@ -137,6 +144,7 @@ impl Slam {
             trajectory: Vec::new(),
             velocity: Velocity::default(),
             last_inserted: None,
+            closer,
         })
     }
 
@@ -167,7 +175,8 @@ impl Slam {
                 .map(|m| m.map.memory_bytes() + m.grid.memory_bytes())
                 .sum()
         });
-        self.map.memory_bytes() + self.grid.memory_bytes() + submaps
+        let closer = self.closer.as_ref().map_or(0, LoopCloser::memory_bytes);
+        self.map.memory_bytes() + self.grid.memory_bytes() + submaps + closer
     }
 
     /// Every estimate so far, in order.
@@ -215,8 +224,9 @@ impl Slam {
             estimate.fit = 1.0;
             estimate.uncertain = degenerate;
             estimate.reason = degenerate.then_some(Uncertainty::Degenerate);
-            self.insert(&self.start.clone(), &valid, &points);
+            let surface = self.insert(&self.start.clone(), &valid, &points);
             estimate.inserted = true;
+            self.add_keyframe(self.start, &valid, &points, surface);
         } else {
             // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
             let sparse: Vec<Point2<f64>> = thin(&valid, &points, self.params.localisation_voxel_m)
@@ -224,7 +234,7 @@ impl Slam {
                 .collect();
             let window = SearchWindow::from_params(&self.params);
             let grid = self.score_grid();
-            let mut m = match_in_window(grid, &sparse, guess, &window, &self.params);
+            let mut m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0);
             estimate.lookups = m.lookups;
             // 6. A good fit on the border: the motion went on past the window; follow it.
             while estimate.border_searches < self.params.border_searches
@@ -238,7 +248,7 @@ impl Slam {
             // 7. Gate; when the normal window fails, search the wide one.
             if self.params.relocalise && self.gate(&m).is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
-                let w = match_in_window(grid, &sparse, guess, &wide, &self.params);
+                let w = match_with_prior(grid, &sparse, guess, &wide, &self.params, 1.0);
                 estimate.lookups += w.lookups;
                 estimate.relocalised = true;
                 // An optimum on the normal window's border with a good fit is kept unless the
@@ -261,8 +271,9 @@ impl Slam {
             estimate.uncertain = estimate.reason.is_some();
             // 8. Map update only when the location changed (Fig. 3) and the match is trusted.
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
-                self.insert(&m.pose, &valid, &points);
+                let surface = self.insert(&m.pose, &valid, &points);
                 estimate.inserted = true;
+                self.add_keyframe(m.pose, &valid, &points, surface);
             }
         }
         // 9. Velocity (over the last few scans: two poses 25 ms apart differ by little more
@@ -321,7 +332,65 @@ impl Slam {
         })
     }
 
-    fn insert(&mut self, pose: &Pose2, valid: &[ScanPoint], points: &[Point2<f64>]) {
+    /// Hands an inserted scan to the loop closure (when on) as the keyframe of the scan about
+    /// to join the trajectory.
+    fn add_keyframe(
+        &mut self,
+        pose: Pose2,
+        valid: &[ScanPoint],
+        points: &[Point2<f64>],
+        surface: Vec<Point2<f64>>,
+    ) {
+        let scan = self.trajectory.len();
+        let voxel_m = self.params.localisation_voxel_m;
+        let stride = self.params.localisation_stride;
+        if let Some(closer) = &mut self.closer {
+            let sparse = thin(valid, points, voxel_m).step_by(stride).collect();
+            closer.add_keyframe(scan, pose, points.to_vec(), surface, sparse);
+        }
+    }
+
+    /// The trajectory in the loop closure's global frame: each scan placed by its local motion
+    /// from the last keyframe before it, at that keyframe's optimised pose. The local
+    /// trajectory itself ([`Slam::trajectory`]) when loop closure is off.
+    pub fn global_trajectory(&self) -> Vec<TrajectoryPoint> {
+        match &self.closer {
+            None => self.trajectory.clone(),
+            Some(c) => self
+                .trajectory
+                .iter()
+                .enumerate()
+                .map(|(i, t)| TrajectoryPoint {
+                    pose: c.global_pose(i, &t.pose),
+                    ..*t
+                })
+                .collect(),
+        }
+    }
+
+    /// The map rebuilt from the optimised keyframes, when loop closure is on.
+    pub fn global_map(&self) -> Option<Map> {
+        self.closer.as_ref().map(LoopCloser::global_map)
+    }
+
+    /// What the loop closure did, when it is on.
+    pub fn loop_closure_stats(&self) -> Option<LoopClosureStats> {
+        self.closer.as_ref().map(LoopCloser::stats)
+    }
+
+    /// The accepted loop closures (empty when loop closure is off).
+    pub fn closures(&self) -> Vec<Closure> {
+        self.closer
+            .as_ref()
+            .map_or(Vec::new(), LoopCloser::closures)
+    }
+
+    fn insert(
+        &mut self,
+        pose: &Pose2,
+        valid: &[ScanPoint],
+        points: &[Point2<f64>],
+    ) -> Vec<Point2<f64>> {
         let join = SurfaceJoin {
             max_gap_m: self.params.surface_max_gap_m,
             max_residual_m: self.params.surface_max_residual_m,
@@ -343,6 +412,7 @@ impl Slam {
             }
         }
         self.last_inserted = Some(*pose);
+        surface
     }
 }
 

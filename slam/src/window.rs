@@ -45,6 +45,65 @@ impl WindowIndex {
     }
 }
 
+/// A quadratic cost on the correction z, in units of g scaled by [`Penalty::SCALE`]: the
+/// motion prior as a Gaussian on the step (a MAP estimate, as Cartographer's real-time matcher
+/// weights its score by the distance from the prediction). Along a corridor the score alone is
+/// a ridge on which the best pose by a hair can be metres from the truth, and in a rectilinear
+/// room a turn of 90° can score as well as none; the cost makes a far candidate win only when
+/// the scan clearly prefers it. The paper has none (zero).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Penalty {
+    /// Cost per squared cell of translation (dx² + dy²), in units of g / [`Penalty::SCALE`].
+    pub per_cell2: i64,
+    /// Cost per squared angle step (da²), in units of g / [`Penalty::SCALE`].
+    pub per_step2: i64,
+}
+
+impl Penalty {
+    /// Scores are compared as `score · SCALE − cost`, so that fractional costs stay exact
+    /// integers and every matcher finds the same optimum.
+    pub const SCALE: i64 = 1024;
+
+    /// The cost of a match of `points` points on a grid whose best cell is worth `g_max`:
+    /// `per_m2` and `per_rad2` are in units of the normalised fit (a step of d m and a turn of
+    /// a rad lose `per_m2·d² + per_rad2·a²` of fit). Non-finite or negative weights are zero.
+    pub fn from_fit_weights(
+        per_m2: f64,
+        per_rad2: f64,
+        points: usize,
+        g_max: u32,
+        resolution_m: f64,
+        angular_step_rad: f64,
+    ) -> Self {
+        let full = points as f64 * f64::from(g_max) * Self::SCALE as f64;
+        let cost = |w: f64, unit: f64| {
+            let c = (w * unit * unit * full).round();
+            if c.is_finite() && c > 0.0 {
+                c.min(1e15) as i64
+            } else {
+                0
+            }
+        };
+        Self {
+            per_cell2: cost(per_m2, resolution_m),
+            per_step2: cost(per_rad2, angular_step_rad),
+        }
+    }
+
+    /// The penalised value of `score` at `z`.
+    pub fn value(&self, score: u32, z: WindowIndex) -> i64 {
+        let sq = |v: i32| i64::from(v) * i64::from(v);
+        i64::from(score) * Self::SCALE
+            - self.per_cell2 * (sq(z.dx) + sq(z.dy))
+            - self.per_step2 * sq(z.da)
+    }
+
+    /// Whether there is no cost at all (the paper).
+    pub fn is_zero(&self) -> bool {
+        self.per_cell2 == 0 && self.per_step2 == 0
+    }
+}
+
 impl SearchWindow {
     /// The window of the paper's parameters: `params.window_linear_m` rounded to whole cells,
     /// `params.window_angular_rad` rounded to whole `params.angular_step_rad`.

@@ -13,6 +13,7 @@ use anyhow::Context;
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};
 use odoless_sim::{ScanTruth, Sim};
+use odoless_slam::Penalty;
 use odoless_slam::brute_force::{WindowOptimum, brute_force_match};
 use odoless_slam::fast::fast_match;
 use odoless_slam::{ScoreGrid, ScoreKind, SearchWindow, Slam, SlamParams, filter_scan};
@@ -320,9 +321,9 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
             };
             let t = Instant::now();
             let r = if v.brute {
-                brute_force_match(grid, &pts, &centre, window)
+                brute_force_match(grid, &pts, &centre, window, &Penalty::default())
             } else {
-                fast_match(grid, &pts, &centre, window, None)
+                fast_match(grid, &pts, &centre, window, &Penalty::default(), None)
             };
             f.ms.push(t.elapsed().as_secs_f64() * 1e3);
             f.lookups.push(r.lookups as f64);
@@ -343,7 +344,7 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
     let (mut wide_same, mut wide_compared) = (0usize, 0usize);
     let wide_idx = variants.iter().position(|v| v.wide).unwrap_or(0);
     for (k, (pts, g)) in wide_guesses.iter().enumerate().take(args.wide_checks) {
-        let b = brute_force_match(&likelihood, pts, g, &wide);
+        let b = brute_force_match(&likelihood, pts, g, &wide, &Penalty::default());
         let f = figures[wide_idx].results[k];
         wide_compared += 1;
         wide_same += usize::from((b.score, b.z) == (f.score, f.z));

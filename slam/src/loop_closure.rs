@@ -1,0 +1,450 @@
+//! Loop closure over a pose graph (Hess et al. 2016, "Real-time loop closure in 2D LIDAR SLAM",
+//! Cartographer): the local SLAM ([`crate::Slam`]'s scan-to-map matching) keeps its own frame,
+//! the *local* frame, and is never disturbed; this layer keeps every inserted scan (a keyframe)
+//! as a node of a sparse pose graph, cuts the keyframes into finished submaps, searches each
+//! new keyframe against the older submaps nearby with the exact branch-and-bound matcher over a
+//! large window, and adds the matches above a score threshold as constraints. The graph is
+//! optimised with a Cauchy loss, so that a false closure is down-weighted rather than obeyed,
+//! and the *global* poses are the optimised nodes. A scan between keyframes is placed by its
+//! local motion from the last keyframe before it.
+//!
+//! Everything here is a function of the scans and their order: no clock, no threads, so the
+//! same log gives the same map.
+
+use crate::fast::fast_match_at_least;
+use crate::pose_graph::{
+    Edge, OptimiseReport, PoseGraph, PoseGraphError, PoseGraphParams, RobustLoss,
+};
+use crate::refine::refine;
+use crate::{Map, ScoreGrid, SearchWindow, SlamParams};
+use odoless_robot::Pose2;
+use odoless_robot::nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+/// The loop closure's settings (`slam.loop_closure.*`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoopClosureParams {
+    /// Build the pose graph and close loops. Default false (paper: none).
+    pub enabled: bool,
+    /// Keyframes per finished submap. Default 10.
+    pub submap_keyframes: usize,
+    /// Submaps holding any of the last this many keyframes are not searched: the local SLAM
+    /// already matched against them. Default 30.
+    pub exclude_recent_keyframes: usize,
+    /// Submaps whose first keyframe lies within this distance of the keyframe's global pose
+    /// are searched, m. Default 15.
+    pub search_radius_m: f64,
+    /// Half-width of the search window's translation, m. Default 3.
+    pub window_linear_m: f64,
+    /// Half-width of the search window's rotation, rad. Default 30°.
+    pub window_angular_rad: f64,
+    /// A match is a closure when its normalised fit (as the local SLAM's `fit`) is at least
+    /// this. Default 0.6.
+    pub min_fit: f64,
+    /// Search every this many keyframes (1: every keyframe). Default 1.
+    pub search_every_keyframes: usize,
+    /// σ of a sequential constraint (between consecutive keyframes, from the local SLAM),
+    /// translation, m. Default 0.05.
+    pub sequential_sigma_m: f64,
+    /// σ of a sequential constraint, rotation, rad. Default 0.5°.
+    pub sequential_sigma_rad: f64,
+    /// σ of a loop-closure constraint, translation, m. Default 0.05.
+    pub closure_sigma_m: f64,
+    /// σ of a loop-closure constraint, rotation, rad. Default 0.5°.
+    pub closure_sigma_rad: f64,
+    /// The Cauchy loss's scale on a closure's Mahalanobis residual. Default 3.
+    pub cauchy_c: f64,
+    /// A closure whose weight after optimisation is below this counts as rejected by the
+    /// robust loss. Default 0.1.
+    pub rejected_weight: f64,
+    /// Gauss–Newton iterations per optimisation. Default 30.
+    pub max_iterations: usize,
+}
+
+impl Default for LoopClosureParams {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            submap_keyframes: 10,
+            exclude_recent_keyframes: 30,
+            search_radius_m: 15.0,
+            window_linear_m: 3.0,
+            window_angular_rad: 30f64.to_radians(),
+            min_fit: 0.6,
+            search_every_keyframes: 1,
+            sequential_sigma_m: 0.05,
+            sequential_sigma_rad: 0.5f64.to_radians(),
+            closure_sigma_m: 0.05,
+            closure_sigma_rad: 0.5f64.to_radians(),
+            cauchy_c: 3.0,
+            rejected_weight: 0.1,
+            max_iterations: 30,
+        }
+    }
+}
+
+impl LoopClosureParams {
+    /// Rejects nonsense; the error names the field.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        for (field, v) in [
+            ("loop_closure.search_radius_m", self.search_radius_m),
+            ("loop_closure.window_linear_m", self.window_linear_m),
+            ("loop_closure.window_angular_rad", self.window_angular_rad),
+            ("loop_closure.min_fit", self.min_fit),
+            ("loop_closure.rejected_weight", self.rejected_weight),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err((field, format!("must be finite and ≥ 0, got {v}")));
+            }
+        }
+        for (field, v) in [
+            ("loop_closure.sequential_sigma_m", self.sequential_sigma_m),
+            (
+                "loop_closure.sequential_sigma_rad",
+                self.sequential_sigma_rad,
+            ),
+            ("loop_closure.closure_sigma_m", self.closure_sigma_m),
+            ("loop_closure.closure_sigma_rad", self.closure_sigma_rad),
+            ("loop_closure.cauchy_c", self.cauchy_c),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((field, format!("must be finite and positive, got {v}")));
+            }
+        }
+        for (field, v) in [
+            ("loop_closure.submap_keyframes", self.submap_keyframes),
+            (
+                "loop_closure.search_every_keyframes",
+                self.search_every_keyframes,
+            ),
+            ("loop_closure.max_iterations", self.max_iterations),
+        ] {
+            if v == 0 {
+                return Err((field, "must be at least 1".to_string()));
+            }
+        }
+        if self.min_fit > 1.0 {
+            return Err(("loop_closure.min_fit", "is a fraction, must be ≤ 1".into()));
+        }
+        if self.window_angular_rad > std::f64::consts::PI {
+            return Err((
+                "loop_closure.window_angular_rad",
+                "must be at most π".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One inserted scan: its local pose and what the maps are built from.
+#[derive(Clone, Debug)]
+struct Keyframe {
+    /// Index of the scan in the SLAM's trajectory.
+    scan: usize,
+    /// Pose in the local frame, as the local SLAM estimated it.
+    local: Pose2,
+    /// Mapping points, sensor frame.
+    points: Vec<Point2<f64>>,
+    /// Surface samples between returns, sensor frame.
+    surface: Vec<Point2<f64>>,
+    /// The points matched in a loop search, sensor frame.
+    sparse: Vec<Point2<f64>>,
+}
+
+/// A finished submap: the map of consecutive keyframes in the local frame.
+#[derive(Clone, Debug)]
+struct FinishedSubmap {
+    /// Its first keyframe (the node the closures are attached to).
+    first: usize,
+    /// One past its last keyframe.
+    end: usize,
+    grid: ScoreGrid,
+}
+
+/// An accepted loop closure, as drawn in the pictures.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Closure {
+    /// The scan (trajectory index) of the submap's first keyframe.
+    pub from_scan: usize,
+    /// The scan that matched.
+    pub to_scan: usize,
+    /// The match's normalised fit.
+    pub fit: f64,
+    /// Its weight after the last optimisation (1 trusted, near 0 rejected by the robust loss).
+    pub weight: f64,
+}
+
+/// What the loop closure did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct LoopClosureStats {
+    /// Keyframes (graph nodes).
+    pub keyframes: usize,
+    /// Finished submaps.
+    pub submaps: usize,
+    /// Searches of a keyframe against a submap.
+    pub searches: usize,
+    /// Searches that found a match above the threshold (constraints added).
+    pub accepted: usize,
+    /// Accepted constraints the robust loss turned down (weight below `rejected_weight`).
+    pub rejected: usize,
+    /// Optimisations run.
+    pub optimisations: usize,
+    /// Optimisations that failed (the graph kept its previous poses).
+    pub failed_optimisations: usize,
+}
+
+/// The pose graph, the keyframes and their submaps.
+#[derive(Clone, Debug)]
+pub struct LoopCloser {
+    params: LoopClosureParams,
+    slam: SlamParams,
+    graph: PoseGraph,
+    keyframes: Vec<Keyframe>,
+    submaps: Vec<FinishedSubmap>,
+    closures: Vec<(usize, Closure)>,
+    stats: LoopClosureStats,
+}
+
+impl LoopCloser {
+    /// An empty graph for `slam`'s settings (its `loop_closure` table).
+    pub fn new(slam: &SlamParams) -> Self {
+        // The submaps' score pyramids need only the levels the search window's roots use
+        // (about a quarter of its span): fewer levels, far less memory per submap.
+        let span_cells = 2.0 * slam.loop_closure.window_linear_m / slam.resolution_m + 1.0;
+        let levels = (span_cells / 4.0).max(8.0).log2().ceil() as u32;
+        Self {
+            params: slam.loop_closure.clone(),
+            slam: SlamParams {
+                pyramid_levels: levels.min(slam.pyramid_levels),
+                ..slam.clone()
+            },
+            graph: PoseGraph::new(),
+            keyframes: Vec::new(),
+            submaps: Vec::new(),
+            closures: Vec::new(),
+            stats: LoopClosureStats::default(),
+        }
+    }
+
+    /// What it did so far.
+    pub fn stats(&self) -> LoopClosureStats {
+        LoopClosureStats {
+            keyframes: self.keyframes.len(),
+            submaps: self.submaps.len(),
+            ..self.stats
+        }
+    }
+
+    /// The accepted closures with their current weights.
+    pub fn closures(&self) -> Vec<Closure> {
+        self.closures.iter().map(|(_, c)| *c).collect()
+    }
+
+    /// The keyframe's global pose (the optimised node).
+    fn global(&self, k: usize) -> Pose2 {
+        self.graph.nodes()[k]
+    }
+
+    /// The global pose of a scan at `local` pose, taken after keyframe `k`: the keyframe's
+    /// global pose moved by the local motion since.
+    fn place(&self, k: usize, local: &Pose2) -> Pose2 {
+        self.global(k)
+            .compose(&self.keyframes[k].local.between(local))
+    }
+
+    /// The global pose of the scan at `scan` with local pose `local`: placed after the last
+    /// keyframe at or before it, or the local pose itself before the first keyframe.
+    pub fn global_pose(&self, scan: usize, local: &Pose2) -> Pose2 {
+        let k = self.keyframes.partition_point(|kf| kf.scan <= scan);
+        if k == 0 {
+            *local
+        } else {
+            self.place(k - 1, local)
+        }
+    }
+
+    /// Adds an inserted scan (trajectory index `scan`, local pose `local`) and closes what
+    /// loops it can. Returns whether the graph was optimised.
+    pub fn add_keyframe(
+        &mut self,
+        scan: usize,
+        local: Pose2,
+        points: Vec<Point2<f64>>,
+        surface: Vec<Point2<f64>>,
+        sparse: Vec<Point2<f64>>,
+    ) -> bool {
+        let p = &self.params;
+        let global = match self.keyframes.last() {
+            None => local,
+            Some(_) => self.place(self.keyframes.len() - 1, &local),
+        };
+        let node = self.graph.add_node(global);
+        if let Some(prev) = self.keyframes.last() {
+            let info = Edge::diagonal_information(
+                p.sequential_sigma_m,
+                p.sequential_sigma_m,
+                p.sequential_sigma_rad,
+            );
+            let edge = Edge::new(node - 1, node, prev.local.between(&local), info);
+            // The nodes exist and the measurement is finite (the local SLAM's poses are).
+            let _ = self.graph.add_edge(edge);
+        }
+        self.keyframes.push(Keyframe {
+            scan,
+            local,
+            points,
+            surface,
+            sparse,
+        });
+        self.finish_submap();
+        if node % self.params.search_every_keyframes != 0 {
+            return false;
+        }
+        let added = self.search(node);
+        if added == 0 {
+            return false;
+        }
+        self.optimise().is_ok()
+    }
+
+    /// Finishes a submap once enough keyframes have arrived since the last one.
+    fn finish_submap(&mut self) {
+        let first = self.submaps.last().map_or(0, |s| s.end);
+        let end = self.keyframes.len();
+        if end - first < self.params.submap_keyframes {
+            return;
+        }
+        let mut map = Map::new(&self.slam);
+        for kf in &self.keyframes[first..end] {
+            map.insert_scan(&kf.local, &kf.points, &kf.surface);
+        }
+        let grid = ScoreGrid::build(&map, &self.slam);
+        self.submaps.push(FinishedSubmap { first, end, grid });
+    }
+
+    /// Searches keyframe `k` against the older submaps nearby; returns the closures added.
+    fn search(&mut self, k: usize) -> usize {
+        let p = self.params.clone();
+        let window = SearchWindow::new(
+            p.window_linear_m,
+            p.window_angular_rad,
+            self.slam.angular_step_rad,
+            self.slam.resolution_m,
+        );
+        let here = self.global(k);
+        let kf = &self.keyframes[k];
+        if kf.sparse.is_empty() {
+            return 0;
+        }
+        let mut found = Vec::new();
+        for (s, submap) in self.submaps.iter().enumerate() {
+            if submap.end + p.exclude_recent_keyframes > k + 1 {
+                continue;
+            }
+            let anchor = self.global(submap.first);
+            if anchor.distance_m(&here) > p.search_radius_m {
+                continue;
+            }
+            self.stats.searches += 1;
+            // The keyframe's pose in the submap's frame (the local frame as it was when the
+            // submap was built), from the graph's current relative pose.
+            let first_local = self.keyframes[submap.first].local;
+            let guess = first_local.compose(&anchor.between(&here));
+            let g_max = u32::from(submap.grid.max_value());
+            let min_score = (p.min_fit * (kf.sparse.len() as f64) * f64::from(g_max)).ceil();
+            let Some(opt) =
+                fast_match_at_least(&submap.grid, &kf.sparse, &guess, &window, min_score as u32)
+            else {
+                continue;
+            };
+            let res = submap.grid.geometry().resolution_m;
+            let mut pose = window.pose_of(&guess, opt.z, res);
+            if self.slam.refine {
+                pose = refine(
+                    &submap.grid,
+                    &kf.sparse,
+                    &pose,
+                    res,
+                    window.angular_step_rad,
+                );
+            }
+            let fit = f64::from(opt.score) / (kf.sparse.len() as f64 * f64::from(g_max));
+            found.push((s, first_local.between(&pose), fit));
+        }
+        let info =
+            Edge::diagonal_information(p.closure_sigma_m, p.closure_sigma_m, p.closure_sigma_rad);
+        let mut added = 0;
+        for (s, measurement, fit) in found {
+            let first = self.submaps[s].first;
+            let edge = Edge::new(first, k, measurement, info)
+                .with_loss(RobustLoss::Cauchy { c: p.cauchy_c });
+            if let Ok(e) = self.graph.add_edge(edge) {
+                self.stats.accepted += 1;
+                added += 1;
+                self.closures.push((
+                    e,
+                    Closure {
+                        from_scan: self.keyframes[first].scan,
+                        to_scan: self.keyframes[k].scan,
+                        fit,
+                        weight: 1.0,
+                    },
+                ));
+            }
+        }
+        added
+    }
+
+    /// Optimises the graph; on failure the nodes keep their poses.
+    fn optimise(&mut self) -> Result<OptimiseReport, PoseGraphError> {
+        self.stats.optimisations += 1;
+        let before = self.graph.clone();
+        let params = PoseGraphParams {
+            max_iterations: self.params.max_iterations,
+            ..PoseGraphParams::default()
+        };
+        match self.graph.optimise(&params) {
+            Ok(report) => {
+                for (e, c) in &mut self.closures {
+                    c.weight = report.edge_weights.get(*e).copied().unwrap_or(1.0);
+                }
+                self.stats.rejected = self
+                    .closures
+                    .iter()
+                    .filter(|(_, c)| c.weight < self.params.rejected_weight)
+                    .count();
+                Ok(report)
+            }
+            Err(e) => {
+                self.graph = before;
+                self.stats.failed_optimisations += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// The map of every keyframe at its global pose (the map the optimised graph makes).
+    pub fn global_map(&self) -> Map {
+        let mut map = Map::new(&self.slam);
+        for (k, kf) in self.keyframes.iter().enumerate() {
+            map.insert_scan(&self.global(k), &kf.points, &kf.surface);
+        }
+        map
+    }
+
+    /// Bytes held by the keyframes' points and the submaps' score grids.
+    pub fn memory_bytes(&self) -> usize {
+        let points: usize = self
+            .keyframes
+            .iter()
+            .map(|k| (k.points.len() + k.surface.len() + k.sparse.len()) * 16)
+            .sum();
+        points
+            + self
+                .submaps
+                .iter()
+                .map(|s| s.grid.memory_bytes())
+                .sum::<usize>()
+    }
+}
