@@ -7,6 +7,18 @@
 //! are both found in the trajectory (within a tolerance). Relations are planar here: z, roll
 //! and pitch of a relations file are read and ignored. This module knows trajectories and
 //! relations, nothing of scans or maps.
+//!
+//! Poses are paired by stamp, or by order when both files come from the same log with one
+//! pose per scan (`--match order`). Pairing by stamp is refused, not attempted, when a file's
+//! stamps do not increase by more than twice the tolerance from each pose to the next: then a
+//! stamp of the other file could pair with either of two poses (infinite-corridor prints 5
+//! distinct stamps for 1941 scans), or the stamps' order is not the poses' and "k poses apart"
+//! would mean something else by stamp than by scan. A score over nothing is an error, never 0.
+//!
+//! The ATE is given twice: after moving the trajectory so that its first paired pose lies on
+//! the reference's (what a map started at the first scan assumes), and after the best rigid
+//! transform in the least-squares sense (Umeyama 1991 without the scale, as `evo_ape -a`), which
+//! does not charge the whole trajectory for an error in its first pose.
 
 use odoless_robot::Pose2;
 use serde::Serialize;
@@ -33,7 +45,8 @@ pub struct Relation {
     pub delta: Pose2,
 }
 
-/// Why a trajectory or relations file could not be read.
+/// Why a trajectory or relations file could not be read, or scored without risking a wrong
+/// or an empty score.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     /// Could not read the file.
@@ -54,6 +67,196 @@ pub enum EvalError {
         /// What is wrong.
         message: String,
     },
+    /// A trajectory file with no pose in it.
+    #[error("{path}: no pose in it: nothing to score")]
+    NoPoses {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A relations file with no relation in it.
+    #[error("{path}: no relation in it: nothing to score")]
+    NoRelations {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Stamps that cannot pair poses by time without risking the wrong pose.
+    #[error("{path}: cannot pair its poses by time: {}; {remedy}", .faults.describe(*.poses, *.tolerance_s))]
+    AmbiguousStamps {
+        /// The file.
+        path: PathBuf,
+        /// Its poses.
+        poses: usize,
+        /// What is wrong with its stamps.
+        faults: StampFaults,
+        /// The tolerance the stamps were checked with, s.
+        tolerance_s: f64,
+        /// What to do instead.
+        remedy: Remedy,
+    },
+    /// `--match order` on two files that are not one pose per scan of the same log.
+    #[error(
+        "--match order pairs the i-th pose of {first} with the i-th of {second}, but the first has {first_poses} poses and the second {second_poses}: they are not one pose per scan of the same log"
+    )]
+    PoseCountsDiffer {
+        /// The trajectory.
+        first: PathBuf,
+        /// Its poses.
+        first_poses: usize,
+        /// The file it was paired with.
+        second: PathBuf,
+        /// Its poses.
+        second_poses: usize,
+    },
+    /// No pose of the trajectory has a reference pose at its stamp.
+    #[error(
+        "no pose of {trajectory} has a stamp within {tolerance_s} s of one of {reference}: nothing to score (are they from the same log?)"
+    )]
+    NothingPaired {
+        /// The trajectory.
+        trajectory: PathBuf,
+        /// The reference.
+        reference: PathBuf,
+        /// The tolerance, s.
+        tolerance_s: f64,
+    },
+    /// A reference too short for a pose gap.
+    #[error(
+        "k={k}: {reference} has {poses} poses, so none are {k} apart: nothing to score (lower --k)"
+    )]
+    TooFewPoses {
+        /// The reference.
+        reference: PathBuf,
+        /// Its poses.
+        poses: usize,
+        /// The pose gap.
+        k: usize,
+    },
+    /// Relations none of which has both its stamps in the trajectory.
+    #[error(
+        "{set}: none of its {relations} relations has both stamps within {tolerance_s} s of poses of {trajectory}: nothing to score"
+    )]
+    NoRelationMatched {
+        /// The relation set (a file, or `k=N`).
+        set: String,
+        /// Its relations.
+        relations: usize,
+        /// The trajectory.
+        trajectory: PathBuf,
+        /// The tolerance, s.
+        tolerance_s: f64,
+    },
+}
+
+/// What to do when pairing by time is refused; it depends on what was being paired.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Remedy {
+    /// Two trajectories: pair them by order if they are one pose per scan of the same log.
+    MatchOrder,
+    /// A trajectory and a relations file: relations name their poses by stamp only.
+    Relations,
+    /// A trajectory and the scans of its log (`--scans`), paired by stamp only.
+    Scans,
+}
+
+impl std::fmt::Display for Remedy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Remedy::MatchOrder => {
+                "if both files come from the same log with one pose per scan (as a replay's trajectory.tum and reference.tum), pair them by order with --match order"
+            }
+            Remedy::Relations => {
+                "a relations file names its poses by stamp, so --match order does not apply to it; score against the reference trajectory instead (--reference REF --match order)"
+            }
+            Remedy::Scans => {
+                "--scans pairs the log's scans with the trajectory's poses by stamp, and --match order does not apply to it"
+            }
+        })
+    }
+}
+
+/// What keeps a file's stamps from pairing its poses by time. Each stamp must be later than
+/// the one before it by more than twice the tolerance: two poses closer than that could both
+/// be within the tolerance of one stamp of the other file, and a file whose stamps go back
+/// has them in another order than its poses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StampFaults {
+    /// Poses stamped within twice the tolerance of the pose before them.
+    pub repeats: usize,
+    /// 0-based index of the first of them.
+    pub first_repeat: Option<usize>,
+    /// Poses stamped earlier than the pose before them, by more than twice the tolerance.
+    pub backwards: usize,
+    /// 0-based index of the first of them.
+    pub first_backwards: Option<usize>,
+}
+
+impl StampFaults {
+    /// The faults of `poses` (in file order) for pairing within `tolerance_s`.
+    pub fn of(poses: &[StampedPose], tolerance_s: f64) -> Self {
+        let mut faults = Self::default();
+        for (i, w) in poses.windows(2).enumerate() {
+            let gap_s = w[1].stamp_s - w[0].stamp_s;
+            if gap_s.abs() <= 2.0 * tolerance_s {
+                faults.repeats += 1;
+                faults.first_repeat.get_or_insert(i + 1);
+            } else if gap_s < 0.0 {
+                faults.backwards += 1;
+                faults.first_backwards.get_or_insert(i + 1);
+            }
+        }
+        faults
+    }
+
+    /// Whether the stamps pair by time.
+    pub fn is_empty(&self) -> bool {
+        self.repeats == 0 && self.backwards == 0
+    }
+
+    /// The faults in words, for a file of `poses` poses checked with `tolerance_s`.
+    fn describe(&self, poses: usize, tolerance_s: f64) -> String {
+        let at = |i: Option<usize>| {
+            i.map_or(String::new(), |i| {
+                format!(" (the first at pose {i}, counted from 0)")
+            })
+        };
+        let mut parts = Vec::new();
+        if self.repeats > 0 {
+            parts.push(format!(
+                "{} of its {poses} stamps repeat the one before within 2 × {tolerance_s} s{}, so one stamp of the other file could pair with either pose",
+                self.repeats,
+                at(self.first_repeat)
+            ));
+        }
+        if self.backwards > 0 {
+            parts.push(format!(
+                "{} of its {poses} stamps go back in time{}, so their order is not the poses'",
+                self.backwards,
+                at(self.first_backwards)
+            ));
+        }
+        parts.join("; ")
+    }
+}
+
+/// Refuses to pair `poses` (read from `path`, in file order) by time when [`StampFaults`]
+/// finds any fault.
+pub fn check_stamps(
+    path: &Path,
+    poses: &[StampedPose],
+    tolerance_s: f64,
+    remedy: Remedy,
+) -> Result<(), EvalError> {
+    let faults = StampFaults::of(poses, tolerance_s);
+    if faults.is_empty() {
+        return Ok(());
+    }
+    Err(EvalError::AmbiguousStamps {
+        path: path.to_path_buf(),
+        poses: poses.len(),
+        faults,
+        tolerance_s,
+        remedy,
+    })
 }
 
 /// Mean, standard deviation, RMS and maximum of a set of errors.
@@ -102,15 +305,80 @@ pub struct RelationError {
     pub rotation_deg: Stats,
 }
 
-/// The absolute trajectory error after aligning the first matched pose.
+/// A rigid 2D transform applied to a trajectory before its ATE, in user units.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Alignment {
+    /// Translation along x, m.
+    pub x_m: f64,
+    /// Translation along y, m.
+    pub y_m: f64,
+    /// Rotation, deg.
+    pub theta_deg: f64,
+}
+
+impl From<Pose2> for Alignment {
+    fn from(p: Pose2) -> Self {
+        Self {
+            x_m: p.x(),
+            y_m: p.y(),
+            theta_deg: p.theta().to_degrees(),
+        }
+    }
+}
+
+/// The absolute trajectory error after moving the trajectory by `alignment`.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct AbsoluteError {
     /// Poses matched between the two trajectories.
     pub poses_used: usize,
+    /// Poses of the trajectory with no reference pose at their stamp.
+    pub poses_unmatched: usize,
+    /// The transform applied to the trajectory before comparing.
+    pub alignment: Alignment,
     /// Position error, m.
     pub translation_m: Stats,
     /// Heading error, deg.
     pub rotation_deg: Stats,
+}
+
+/// One relation's error.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Difference {
+    /// |ε.t|, m.
+    pub translation_m: f64,
+    /// |ε.θ|, deg.
+    pub rotation_deg: f64,
+}
+
+/// A step between consecutive reference poses (a k = 1 relation) that the trajectory gets
+/// badly wrong.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct StepError {
+    /// The step from reference pose `step` to `step + 1`, counted from 0 (in a replay's
+    /// output, the scan index).
+    pub step: usize,
+    /// Stamp of its first pose, s.
+    pub t1_s: f64,
+    /// Stamp of its second pose, s.
+    pub t2_s: f64,
+    /// Its error.
+    #[serde(flatten)]
+    pub error: Difference,
+}
+
+/// The steps whose error passes a threshold: a mean over hundreds of steps hides the few
+/// where the estimate jumped (a slip along a corridor, a heading flip), which are the
+/// failures to look at.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CatastrophicSteps {
+    /// A step is catastrophic when its translational error is over this, m…
+    pub threshold_m: f64,
+    /// …or its rotational error over this, deg.
+    pub threshold_deg: f64,
+    /// Steps scored (both poses paired).
+    pub steps_scored: usize,
+    /// The catastrophic ones, in order.
+    pub steps: Vec<StepError>,
 }
 
 /// The index of the pose stamped within `tolerance_s` of `t` (the nearest), if any.
@@ -127,6 +395,28 @@ pub fn find_stamp(traj: &[StampedPose], t: f64, tolerance_s: f64) -> Option<usiz
         .map(|(j, _)| j)
 }
 
+/// Kümmerle et al. 2009: the error of each of `relations` on `traj`, `None` where a stamp is
+/// not found; stamps matched within `tolerance_s`. `traj` must be sorted by stamp.
+pub fn relation_errors(
+    traj: &[StampedPose],
+    relations: &[Relation],
+    tolerance_s: f64,
+) -> Vec<Option<Difference>> {
+    relations
+        .iter()
+        .map(|r| {
+            let i = find_stamp(traj, r.t1_s, tolerance_s)?;
+            let j = find_stamp(traj, r.t2_s, tolerance_s)?;
+            let delta = traj[i].pose.between(&traj[j].pose);
+            let e = r.delta.between(&delta);
+            Some(Difference {
+                translation_m: e.position().coords.norm(),
+                rotation_deg: e.theta().abs().to_degrees(),
+            })
+        })
+        .collect()
+}
+
 /// Kümmerle et al. 2009: the error of `traj` on `relations`; stamps matched within
 /// `tolerance_s`. `traj` must be sorted by stamp.
 pub fn relation_error(
@@ -134,27 +424,51 @@ pub fn relation_error(
     relations: &[Relation],
     tolerance_s: f64,
 ) -> RelationError {
-    let mut trans = Vec::new();
-    let mut rot = Vec::new();
-    let mut unmatched = 0;
-    for r in relations {
-        let (Some(i), Some(j)) = (
-            find_stamp(traj, r.t1_s, tolerance_s),
-            find_stamp(traj, r.t2_s, tolerance_s),
-        ) else {
-            unmatched += 1;
-            continue;
-        };
-        let delta = traj[i].pose.between(&traj[j].pose);
-        let e = r.delta.between(&delta);
-        trans.push(e.position().coords.norm());
-        rot.push(e.theta().abs().to_degrees());
-    }
+    let found: Vec<Difference> = relation_errors(traj, relations, tolerance_s)
+        .into_iter()
+        .flatten()
+        .collect();
+    let trans: Vec<f64> = found.iter().map(|d| d.translation_m).collect();
+    let rot: Vec<f64> = found.iter().map(|d| d.rotation_deg).collect();
     RelationError {
-        relations_used: trans.len(),
-        relations_unmatched: unmatched,
+        relations_used: found.len(),
+        relations_unmatched: relations.len() - found.len(),
         translation_m: Stats::of(&trans),
         rotation_deg: Stats::of(&rot),
+    }
+}
+
+/// The steps between consecutive poses of `reference` whose error on `traj` is over
+/// `threshold_m` or `threshold_deg`. `traj` must be sorted by stamp.
+pub fn catastrophic_steps(
+    traj: &[StampedPose],
+    reference: &[StampedPose],
+    tolerance_s: f64,
+    threshold_m: f64,
+    threshold_deg: f64,
+) -> CatastrophicSteps {
+    let relations = relations_k_apart(reference, 1);
+    let errors = relation_errors(traj, &relations, tolerance_s);
+    CatastrophicSteps {
+        threshold_m,
+        threshold_deg,
+        steps_scored: errors.iter().flatten().count(),
+        steps: relations
+            .iter()
+            .zip(&errors)
+            .enumerate()
+            .filter_map(|(step, (r, e))| {
+                let e = (*e)?;
+                (e.translation_m > threshold_m || e.rotation_deg > threshold_deg).then_some(
+                    StepError {
+                        step,
+                        t1_s: r.t1_s,
+                        t2_s: r.t2_s,
+                        error: e,
+                    },
+                )
+            })
+            .collect(),
     }
 }
 
@@ -173,23 +487,23 @@ pub fn relations_k_apart(reference: &[StampedPose], k: usize) -> Vec<Relation> {
         .collect()
 }
 
-/// Absolute trajectory error of `traj` against `reference` after moving `traj` so that its
-/// first pose matched in time coincides with the reference's.
-pub fn absolute_error(
+/// The pairs (trajectory pose, reference pose) whose stamps match within `tolerance_s`, in
+/// the trajectory's order. `reference` must be sorted by stamp.
+pub fn paired_poses(
     traj: &[StampedPose],
     reference: &[StampedPose],
     tolerance_s: f64,
-) -> AbsoluteError {
-    let pairs: Vec<(Pose2, Pose2)> = traj
-        .iter()
+) -> Vec<(Pose2, Pose2)> {
+    traj.iter()
         .filter_map(|p| {
             find_stamp(reference, p.stamp_s, tolerance_s).map(|j| (p.pose, reference[j].pose))
         })
-        .collect();
-    let Some((e0, r0)) = pairs.first().copied() else {
-        return AbsoluteError::default();
-    };
-    let align = r0.compose(&e0.inverse());
+        .collect()
+}
+
+/// The ATE of `pairs` (trajectory, reference) after moving the trajectory's poses by `align`;
+/// `poses` is how many the trajectory has.
+fn absolute_error_after(align: Pose2, pairs: &[(Pose2, Pose2)], poses: usize) -> AbsoluteError {
     let (trans, rot): (Vec<f64>, Vec<f64>) = pairs
         .iter()
         .map(|(e, r)| {
@@ -199,9 +513,96 @@ pub fn absolute_error(
         .unzip();
     AbsoluteError {
         poses_used: pairs.len(),
+        poses_unmatched: poses - pairs.len(),
+        alignment: align.into(),
         translation_m: Stats::of(&trans),
         rotation_deg: Stats::of(&rot),
     }
+}
+
+/// Absolute trajectory error of `traj` against `reference` after moving `traj` so that its
+/// first pose matched in time coincides with the reference's. `reference` must be sorted by
+/// stamp.
+pub fn absolute_error(
+    traj: &[StampedPose],
+    reference: &[StampedPose],
+    tolerance_s: f64,
+) -> AbsoluteError {
+    let pairs = paired_poses(traj, reference, tolerance_s);
+    let Some((e0, r0)) = pairs.first().copied() else {
+        return AbsoluteError {
+            poses_unmatched: traj.len(),
+            ..AbsoluteError::default()
+        };
+    };
+    absolute_error_after(r0.compose(&e0.inverse()), &pairs, traj.len())
+}
+
+/// Absolute trajectory error of `traj` against `reference` after the rigid transform that
+/// brings the matched positions closest ([`best_rigid_alignment`]), as `evo_ape -a` does.
+/// `reference` must be sorted by stamp.
+pub fn aligned_absolute_error(
+    traj: &[StampedPose],
+    reference: &[StampedPose],
+    tolerance_s: f64,
+) -> AbsoluteError {
+    let pairs = paired_poses(traj, reference, tolerance_s);
+    if pairs.is_empty() {
+        return AbsoluteError {
+            poses_unmatched: traj.len(),
+            ..AbsoluteError::default()
+        };
+    }
+    absolute_error_after(best_rigid_alignment(&pairs), &pairs, traj.len())
+}
+
+/// The rotation and translation (no scale) that minimise Σ |R·eᵢ + t − rᵢ|² over the
+/// positions of `pairs` (estimate, reference): Umeyama 1991 ("Least-squares estimation of
+/// transformation parameters between two point patterns"), eqs. 40–42 with c = 1. In 2D the
+/// SVD reduces to one angle, θ = atan2(Σ a × b, Σ a · b) over the centred positions a, b,
+/// which is a rotation by construction (no reflection to correct), and t = r̄ − R·ē.
+///
+/// When the positions do not fix a rotation (they all coincide, as for a robot turning on
+/// the spot), the circular mean of the heading differences is used; with no pair, the
+/// identity.
+pub fn best_rigid_alignment(pairs: &[(Pose2, Pose2)]) -> Pose2 {
+    if pairs.is_empty() {
+        return Pose2::identity();
+    }
+    let n = pairs.len() as f64;
+    let mean = |pick: fn(&(Pose2, Pose2)) -> Pose2| {
+        let (x, y) = pairs.iter().fold((0.0, 0.0), |(x, y), p| {
+            let q = pick(p);
+            (x + q.x(), y + q.y())
+        });
+        (x / n, y / n)
+    };
+    let (ex, ey) = mean(|p| p.0);
+    let (rx, ry) = mean(|p| p.1);
+    let (mut dot, mut cross, mut spread) = (0.0, 0.0, 0.0);
+    for (e, r) in pairs {
+        let (ax, ay) = (e.x() - ex, e.y() - ey);
+        let (bx, by) = (r.x() - rx, r.y() - ry);
+        dot += ax * bx + ay * by;
+        cross += ax * by - ay * bx;
+        spread += ax * ax + ay * ay + bx * bx + by * by;
+    }
+    // Rounding leaves centred positions of ~1e-16 m where all coincide: no direction in them.
+    let theta = if spread > 1e-12 && dot.hypot(cross) > 1e-9 * spread {
+        cross.atan2(dot)
+    } else {
+        let (s, c) = pairs.iter().fold((0.0, 0.0), |(s, c), (e, r)| {
+            let d = r.theta() - e.theta();
+            (s + d.sin(), c + d.cos())
+        });
+        s.atan2(c)
+    };
+    let (sin, cos) = theta.sin_cos();
+    Pose2::new(
+        rx - (cos * ex - sin * ey),
+        ry - (sin * ex + cos * ey),
+        theta,
+    )
 }
 
 /// Heading (yaw) of a unit quaternion.
@@ -247,7 +648,15 @@ fn numbers(path: &Path, line: usize, text: &str, n: usize) -> Result<Vec<f64>, E
 /// Reads a TUM trajectory (`timestamp x y z qx qy qz qw` per line, `#` comments), sorted by
 /// stamp; the planar pose is (x, y, yaw).
 pub fn read_tum(path: &Path) -> Result<Vec<StampedPose>, EvalError> {
-    let mut out = lines_of(path)?
+    let mut out = read_tum_in_file_order(path)?;
+    out.sort_by(|a, b| a.stamp_s.total_cmp(&b.stamp_s));
+    Ok(out)
+}
+
+/// Reads a TUM trajectory as [`read_tum`] does, but keeps the file's order: pairing by order
+/// needs it, and checking stamps needs to see where they go back.
+pub fn read_tum_in_file_order(path: &Path) -> Result<Vec<StampedPose>, EvalError> {
+    lines_of(path)?
         .into_iter()
         .map(|(line, text)| {
             let v = numbers(path, line, &text, 8)?;
@@ -256,9 +665,7 @@ pub fn read_tum(path: &Path) -> Result<Vec<StampedPose>, EvalError> {
                 pose: Pose2::new(v[1], v[2], yaw_of_quaternion(v[4], v[5], v[6], v[7])),
             })
         })
-        .collect::<Result<Vec<_>, EvalError>>()?;
-    out.sort_by(|a, b| a.stamp_s.total_cmp(&b.stamp_s));
-    Ok(out)
+        .collect()
 }
 
 /// Writes a TUM trajectory: `timestamp x y z qx qy qz qw`, z = 0, rotation about z.
@@ -366,12 +773,36 @@ pub struct EvalArgs {
     /// more, black nothing to match), as PNG.
     #[arg(long, value_name = "FILE", requires = "scans")]
     pub picture: Option<PathBuf>,
+    /// How to pair the trajectory's poses with the reference's: `time` by stamp, within
+    /// `--tolerance-s` (refused when a stamp could pair with two poses, or stamps go back);
+    /// `order` the i-th pose with the i-th, for two files of one pose per scan of the same log
+    /// (a replay's trajectory.tum and reference.tum). A relations file and `--scans` pair by
+    /// stamp only.
+    #[arg(long = "match", value_enum, default_value_t = MatchBy::Time)]
+    pub match_by: MatchBy,
     /// Two stamps match when they differ by at most this, s.
     #[arg(long, default_value_t = 1e-3)]
     pub tolerance_s: f64,
+    /// With `--reference`: a step between consecutive poses is catastrophic when its
+    /// translational error is over this, m.
+    #[arg(long, default_value_t = 0.5)]
+    pub catastrophic_m: f64,
+    /// With `--reference`: … or its rotational error is over this, deg.
+    #[arg(long, default_value_t = 10.0)]
+    pub catastrophic_deg: f64,
     /// Write the figures as JSON to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+/// How the poses of two trajectories are paired.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MatchBy {
+    /// By stamp, within the tolerance.
+    Time,
+    /// The i-th pose of one file with the i-th of the other.
+    Order,
 }
 
 /// The figures `odoless eval` prints.
@@ -379,10 +810,16 @@ pub struct EvalArgs {
 pub struct EvalReport {
     /// The scored trajectory.
     pub trajectory: PathBuf,
+    /// How its poses were paired with the reference's.
+    pub matching: MatchBy,
     /// Per relation set (the file, or `k=N` for generated ones).
     pub relations: Vec<(String, RelationError)>,
-    /// ATE against the reference, when one was given.
+    /// ATE against the reference after aligning the first paired pose, when one was given.
     pub absolute: Option<AbsoluteError>,
+    /// ATE against the reference after the best rigid alignment.
+    pub absolute_aligned: Option<AbsoluteError>,
+    /// The steps between consecutive reference poses with an error over the thresholds.
+    pub catastrophic: Option<CatastrophicSteps>,
     /// With `--third`: the three trajectories' own noise, per `--k` (trajectory, reference,
     /// third, in that order).
     pub noise: Vec<crate::noise::HatEstimate>,
@@ -404,78 +841,346 @@ fn print_relation(name: &str, e: &RelationError) -> std::io::Result<()> {
     )
 }
 
-/// Runs `odoless eval`.
-pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
+/// `poses` stamped with their rank in the file. Pairing two such lists by stamp, exactly,
+/// pairs the i-th pose of one file with the i-th of the other, so every metric serves both
+/// ways of pairing.
+fn by_rank(poses: &[StampedPose]) -> Vec<StampedPose> {
+    poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| StampedPose {
+            stamp_s: i as f64,
+            pose: p.pose,
+        })
+        .collect()
+}
+
+/// Ranks are integers, exact in f64: they pair with no tolerance.
+const RANK_TOLERANCE_S: f64 = 0.0;
+
+fn read_poses(path: &Path) -> Result<Vec<StampedPose>, EvalError> {
+    let poses = read_tum_in_file_order(path)?;
+    if poses.is_empty() {
+        return Err(EvalError::NoPoses {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(poses)
+}
+
+fn same_count(
+    first: &Path,
+    first_poses: &[StampedPose],
+    second: &Path,
+    second_poses: &[StampedPose],
+) -> Result<(), EvalError> {
+    if first_poses.len() == second_poses.len() {
+        return Ok(());
+    }
+    Err(EvalError::PoseCountsDiffer {
+        first: first.to_path_buf(),
+        first_poses: first_poses.len(),
+        second: second.to_path_buf(),
+        second_poses: second_poses.len(),
+    })
+}
+
+/// The error of `traj` on the relation set `name`, refused when it compares nothing.
+fn score_relations(
+    name: &str,
+    traj: (&Path, &[StampedPose]),
+    relations: &[Relation],
+    tolerance_s: f64,
+) -> Result<RelationError, EvalError> {
+    let e = relation_error(traj.1, relations, tolerance_s);
+    if e.relations_used == 0 {
+        return Err(EvalError::NoRelationMatched {
+            set: name.to_string(),
+            relations: relations.len(),
+            trajectory: traj.0.to_path_buf(),
+            tolerance_s,
+        });
+    }
+    Ok(e)
+}
+
+/// Refuses options that cannot make sense together, before reading anything.
+fn check_args(args: &EvalArgs) -> anyhow::Result<()> {
     if args.third.is_some() && args.reference.is_none() {
         anyhow::bail!(
             "--third needs --reference: the three-cornered hat compares the trajectory, the reference and the third"
         );
     }
-    let traj = read_tum(&args.trajectory)?;
+    if args.match_by == MatchBy::Order {
+        if args.relations.is_some() {
+            anyhow::bail!(
+                "--match order does not apply to --relations: it pairs two trajectories pose by pose, and a relations file names its poses by stamp; to score by order, give the reference trajectory instead (--reference REF --match order)"
+            );
+        }
+        if args.scans.is_some() {
+            anyhow::bail!(
+                "--match order does not apply to --scans: it pairs the log's scans with the trajectory's poses by stamp; run it without --match order"
+            );
+        }
+    }
+    for (name, value) in [
+        ("--tolerance-s", args.tolerance_s),
+        ("--catastrophic-m", args.catastrophic_m),
+        ("--catastrophic-deg", args.catastrophic_deg),
+    ] {
+        anyhow::ensure!(value >= 0.0, "{name} must be 0 or more (got {value})");
+    }
+    anyhow::ensure!(
+        !args.k.contains(&0),
+        "--k 0: a relation joins two different poses; give gaps of 1 or more"
+    );
+    Ok(())
+}
+
+/// What `odoless eval --reference` finds, before it is printed.
+struct ReferenceScores {
+    relations: Vec<(String, RelationError)>,
+    absolute: AbsoluteError,
+    absolute_aligned: AbsoluteError,
+    catastrophic: CatastrophicSteps,
+    noise: Vec<crate::noise::HatEstimate>,
+}
+
+/// Scores `traj` against the reference at `path`: every figure is computed (and any refusal
+/// made) before anything is printed.
+fn score_reference(
+    args: &EvalArgs,
+    path: &Path,
+    traj: &[StampedPose],
+) -> anyhow::Result<ReferenceScores> {
+    let reference = read_poses(path)?;
+    let third = match &args.third {
+        Some(p) => Some((p.as_path(), read_poses(p)?)),
+        None => None,
+    };
+    // The trajectories as the metrics pair them: by stamp, or by rank in their files.
+    let (t, r, h, tolerance_s) = match args.match_by {
+        MatchBy::Time => {
+            let tol = args.tolerance_s;
+            check_stamps(&args.trajectory, traj, tol, Remedy::MatchOrder)?;
+            check_stamps(path, &reference, tol, Remedy::MatchOrder)?;
+            if let Some((p, h)) = &third {
+                check_stamps(p, h, tol, Remedy::MatchOrder)?;
+            }
+            // Stamps that increase are sorted, as the metrics need.
+            (traj.to_vec(), reference.clone(), third.map(|(_, h)| h), tol)
+        }
+        MatchBy::Order => {
+            same_count(&args.trajectory, traj, path, &reference)?;
+            if let Some((p, h)) = &third {
+                same_count(&args.trajectory, traj, p, h)?;
+            }
+            let h = third.map(|(_, h)| by_rank(&h));
+            (by_rank(traj), by_rank(&reference), h, RANK_TOLERANCE_S)
+        }
+    };
+    let absolute = absolute_error(&t, &r, tolerance_s);
+    if absolute.poses_used == 0 {
+        return Err(EvalError::NothingPaired {
+            trajectory: args.trajectory.clone(),
+            reference: path.to_path_buf(),
+            tolerance_s,
+        }
+        .into());
+    }
+    let absolute_aligned = aligned_absolute_error(&t, &r, tolerance_s);
+    let mut relations = Vec::new();
+    for &k in &args.k {
+        let rel = relations_k_apart(&r, k);
+        if rel.is_empty() {
+            return Err(EvalError::TooFewPoses {
+                reference: path.to_path_buf(),
+                poses: r.len(),
+                k,
+            }
+            .into());
+        }
+        let name = format!("k={k}");
+        let e = score_relations(&name, (&args.trajectory, &t), &rel, tolerance_s)?;
+        relations.push((name, e));
+    }
+    let mut catastrophic = catastrophic_steps(
+        &t,
+        &r,
+        tolerance_s,
+        args.catastrophic_m,
+        args.catastrophic_deg,
+    );
+    // The file's own stamps: paired by order, the metrics saw ranks (paired by time, `r` is
+    // `reference` and this changes nothing).
+    for s in &mut catastrophic.steps {
+        s.t1_s = reference[s.step].stamp_s;
+        s.t2_s = reference[s.step + 1].stamp_s;
+    }
+    let mut noise = Vec::new();
+    if let (Some(h), Some(third_path)) = (&h, &args.third) {
+        for &k in &args.k {
+            let hat = crate::noise::three_cornered_hat([&t, &r, h], k, tolerance_s);
+            anyhow::ensure!(
+                hat.triples > 0,
+                "k={k}: no displacement of {} is found in both {} and {} (stamps matched within {tolerance_s} s): the three-cornered hat has nothing to compare",
+                path.display(),
+                args.trajectory.display(),
+                third_path.display()
+            );
+            noise.push(hat);
+        }
+    }
+    if let Some(out) = &args.write_relations {
+        // With their stamps, from the file's order: the relations scored above.
+        let all: Vec<Relation> = args
+            .k
+            .iter()
+            .flat_map(|&k| relations_k_apart(&reference, k))
+            .collect();
+        let mut f = std::io::BufWriter::new(std::fs::File::create(out)?);
+        write_relations(&mut f, &all)?;
+        f.flush()?;
+        if !StampFaults::of(&reference, args.tolerance_s).is_empty() {
+            errln!(
+                "warning: the stamps of {} cannot pair poses by time, so the relations written to {} cannot be scored",
+                path.display(),
+                out.display()
+            );
+        }
+    }
+    Ok(ReferenceScores {
+        relations,
+        absolute,
+        absolute_aligned,
+        catastrophic,
+        noise,
+    })
+}
+
+fn print_absolute(name: &str, a: &AbsoluteError) -> std::io::Result<()> {
+    outln!(
+        "ATE ({name}): {} poses ({} unmatched); translation {:.4} m RMS, {:.4} mean, {:.4} max; rotation {:.3}° mean, {:.3}° max; trajectory moved by x {:.3} m, y {:.3} m, θ {:.3}°",
+        a.poses_used,
+        a.poses_unmatched,
+        a.translation_m.rms,
+        a.translation_m.mean,
+        a.translation_m.max,
+        a.rotation_deg.mean,
+        a.rotation_deg.max,
+        a.alignment.x_m,
+        a.alignment.y_m,
+        a.alignment.theta_deg
+    )
+}
+
+/// How many catastrophic steps the text output names; `--json` holds them all.
+const CATASTROPHIC_LISTED: usize = 10;
+
+fn print_catastrophic(c: &CatastrophicSteps) -> std::io::Result<()> {
+    let head = format!(
+        "Catastrophic steps (k = 1, error over {} m or {}°)",
+        c.threshold_m, c.threshold_deg
+    );
+    if c.steps.is_empty() {
+        return outln!("{head}: none of {}", c.steps_scored);
+    }
+    let listed: Vec<String> = c
+        .steps
+        .iter()
+        .take(CATASTROPHIC_LISTED)
+        .map(|s| s.step.to_string())
+        .collect();
+    let more = c.steps.len().saturating_sub(CATASTROPHIC_LISTED);
+    let more = if more > 0 {
+        format!(" and {more} more (all in --json)")
+    } else {
+        String::new()
+    };
+    outln!(
+        "{head}: {} of {}: steps {}{more} (step i is from reference pose i to i + 1, counted from 0)",
+        c.steps.len(),
+        c.steps_scored,
+        listed.join(", ")
+    )
+}
+
+/// Runs `odoless eval`.
+pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
+    check_args(args)?;
+    let traj = read_poses(&args.trajectory)?;
     let mut report = EvalReport {
         trajectory: args.trajectory.clone(),
+        matching: args.match_by,
         relations: Vec::new(),
         absolute: None,
+        absolute_aligned: None,
+        catastrophic: None,
         noise: Vec::new(),
         consistency: None,
     };
     if let Some(path) = &args.relations {
+        check_stamps(&args.trajectory, &traj, args.tolerance_s, Remedy::Relations)?;
         let rel = read_relations(path)?;
-        let e = relation_error(&traj, &rel, args.tolerance_s);
-        print_relation(&path.display().to_string(), &e)?;
-        report.relations.push((path.display().to_string(), e));
+        if rel.is_empty() {
+            return Err(EvalError::NoRelations { path: path.clone() }.into());
+        }
+        let name = path.display().to_string();
+        let e = score_relations(&name, (&args.trajectory, &traj), &rel, args.tolerance_s)?;
+        print_relation(&name, &e)?;
+        report.relations.push((name, e));
     }
     if let Some(path) = &args.reference {
-        let reference = read_tum(path)?;
-        let mut all = Vec::new();
-        for &k in &args.k {
-            let rel = relations_k_apart(&reference, k);
-            let e = relation_error(&traj, &rel, args.tolerance_s);
-            print_relation(&format!("k={k}"), &e)?;
-            report.relations.push((format!("k={k}"), e));
-            all.extend(rel);
+        let s = score_reference(args, path, &traj)?;
+        for (name, e) in &s.relations {
+            print_relation(name, e)?;
         }
-        if let Some(out) = &args.write_relations {
-            let mut f = std::io::BufWriter::new(std::fs::File::create(out)?);
-            write_relations(&mut f, &all)?;
-            f.flush()?;
-        }
-        let a = absolute_error(&traj, &reference, args.tolerance_s);
-        outln!(
-            "ATE (first pose aligned): {} poses; translation {:.4} m RMS, {:.4} mean, {:.4} max; rotation {:.3}° mean, {:.3}° max",
-            a.poses_used,
-            a.translation_m.rms,
-            a.translation_m.mean,
-            a.translation_m.max,
-            a.rotation_deg.mean,
-            a.rotation_deg.max
-        )?;
-        report.absolute = Some(a);
-        if let Some(third_path) = &args.third {
-            let third = read_tum(third_path)?;
+        print_absolute("first pose aligned", &s.absolute)?;
+        print_absolute("best rigid alignment", &s.absolute_aligned)?;
+        print_catastrophic(&s.catastrophic)?;
+        if !s.noise.is_empty() {
             outln!(
                 "Own noise of each, on the length of the k-pose displacement (three-cornered hat; robust σ, plain σ in brackets; \"-\" is below what the three resolve):"
             )?;
-            for &k in &args.k {
-                let h = crate::noise::three_cornered_hat(
-                    [&traj, &reference, &third],
-                    k,
-                    args.tolerance_s,
-                );
-                let f = |s: Option<f64>| s.map_or("-".to_string(), |s| format!("{s:.4}"));
-                let each = |i: usize| format!("{} m ({})", f(h.robust_sigma_m[i]), f(h.sigma_m[i]));
-                outln!(
-                    "  k={k}: {} displacements; trajectory {}, reference {}, third {}",
-                    h.triples,
-                    each(0),
-                    each(1),
-                    each(2)
-                )?;
-                report.noise.push(h);
-            }
         }
+        for h in &s.noise {
+            let f = |s: Option<f64>| s.map_or("-".to_string(), |s| format!("{s:.4}"));
+            let each = |i: usize| format!("{} m ({})", f(h.robust_sigma_m[i]), f(h.sigma_m[i]));
+            outln!(
+                "  k={}: {} displacements; trajectory {}, reference {}, third {}",
+                h.k,
+                h.triples,
+                each(0),
+                each(1),
+                each(2)
+            )?;
+        }
+        report.relations.extend(s.relations);
+        report.absolute = Some(s.absolute);
+        report.absolute_aligned = Some(s.absolute_aligned);
+        report.catastrophic = Some(s.catastrophic);
+        report.noise = s.noise;
     }
     if let Some(log) = &args.scans {
+        // Scans pair with poses by stamp. Stamps that go back are the log's own order and
+        // harmless here; stamps that repeat would give a scan another scan's pose.
+        let faults = StampFaults::of(&traj, args.tolerance_s);
+        if faults.repeats > 0 {
+            return Err(EvalError::AmbiguousStamps {
+                path: args.trajectory.clone(),
+                poses: traj.len(),
+                faults: StampFaults {
+                    backwards: 0,
+                    first_backwards: None,
+                    ..faults
+                },
+                tolerance_s: args.tolerance_s,
+                remedy: Remedy::Scans,
+            }
+            .into());
+        }
+        let mut sorted = traj.clone();
+        sorted.sort_by(|a, b| a.stamp_s.total_cmp(&b.stamp_s));
         let options = crate::consistency::ConsistencyOptions {
             log: log.clone(),
             sets: args.sets.clone(),
@@ -486,7 +1191,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             write_rematched: args.write_rematched.clone(),
             picture: args.picture.clone(),
         };
-        let c = crate::consistency::consistency(&traj, &options)?;
+        let c = crate::consistency::consistency(&sorted, &options)?;
         crate::consistency::print(&c, &args.trajectory)?;
         report.consistency = Some(c);
     }
@@ -494,4 +1199,379 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         std::fs::write(out, serde_json::to_string_pretty(&report)?)?;
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    fn sp(t: f64, x: f64, y: f64, th: f64) -> StampedPose {
+        StampedPose {
+            stamp_s: t,
+            pose: Pose2::new(x, y, th),
+        }
+    }
+
+    fn stamped(stamps: &[f64]) -> Vec<StampedPose> {
+        stamps
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| sp(t, i as f64, 0.0, 0.0))
+            .collect()
+    }
+
+    /// A fresh directory for one test's files, removed when the test ends.
+    struct Dir(PathBuf);
+
+    impl Dir {
+        fn join(&self, name: &str) -> PathBuf {
+            self.0.join(name)
+        }
+    }
+
+    impl Drop for Dir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn dir(name: &str) -> Dir {
+        let d = std::env::temp_dir().join(format!("odoless-eval-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        Dir(d)
+    }
+
+    fn write(path: &Path, traj: &[StampedPose]) -> String {
+        write_tum(&mut std::fs::File::create(path).unwrap(), traj).unwrap();
+        path.to_str().unwrap().to_string()
+    }
+
+    /// `odoless eval ARGS…` parsed as the command line would be.
+    fn eval(list: &[&str]) -> anyhow::Result<EvalReport> {
+        use clap::Parser;
+        let cli = crate::cli::Cli::try_parse_from(["odoless", "eval"].iter().chain(list))?;
+        match cli.command {
+            crate::cli::Command::Eval(a) => run(&a),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    fn error_of(list: &[&str]) -> String {
+        crate::cli::error_message(&eval(list).expect_err("should be refused"))
+    }
+
+    /// 1941 scans with 5 distinct stamps, as infinite-corridor prints them: the first four go
+    /// back in time, the rest are one stamp.
+    fn corridor_stamps(n: usize) -> Vec<f64> {
+        let mut s = vec![-0.445999, -0.913, -1.343, -1.82];
+        s.resize(n, 4294970000.0);
+        s
+    }
+
+    #[test]
+    fn stamp_faults_count_repeats_and_stamps_that_go_back() {
+        let f = StampFaults::of(&stamped(&corridor_stamps(10)), 1e-3);
+        assert_eq!((f.repeats, f.first_repeat), (5, Some(5)), "{f:?}");
+        assert_eq!((f.backwards, f.first_backwards), (3, Some(1)), "{f:?}");
+        // Six digits: two scans 0.5 ms apart (within the tolerance of one stamp), and two
+        // 1.5 ms apart (a stamp between them is within 1 ms of both).
+        let f = StampFaults::of(&stamped(&[2312.82, 2312.8205, 2313.0, 2313.0015]), 1e-3);
+        assert_eq!((f.repeats, f.backwards), (2, 0), "{f:?}");
+        // 2.5 ms apart, a second back: no stamp is within 1 ms of two poses.
+        assert!(StampFaults::of(&stamped(&[0.0, 0.0025, 1.0, 2.0]), 1e-3).is_empty());
+        let f = StampFaults::of(&stamped(&[0.0, 1.0, 2.0, 1.0, 3.0]), 1e-3);
+        assert_eq!((f.repeats, f.backwards, f.first_backwards), (0, 1, Some(3)));
+        assert!(StampFaults::of(&stamped(&[]), 1e-3).is_empty());
+    }
+
+    #[test]
+    fn repeated_stamps_are_refused_naming_the_file_and_the_way_out() {
+        let d = dir("repeated");
+        let good = write(&d.join("good.tum"), &stamped(&[0.0, 1.0, 2.0, 3.0, 4.0]));
+        let bad = write(&d.join("bad.tum"), &stamped(&corridor_stamps(6)));
+        for (traj, reference) in [(&good, &bad), (&bad, &good)] {
+            let e = error_of(&[traj, "--reference", reference]);
+            assert!(
+                e.contains(&format!("{bad}: cannot pair its poses by time")),
+                "{e}"
+            );
+            assert!(e.contains("1 of its 6 stamps repeat the one before"), "{e}");
+            assert!(e.contains("3 of its 6 stamps go back in time"), "{e}");
+            assert!(e.contains("--match order"), "{e}");
+        }
+        // A relations file names poses by stamp: there is no pairing by order to suggest.
+        let rel = d.join("rel.txt");
+        std::fs::write(&rel, "0 1 1 0 0 0 0 0\n").unwrap();
+        let rel = rel.to_str().unwrap();
+        let e = error_of(&[&bad, "--relations", rel]);
+        assert!(
+            e.contains(&bad) && e.contains("a relations file names its poses by stamp"),
+            "{e}"
+        );
+        let e = error_of(&[&good, "--relations", rel, "--match", "order"]);
+        assert!(
+            e.contains("--match order does not apply to --relations"),
+            "{e}"
+        );
+        // The same trajectory scores when its stamps are fine.
+        let r = eval(&[&good, "--relations", rel]).unwrap();
+        assert_eq!(r.relations[0].1.relations_used, 1);
+    }
+
+    #[test]
+    fn order_pairs_the_ith_pose_with_the_ith() {
+        let d = dir("order");
+        let stamps = corridor_stamps(30);
+        let reference: Vec<_> = stamps
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| sp(t, i as f64, (i as f64 * 0.3).sin(), 0.1 * i as f64))
+            .collect();
+        // The same poses in another map frame: every figure is zero when paired right.
+        let frame = Pose2::new(2.0, -1.0, 0.7);
+        let traj: Vec<_> = reference
+            .iter()
+            .map(|p| StampedPose {
+                stamp_s: p.stamp_s,
+                pose: frame.compose(&p.pose),
+            })
+            .collect();
+        let (t, r) = (
+            write(&d.join("traj.tum"), &traj),
+            write(&d.join("ref.tum"), &reference),
+        );
+        let report = eval(&[&t, "--reference", &r, "--match", "order"]).unwrap();
+        assert_eq!(report.matching, MatchBy::Order);
+        let (k1, k10) = (&report.relations[0].1, &report.relations[1].1);
+        assert_eq!((k1.relations_used, k10.relations_used), (29, 20));
+        assert!(
+            k1.translation_m.max < 1e-5 && k10.rotation_deg.max < 1e-5,
+            "{k10:?}"
+        );
+        let a = report.absolute_aligned.unwrap();
+        assert_eq!(a.poses_used, 30);
+        assert!(a.translation_m.max < 1e-5, "{a:?}");
+        assert!(
+            (a.alignment.theta_deg + 0.7f64.to_degrees()).abs() < 1e-3,
+            "{a:?}"
+        );
+        let c = report.catastrophic.unwrap();
+        assert_eq!((c.steps_scored, c.steps.len()), (29, 0));
+        // Not one pose per scan of the same log.
+        let short = write(&d.join("short.tum"), &reference[..29]);
+        let e = error_of(&[&t, "--reference", &short, "--match", "order"]);
+        assert!(
+            e.contains("the first has 30 poses and the second 29") && e.contains(&short),
+            "{e}"
+        );
+    }
+
+    /// Three points, by hand. The estimate lies along x, (1, 0), (−1, 0), (0, 0); the
+    /// reference at (5, 6), (5, 4), (5.3, 5). Centred: a = (1, 0), (−1, 0), (0, 0) and
+    /// b = (−0.1, 1), (−0.1, −1), (0.2, 0); Σ a·b = 0, Σ a×b = 2, so θ = 90°, and
+    /// t = r̄ − R·ē = (5.1, 5). The estimate lands on (5.1, 6), (5.1, 4), (5.1, 5): errors 0.1,
+    /// 0.1, 0.2, RMS √0.02. Aligning the first pose instead puts the errors at 0, 0, 0.3.
+    #[test]
+    fn best_rigid_alignment_of_three_points_by_hand() {
+        let est = [
+            sp(0.0, 1.0, 0.0, 0.0),
+            sp(1.0, -1.0, 0.0, 0.0),
+            sp(2.0, 0.0, 0.0, 0.0),
+        ];
+        let q = std::f64::consts::FRAC_PI_2;
+        let reference = [
+            sp(0.0, 5.0, 6.0, q),
+            sp(1.0, 5.0, 4.0, q),
+            sp(2.0, 5.3, 5.0, q),
+        ];
+        let a = aligned_absolute_error(&est, &reference, 1e-6);
+        assert!((a.alignment.theta_deg - 90.0).abs() < 1e-9, "{a:?}");
+        assert!((a.alignment.x_m - 5.1).abs() < 1e-12 && (a.alignment.y_m - 5.0).abs() < 1e-12);
+        assert!(
+            (a.translation_m.rms - 0.02f64.sqrt()).abs() < 1e-12,
+            "{a:?}"
+        );
+        assert!((a.translation_m.mean - 0.4 / 3.0).abs() < 1e-12, "{a:?}");
+        assert!((a.translation_m.max - 0.2).abs() < 1e-12, "{a:?}");
+        assert!(a.rotation_deg.max < 1e-9, "{a:?}");
+        let f = absolute_error(&est, &reference, 1e-6);
+        assert!(
+            (f.translation_m.rms - 0.03f64.sqrt()).abs() < 1e-12,
+            "{f:?}"
+        );
+        assert!((f.translation_m.max - 0.3).abs() < 1e-12, "{f:?}");
+    }
+
+    #[test]
+    fn best_rigid_alignment_recovers_a_known_transform_under_noise() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
+        let (sigma_m, sigma_rad) = (0.02, 0.5f64.to_radians());
+        let noise = Normal::new(0.0, 1.0).unwrap();
+        let est: Vec<_> = (0..400)
+            .map(|i| {
+                let s = f64::from(i) * 0.05;
+                sp(s, 10.0 * s.cos(), 6.0 * (2.0 * s).sin(), s)
+            })
+            .collect();
+        let frame = Pose2::new(3.0, -7.0, 40f64.to_radians());
+        let reference: Vec<_> = est
+            .iter()
+            .map(|p| {
+                let q = frame.compose(&p.pose);
+                let mut n = || noise.sample(&mut rng);
+                sp(
+                    p.stamp_s,
+                    q.x() + sigma_m * n(),
+                    q.y() + sigma_m * n(),
+                    q.theta() + sigma_rad * n(),
+                )
+            })
+            .collect();
+        let a = aligned_absolute_error(&est, &reference, 1e-6);
+        // Two axes of σ each: the position error's RMS is σ·√2.
+        let expected = sigma_m * 2f64.sqrt();
+        assert!((a.translation_m.rms / expected - 1.0).abs() < 0.1, "{a:?}");
+        assert!((a.alignment.x_m - 3.0).abs() < 0.01, "{a:?}");
+        assert!((a.alignment.y_m + 7.0).abs() < 0.01, "{a:?}");
+        assert!((a.alignment.theta_deg - 40.0).abs() < 0.05, "{a:?}");
+        // The first pose's own noise moves the whole trajectory when it is the one aligned.
+        let f = absolute_error(&est, &reference, 1e-6);
+        assert!(f.translation_m.rms > a.translation_m.rms, "{f:?} vs {a:?}");
+    }
+
+    #[test]
+    fn best_rigid_alignment_takes_the_headings_when_positions_coincide() {
+        // A robot turning on the spot: its positions say nothing of the frames' rotation.
+        let est: Vec<_> = (0..10)
+            .map(|i| sp(f64::from(i), 1.0, 1.0, 0.3 * f64::from(i)))
+            .collect();
+        let frame = Pose2::new(3.0, -7.0, 40f64.to_radians());
+        let reference: Vec<_> = est
+            .iter()
+            .map(|p| StampedPose {
+                stamp_s: p.stamp_s,
+                pose: frame.compose(&p.pose),
+            })
+            .collect();
+        let a = aligned_absolute_error(&est, &reference, 1e-6);
+        assert!((a.alignment.theta_deg - 40.0).abs() < 1e-9, "{a:?}");
+        assert!(
+            a.translation_m.max < 1e-9 && a.rotation_deg.max < 1e-9,
+            "{a:?}"
+        );
+        assert_eq!(best_rigid_alignment(&[]), Pose2::identity());
+    }
+
+    #[test]
+    fn an_evaluation_that_compares_nothing_is_an_error() {
+        let d = dir("nothing");
+        let line = |t0: f64, n: usize| -> Vec<StampedPose> {
+            (0..n)
+                .map(|i| sp(t0 + i as f64, i as f64, 0.0, 0.0))
+                .collect()
+        };
+        let t = write(&d.join("traj.tum"), &line(0.0, 12));
+        let far = write(&d.join("far.tum"), &line(100.0, 12));
+        let e = error_of(&[&t, "--reference", &far]);
+        assert!(
+            e.contains(&format!(
+                "no pose of {t} has a stamp within 0.001 s of one of {far}"
+            )),
+            "{e}"
+        );
+        let empty = d.join("empty.tum");
+        std::fs::write(&empty, "# timestamp x y z qx qy qz qw\n").unwrap();
+        let empty = empty.to_str().unwrap();
+        let e = error_of(&[empty, "--reference", &t]);
+        assert!(e.contains(&format!("{empty}: no pose in it")), "{e}");
+        let e = error_of(&[&t, "--reference", empty, "--match", "order"]);
+        assert!(e.contains(&format!("{empty}: no pose in it")), "{e}");
+        let short = write(&d.join("short.tum"), &line(0.0, 5));
+        let e = error_of(&[&t, "--reference", &short]);
+        assert!(e.contains("k=10") && e.contains("has 5 poses"), "{e}");
+        // Poses paired, but never two of one relation: the trajectory has every other stamp.
+        let sparse: Vec<_> = line(0.0, 12).into_iter().step_by(2).collect();
+        let sparse = write(&d.join("sparse.tum"), &sparse);
+        let e = error_of(&[&sparse, "--reference", &t, "--k", "1"]);
+        assert!(e.contains("k=1: none of its 11 relations"), "{e}");
+        let rel = d.join("rel.txt");
+        std::fs::write(&rel, "500 501 1 0 0 0 0 0\n500 502 2 0 0 0 0 0\n").unwrap();
+        let rel = rel.to_str().unwrap();
+        let e = error_of(&[&t, "--relations", rel]);
+        assert!(e.contains("none of its 2 relations has both stamps"), "{e}");
+        std::fs::write(rel, "# nothing\n").unwrap();
+        let e = error_of(&[&t, "--relations", rel]);
+        assert!(e.contains("no relation in it"), "{e}");
+        let e = error_of(&[&t, "--reference", &t, "--k", "0"]);
+        assert!(e.contains("--k 0"), "{e}");
+        let e = error_of(&[&t, "--reference", &t, "--tolerance-s=-1"]);
+        assert!(e.contains("--tolerance-s must be 0 or more"), "{e}");
+    }
+
+    #[test]
+    fn catastrophic_steps_are_counted_with_their_indices() {
+        // Reference: 1 m forward per step. The estimate jumps 0.6 m too far at step 4, turns
+        // 15° too far at step 11, and goes 0.25 m too far at step 15 (under the threshold).
+        let reference: Vec<_> = (0..20)
+            .map(|i| sp(f64::from(i), f64::from(i), 0.0, 0.0))
+            .collect();
+        let mut est = vec![reference[0]];
+        for i in 1..20 {
+            let step = match i - 1 {
+                4 => Pose2::new(1.6, 0.0, 0.0),
+                11 => Pose2::new(1.0, 0.0, 15f64.to_radians()),
+                15 => Pose2::new(1.25, 0.0, 0.0),
+                _ => Pose2::new(1.0, 0.0, 0.0),
+            };
+            let last = est.last().unwrap().pose;
+            est.push(StampedPose {
+                stamp_s: f64::from(i),
+                pose: last.compose(&step),
+            });
+        }
+        let c = catastrophic_steps(&est, &reference, 1e-6, 0.5, 10.0);
+        assert_eq!(c.steps_scored, 19);
+        let steps: Vec<usize> = c.steps.iter().map(|s| s.step).collect();
+        assert_eq!(steps, [4, 11], "{c:?}");
+        assert!((c.steps[0].error.translation_m - 0.6).abs() < 1e-9, "{c:?}");
+        assert!((c.steps[1].error.rotation_deg - 15.0).abs() < 1e-9, "{c:?}");
+        assert_eq!((c.steps[1].t1_s, c.steps[1].t2_s), (11.0, 12.0));
+        let c = catastrophic_steps(&est, &reference, 1e-6, 0.2, 20.0);
+        let steps: Vec<usize> = c.steps.iter().map(|s| s.step).collect();
+        assert_eq!(steps, [4, 15], "{c:?}");
+        // Through the command line, with the options; by order, the stamps are the file's.
+        let d = dir("catastrophic");
+        let (t, r) = (
+            write(&d.join("traj.tum"), &est),
+            write(&d.join("ref.tum"), &reference),
+        );
+        let report = eval(&[&t, "--reference", &r, "--catastrophic-m", "0.2"]).unwrap();
+        let steps: Vec<usize> = report
+            .catastrophic
+            .unwrap()
+            .steps
+            .iter()
+            .map(|s| s.step)
+            .collect();
+        assert_eq!(steps, [4, 11, 15]);
+        let report = eval(&[
+            &t,
+            "--reference",
+            &r,
+            "--match",
+            "order",
+            "--catastrophic-deg",
+            "20",
+        ])
+        .unwrap();
+        let c = report.catastrophic.unwrap();
+        assert_eq!(c.steps.len(), 1);
+        assert_eq!(
+            (c.steps[0].step, c.steps[0].t1_s, c.steps[0].t2_s),
+            (4, 4.0, 5.0)
+        );
+    }
 }

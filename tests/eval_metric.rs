@@ -1,5 +1,6 @@
 //! The Kümmerle et al. 2009 relative-pose metric and the ATE on hand-made cases with known
-//! answers, TUM and relations files round trip, and `odoless eval` end to end.
+//! answers, TUM and relations files round trip, and `odoless eval` end to end, including its
+//! refusals (repeated stamps, nothing paired).
 
 use odoless::eval::{
     Relation, StampedPose, absolute_error, read_relations, read_tum, relation_error,
@@ -368,4 +369,124 @@ fn odoless_eval_scans_warns_of_a_skipped_line() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("short.log:6: skipped"), "{stderr}");
     assert!(stdout.contains("20 scans re-matched"), "{stdout}");
+}
+
+/// Issue 14, "honest scoring": `odoless eval` refuses to pair poses by repeated stamps (as
+/// infinite-corridor's, 5 distinct for 1941 scans) rather than score the wrong poses, pairs
+/// them by order when asked, and fails when nothing pairs instead of printing a perfect 0.
+#[test]
+fn odoless_eval_refuses_repeated_stamps_pairs_by_order_and_fails_on_nothing() {
+    let stamps: Vec<f64> = [-0.445999, -0.913, -1.343, -1.82]
+        .into_iter()
+        .chain(std::iter::repeat_n(4294970000.0, 26))
+        .collect();
+    let reference: Vec<_> = stamps
+        .iter()
+        .enumerate()
+        .map(|(i, &t)| {
+            let s = i as f64;
+            sp(t, s, (0.4 * s).sin(), 0.1 * s)
+        })
+        .collect();
+    // The estimate: the reference in another map frame, 2 m off at step 20 and after.
+    let frame = Pose2::new(4.0, 1.0, -0.5);
+    let est: Vec<_> = reference
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let slip = Pose2::new(if i > 20 { 2.0 } else { 0.0 }, 0.0, 0.0);
+            StampedPose {
+                stamp_s: p.stamp_s,
+                pose: frame.compose(&slip).compose(&p.pose),
+            }
+        })
+        .collect();
+    let (ep, rp, json) = (
+        tmp("repeated-est.tum"),
+        tmp("repeated-ref.tum"),
+        tmp("repeated.json"),
+    );
+    write_tum(&mut std::fs::File::create(&ep).unwrap(), &est).unwrap();
+    write_tum(&mut std::fs::File::create(&rp).unwrap(), &reference).unwrap();
+    let eval = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+            .arg("eval")
+            .arg(&ep)
+            .arg("--reference")
+            .arg(&rp)
+            .arg("--json")
+            .arg(&json)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // (a) By time: refused, naming the file, the count and the way out; nothing printed.
+    let _ = std::fs::remove_file(&json);
+    let out = eval(&[]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}: cannot pair its poses by time", ep.display())),
+        "{stderr}"
+    );
+    assert!(stderr.contains("25 of its 30 stamps repeat"), "{stderr}");
+    assert!(stderr.contains("--match order"), "{stderr}");
+    assert!(out.stdout.is_empty() && !json.exists());
+    // (b) By order: every figure but the slip's step is zero.
+    let out = eval(&["--match", "order"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for text in [
+        "k=1: 29 relations used (0 unmatched)",
+        "ATE (first pose aligned): 30 poses",
+        "ATE (best rigid alignment): 30 poses",
+        "Catastrophic steps (k = 1, error over 0.5 m or 10°): 1 of 29: steps 20 ",
+    ] {
+        assert!(stdout.contains(text), "{text:?} in\n{stdout}");
+    }
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v["matching"], "order");
+    let k1 = &v["relations"][0][1]["translation_m"];
+    assert!((k1["max"].as_f64().unwrap() - 2.0).abs() < 1e-5, "{k1}");
+    let step = &v["catastrophic"]["steps"][0];
+    assert_eq!(step["step"], 20);
+    assert_eq!(step["t1_s"], 4294970000.0);
+    assert!((step["translation_m"].as_f64().unwrap() - 2.0).abs() < 1e-5);
+    // The best rigid alignment splits the slip over the whole trajectory; aligning the
+    // first pose charges it all to the poses after it.
+    let (first, best) = (
+        v["absolute"]["translation_m"]["rms"].as_f64().unwrap(),
+        v["absolute_aligned"]["translation_m"]["rms"]
+            .as_f64()
+            .unwrap(),
+    );
+    assert!(best < first && best > 0.5, "best {best}, first {first}");
+    // (c) Nothing pairs: an error, not a score of 0.
+    let far: Vec<_> = (0..30)
+        .map(|i| sp(1e6 + f64::from(i), 0.0, 0.0, 0.0))
+        .collect();
+    let near: Vec<_> = (0..30).map(|i| sp(f64::from(i), 0.0, 0.0, 0.0)).collect();
+    let (fp, np) = (tmp("repeated-far.tum"), tmp("repeated-near.tum"));
+    write_tum(&mut std::fs::File::create(&fp).unwrap(), &far).unwrap();
+    write_tum(&mut std::fs::File::create(&np).unwrap(), &near).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_odoless"))
+        .arg("eval")
+        .arg(&fp)
+        .arg("--reference")
+        .arg(&np)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "no pose of {} has a stamp within 0.001 s",
+            fp.display()
+        )),
+        "{stderr}"
+    );
 }
