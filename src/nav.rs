@@ -328,6 +328,11 @@ impl Navigator {
         &self.slam
     }
 
+    /// The SLAM, to finish its loop closure at the end of a run.
+    pub fn slam_mut(&mut self) -> &mut Slam {
+        &mut self.slam
+    }
+
     /// The occupancy matrix.
     pub fn occupancy(&self) -> &Occupancy {
         &self.occupancy

@@ -12,6 +12,7 @@ use crate::logs::{Log, LogFormat, Odometry, ReadOptions, SkippedLine, read_log};
 use crate::picture::{Canvas, colour};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2};
+use odoless_slam::loop_closure::LoopClosureParams;
 use odoless_slam::{Slam, SlamParams};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -121,11 +122,22 @@ impl ReplayConfig {
                 wide_window_angular_rad: 25f64.to_radians(),
                 ..building
             },
-            // Measured on both CARMEN logs against their gmapping poses (k = 1 and 10
-            // relations), no odometry:
-            // - the window is centred on the last pose (no motion prior: the scans are kept by
-            //   distance, up to 1.5 m and 80° apart at uneven times, so a constant velocity
-            //   predicts badly at every corner) and holds every step of the logs;
+            // Measured on the five shared CARMEN logs against their gmapping poses (k = 1 and
+            // 10 relations, aligned ATE), no odometry:
+            // - the window holds every step of the logs (±1.6 m, ±80°) around the
+            //   constant-velocity prediction per scan (`uniform_period_s`; the velocity over the
+            //   last 2 steps), and the prediction is a cost on the match, not a hard centre
+            //   (`prior_*_weight`): a window that wide holds the wrong answers a corridor or a
+            //   rectilinear room makes near-equal (a pose 1.5 m along the corridor, a turn of
+            //   90°), and the cost lets them win only when the scan clearly prefers them. The
+            //   previous defaults (the last pose as the centre, no cost) flipped or slipped on
+            //   every log but freiburg-101. A small window first and the wide one on failure
+            //   was measured too and lost track at corners (the constant velocity predicts
+            //   badly where a robot stops to turn);
+            // - loop closure over a pose graph (Cartographer's design, `loop_closure`): every
+            //   inserted scan is a node, each 10 are a finished submap, and each second scan is
+            //   searched (±3 m, ±30°) against the submaps within 8 m that the local matching
+            //   no longer sees;
             // - sparse 1° returns along corridor walls are joined into continuous walls
             //   (`surface_max_gap_m`), else the matcher holds the last pose in a corridor;
             // - scans are matched against a submap of the last 10–20 inserted scans: coming
@@ -138,7 +150,17 @@ impl ReplayConfig {
             LogFormat::Carmen => SlamParams {
                 mixed_pixel_filter: false,
                 max_range_m: 49.0,
-                motion_prior: false,
+                motion_prior: true,
+                velocity_window_scans: 2,
+                prior_translation_weight: 0.01,
+                prior_rotation_weight: 0.01,
+                loop_closure: LoopClosureParams {
+                    enabled: true,
+                    search_radius_m: 8.0,
+                    search_every_keyframes: 2,
+                    optimise_every_keyframes: 30,
+                    ..LoopClosureParams::default()
+                },
                 window_linear_m: 1.6,
                 window_angular_rad: 1.4,
                 angular_step_rad: 0.25f64.to_radians(),
@@ -155,6 +177,9 @@ impl ReplayConfig {
         };
         Self {
             slam,
+            // The CARMEN logs keep a scan per metre at uneven times: the motion prior predicts
+            // per scan, on a uniform clock (nothing but the ranges reaches the SLAM).
+            uniform_period_s: (format == LogFormat::Carmen).then_some(0.1),
             ..Self::default()
         }
     }
@@ -379,6 +404,15 @@ pub fn replay_log(
     }
     if run_len >= config.lost_after_uncertain_scans.max(1) {
         runs.push((n - run_len, n - 1));
+    }
+    let t0 = Instant::now();
+    if slam.finish_loop_closure() {
+        times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        // The last optimisation's time counts in the total, not as a scan.
+        let last = times_ms.pop().unwrap_or(0.0);
+        if let Some(t) = times_ms.last_mut() {
+            *t += last;
+        }
     }
     let traj = slam.trajectory();
     let stamp = |i: usize| log.records[i].scan.stamp_s;
@@ -627,5 +661,17 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.slam_memory_mib,
         dir.display()
     )?;
+    if let Some(lc) = r.loop_closure {
+        outln!(
+            "loop closure: {} keyframes in {} submaps; {} searches, {} closures accepted, {} of them rejected by the robust loss; {} optimisations ({} failed); map.png: the optimised trajectory in red over the local one in orange, closures in blue (gray: rejected)",
+            lc.keyframes,
+            lc.submaps,
+            lc.searches,
+            lc.accepted,
+            lc.rejected,
+            lc.optimisations,
+            lc.failed_optimisations
+        )?;
+    }
     Ok(())
 }

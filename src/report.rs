@@ -86,6 +86,12 @@ pub struct RunReport {
     pub ate_rmse_m: f64,
     /// SLAM absolute trajectory error, max, m.
     pub ate_max_m: f64,
+    /// With loop closure (`slam.loop_closure.enabled`): the ATE RMSE of the trajectory the
+    /// optimised pose graph gives, m (`ate_rmse_m` is the local SLAM's, which drove the robot).
+    pub optimised_ate_rmse_m: Option<f64>,
+    /// With loop closure: keyframes, submaps, searches tried, closures accepted and those the
+    /// robust loss rejected.
+    pub loop_closure: Option<odoless_slam::loop_closure::LoopClosureStats>,
     /// Heading error, RMSE, degrees.
     pub heading_rmse_deg: f64,
     /// Scans processed.

@@ -269,8 +269,16 @@ pub fn run_scenario_recorded(
                 message: e.to_string(),
             })?;
     }
+    nav.slam_mut().finish_loop_closure();
     let wall_s = wall.elapsed().as_secs_f64();
     let errors = trajectory_errors(&truth, &estimate);
+    // With loop closure: the optimised trajectory's error beside the local SLAM's.
+    let global = nav.slam().global_trajectory();
+    let optimised = (nav.slam().loop_closure_stats().is_some() && global.len() == estimate.len())
+        .then(|| {
+            let g: Vec<(f64, Pose2)> = global.iter().map(|t| (t.stamp_s, t.pose)).collect();
+            trajectory_errors(&truth, &g)
+        });
     let stats = nav.stats().clone();
     let scans = stats.scans.max(1) as f64;
     let stage = |s: Stage| profiler.total_s.get(&s).copied().unwrap_or(0.0) * 1e3 / scans;
@@ -296,6 +304,8 @@ pub fn run_scenario_recorded(
         },
         ate_rmse_m: errors.ate_rmse_m,
         ate_max_m: errors.ate_max_m,
+        optimised_ate_rmse_m: optimised.map(|e| e.ate_rmse_m),
+        loop_closure: nav.slam().loop_closure_stats(),
         heading_rmse_deg: errors.heading_rmse_rad.to_degrees(),
         scans: stats.scans,
         uncertain_scans: stats.uncertain_scans,

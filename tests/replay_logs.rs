@@ -126,10 +126,18 @@ fn overrides_are_applied_and_checked() {
     let e = ReplayConfig::with_overrides(LogFormat::Carmen, &["slam.resolution_m=-1".into()])
         .unwrap_err();
     assert!(e.contains("resolution_m"), "{e}");
-    // CARMEN logs are replayed on their own clock, the window around the last pose.
+    // CARMEN logs are replayed on a uniform clock, the motion prior a cost on the match, with
+    // loop closure.
     let carmen = ReplayConfig::for_format(LogFormat::Carmen);
-    assert_eq!(carmen.uniform_period_s, None);
-    assert!(!carmen.slam.motion_prior);
+    assert_eq!(carmen.uniform_period_s, Some(0.1));
+    assert!(carmen.slam.motion_prior && carmen.slam.prior_translation_weight > 0.0);
+    assert!(carmen.slam.loop_closure.enabled);
+    assert!(
+        !ReplayConfig::for_format(LogFormat::Breezy)
+            .slam
+            .loop_closure
+            .enabled
+    );
 }
 
 #[test]

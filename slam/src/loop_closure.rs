@@ -60,6 +60,10 @@ pub struct LoopClosureParams {
     pub rejected_weight: f64,
     /// Gauss–Newton iterations per optimisation. Default 30.
     pub max_iterations: usize,
+    /// Optimise once closures have been added and this many keyframes arrived since the last
+    /// optimisation (Cartographer optimises every 90 nodes; each optimisation solves the whole
+    /// graph). Default 10.
+    pub optimise_every_keyframes: usize,
 }
 
 impl Default for LoopClosureParams {
@@ -80,6 +84,7 @@ impl Default for LoopClosureParams {
             cauchy_c: 3.0,
             rejected_weight: 0.1,
             max_iterations: 30,
+            optimise_every_keyframes: 10,
         }
     }
 }
@@ -119,6 +124,10 @@ impl LoopClosureParams {
                 self.search_every_keyframes,
             ),
             ("loop_closure.max_iterations", self.max_iterations),
+            (
+                "loop_closure.optimise_every_keyframes",
+                self.optimise_every_keyframes,
+            ),
         ] {
             if v == 0 {
                 return Err((field, "must be at least 1".to_string()));
@@ -203,6 +212,10 @@ pub struct LoopCloser {
     keyframes: Vec<Keyframe>,
     submaps: Vec<FinishedSubmap>,
     closures: Vec<(usize, Closure)>,
+    /// Closures added since the last optimisation.
+    pending: usize,
+    /// Keyframes when the graph was last optimised.
+    optimised_at: usize,
     stats: LoopClosureStats,
 }
 
@@ -223,6 +236,8 @@ impl LoopCloser {
             keyframes: Vec::new(),
             submaps: Vec::new(),
             closures: Vec::new(),
+            pending: 0,
+            optimised_at: 0,
             stats: LoopClosureStats::default(),
         }
     }
@@ -298,14 +313,21 @@ impl LoopCloser {
             sparse,
         });
         self.finish_submap();
-        if node % self.params.search_every_keyframes != 0 {
-            return false;
+        if node % self.params.search_every_keyframes == 0 {
+            self.pending += self.search(node);
         }
-        let added = self.search(node);
-        if added == 0 {
+        if self.pending == 0
+            || self.keyframes.len() < self.optimised_at + self.params.optimise_every_keyframes
+        {
             return false;
         }
         self.optimise().is_ok()
+    }
+
+    /// Optimises the graph if closures were added since the last optimisation (at the end of
+    /// a log, so that the last closures count). Returns whether it optimised.
+    pub fn finish(&mut self) -> bool {
+        self.pending > 0 && self.optimise().is_ok()
     }
 
     /// Finishes a submap once enough keyframes have arrived since the last one.
@@ -358,6 +380,11 @@ impl LoopCloser {
             else {
                 continue;
             };
+            // An optimum on the window's border may be the edge of a ridge that goes on
+            // outside it (a corridor): not a closure.
+            if window.on_border(opt.z) {
+                continue;
+            }
             let res = submap.grid.geometry().resolution_m;
             let mut pose = window.pose_of(&guess, opt.z, res);
             if self.slam.refine {
@@ -399,6 +426,8 @@ impl LoopCloser {
     /// Optimises the graph; on failure the nodes keep their poses.
     fn optimise(&mut self) -> Result<OptimiseReport, PoseGraphError> {
         self.stats.optimisations += 1;
+        self.pending = 0;
+        self.optimised_at = self.keyframes.len();
         let before = self.graph.clone();
         let params = PoseGraphParams {
             max_iterations: self.params.max_iterations,

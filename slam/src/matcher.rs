@@ -206,6 +206,69 @@ mod tests {
         round_trip(&SlamParams::default(), 0.01, 0..40);
     }
 
+    /// A corridor slip: in a bare corridor (two parallel walls, no end in range) a scan one
+    /// metre on matches equally well anywhere along it. Without a prior the best score by a
+    /// hair, metres away in a ±1.6 m window, wins; with the motion prior as a cost the
+    /// predicted pose does, and the walls still fix the lateral position and heading.
+    #[test]
+    fn a_corridor_slip_is_held_by_the_motion_prior() {
+        let world = World {
+            segments: vec![
+                (Point2::new(-60.0, -0.8), Point2::new(60.0, -0.8)),
+                (Point2::new(-60.0, 0.8), Point2::new(60.0, 0.8)),
+            ],
+            circles: vec![],
+        };
+        let params = SlamParams {
+            resolution_m: 0.05,
+            score_radius_m: 0.2,
+            likelihood_sigma_m: 0.07,
+            max_range_m: 20.0,
+            ..SlamParams::default()
+        };
+        // The map of the corridor from x = −4 m to 4 m, scanned every metre.
+        let truth = Pose2::new(1.0, 0.05, 0.02);
+        let mut map = Map::new(&params);
+        for k in 0..9u32 {
+            let p = Pose2::new(f64::from(k) - 4.0, 0.0, 0.0);
+            map.insert(&p, &points_of(&world, &p, 0.01, u64::from(k), &params));
+        }
+        let grid = ScoreGrid::build(&map, &params);
+        let pts = points_of(&world, &truth, 0.01, 2, &params);
+        // The prediction: the last step again (1 m on), 10 cm and 1° off the truth.
+        let guess = Pose2::new(0.9, 0.0, 0.0);
+        let window = SearchWindow::new(1.6, 1.4, 0.25f64.to_radians(), 0.05);
+        let free = match_in_window(&grid, &pts, guess, &window, &params);
+        let held = match_with_prior(
+            &grid,
+            &pts,
+            guess,
+            &window,
+            &SlamParams {
+                prior_translation_weight: 0.01,
+                prior_rotation_weight: 0.01,
+                ..params.clone()
+            },
+            1.0,
+        );
+        let along = |p: &Pose2| (p.x() - truth.x()).abs();
+        eprintln!(
+            "free {} fit {} held {} fit {}",
+            free.pose, free.fit, held.pose, held.fit
+        );
+        // Measured: without the prior 1.64 m back along the corridor; with the weights of the
+        // CARMEN defaults 0.40 m back (the ridge is not flat to 0.004 of fit, and 0.01 per m²
+        // is a weak prior: a slip is held to a fraction, not removed).
+        assert!(along(&free.pose) > 1.0, "no prior: {}", free.pose);
+        assert!(
+            along(&held.pose) < 0.45 && along(&held.pose) < along(&free.pose) / 3.0,
+            "prior: {}",
+            held.pose
+        );
+        assert!((held.pose.y() - truth.y()).abs() < 0.03, "{}", held.pose);
+        assert!(held.pose.heading_error_rad(&truth).to_degrees() < 0.5);
+    }
+
     #[test]
     fn fast_equals_brute_force_on_real_maps() {
         let world = World::arena();

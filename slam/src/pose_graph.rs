@@ -615,10 +615,52 @@ struct EdgeSlots {
     to_from: Option<Slot>,
 }
 
+/// The free nodes in a minimum-degree elimination order (Tinney–Walker, on the node graph;
+/// ties to the lower node). In natural order a trajectory's loop closures fill the Cholesky
+/// factor between the two ends of every loop: on the Intel lab's 900 nodes and 850 closures
+/// the factorisation took seconds, and one optimisation most of a replay's time. Eliminating
+/// the node of fewest remaining neighbours first keeps the factor sparse. Deterministic: the
+/// graph and the order are kept in ordered sets.
+fn minimum_degree_order(free: &[bool], edges: &[Edge]) -> Vec<usize> {
+    use std::collections::BTreeSet;
+    let n = free.len();
+    let mut adjacent: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
+    for e in edges {
+        if free[e.from] && free[e.to] && e.from != e.to {
+            adjacent[e.from].insert(e.to);
+            adjacent[e.to].insert(e.from);
+        }
+    }
+    let mut queue: BTreeSet<(usize, usize)> = (0..n)
+        .filter(|&v| free[v])
+        .map(|v| (adjacent[v].len(), v))
+        .collect();
+    let mut order = Vec::with_capacity(queue.len());
+    while let Some((_, v)) = queue.pop_first() {
+        order.push(v);
+        let neighbours: Vec<usize> = std::mem::take(&mut adjacent[v]).into_iter().collect();
+        for &a in &neighbours {
+            queue.remove(&(adjacent[a].len(), a));
+            adjacent[a].remove(&v);
+        }
+        // The eliminated node's neighbours become a clique (the fill).
+        for (i, &a) in neighbours.iter().enumerate() {
+            for &b in &neighbours[i + 1..] {
+                adjacent[a].insert(b);
+                adjacent[b].insert(a);
+            }
+        }
+        for &a in &neighbours {
+            queue.insert((adjacent[a].len(), a));
+        }
+    }
+    order
+}
+
 /// The sparse normal equations of one graph: which nodes are unknowns, the block pattern of the
 /// Hessian and its symbolic Cholesky factorisation. Built once per optimisation.
 struct System {
-    /// The node of each unknown block, in increasing node order.
+    /// The node of each unknown block, in elimination order ([`minimum_degree_order`]).
     block_node: Vec<usize>,
     /// Per edge, the blocks it writes.
     edge_slots: Vec<EdgeSlots>,
@@ -642,11 +684,10 @@ impl System {
         check_anchored(node_count, fixed, edges, &has_edge)?;
         let mut block_of = vec![None; node_count];
         let mut block_node = Vec::new();
-        for node in 0..node_count {
-            if has_edge[node] && !fixed[node] {
-                block_of[node] = Some(block_node.len());
-                block_node.push(node);
-            }
+        let free: Vec<bool> = (0..node_count).map(|n| has_edge[n] && !fixed[n]).collect();
+        for node in minimum_degree_order(&free, edges) {
+            block_of[node] = Some(block_node.len());
+            block_node.push(node);
         }
         let blocks = block_node.len();
 

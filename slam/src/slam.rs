@@ -368,6 +368,12 @@ impl Slam {
         }
     }
 
+    /// Runs the loop closure's last optimisation, so that closures found since the last one
+    /// count (at the end of a log). Returns whether it optimised.
+    pub fn finish_loop_closure(&mut self) -> bool {
+        self.closer.as_mut().is_some_and(LoopCloser::finish)
+    }
+
     /// The map rebuilt from the optimised keyframes, when loop closure is on.
     pub fn global_map(&self) -> Option<Map> {
         self.closer.as_ref().map(LoopCloser::global_map)

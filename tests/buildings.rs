@@ -1,0 +1,79 @@
+//! Maps that hold in a real building (issue 14), on the Seattle CARMEN log of `../shared/data/`:
+//! a corridor that the previous front end turned into an L with one 90° heading flip, and a
+//! building whose drift the loop closure takes out. Scored against the log's gmapping poses,
+//! paired by scan order, with the trajectory aligned by the best rigid 2D transform.
+
+use odoless::eval::{StampedPose, aligned_absolute_error, catastrophic_steps};
+use odoless::replay::{Replay, estimated, estimated_local, logged_poses, replay_log};
+use std::path::{Path, PathBuf};
+
+fn seattle() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/carmen/seattle-corrected.log.gz")
+}
+
+/// `traj` re-stamped with its scan index, so that it pairs with the reference by order.
+fn by_order(traj: &[StampedPose]) -> Vec<StampedPose> {
+    traj.iter()
+        .enumerate()
+        .map(|(i, p)| StampedPose {
+            stamp_s: i as f64,
+            pose: p.pose,
+        })
+        .collect()
+}
+
+/// (catastrophic steps, aligned ATE RMSE in m) of `traj` against the log's poses.
+fn score(replay: &Replay, traj: &[StampedPose]) -> (Vec<usize>, f64) {
+    let reference = by_order(&logged_poses(&replay.log));
+    let traj = by_order(traj);
+    assert_eq!(traj.len(), reference.len());
+    let steps = catastrophic_steps(&traj, &reference, 1e-3, 0.5, 10.0);
+    let ate = aligned_absolute_error(&traj, &reference, 1e-3);
+    (
+        steps.steps.iter().map(|s| s.step).collect(),
+        ate.translation_m.rms,
+    )
+}
+
+fn replay(sets: &[&str]) -> Replay {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    replay_log(&seattle(), &sets, false, |_, _| {}).unwrap().0
+}
+
+/// The previous CARMEN front end: the window (±1.6 m, ±80°) around the last pose, the best
+/// score wins, no loop closure.
+const OLD_FRONT_END: [&str; 5] = [
+    "uniform_period_s=0",
+    "slam.motion_prior=false",
+    "slam.prior_translation_weight=0",
+    "slam.prior_rotation_weight=0",
+    "slam.loop_closure.enabled=false",
+];
+
+#[test]
+fn seattle_keeps_its_heading_where_the_old_front_end_flipped_and_its_loop_closes() {
+    let old = replay(&OLD_FRONT_END);
+    let (old_steps, old_ate) = score(&old, &estimated(&old));
+    eprintln!("old front end: catastrophic steps {old_steps:?}, aligned ATE {old_ate:.3} m");
+    // Step 96 turns 25° right; the old front end turned 69° left: a 94° flip.
+    assert!(old_steps.contains(&96), "{old_steps:?}");
+    assert!(old_ate > 5.0, "{old_ate}");
+
+    let new = replay(&[]);
+    let stats = new
+        .report
+        .loop_closure
+        .expect("loop closure is on for CARMEN logs");
+    let (steps, ate) = score(&new, &estimated(&new));
+    let (local_steps, local_ate) = score(&new, &estimated_local(&new));
+    eprintln!(
+        "defaults: catastrophic {steps:?}, aligned ATE {ate:.3} m; before optimisation \
+         {local_steps:?}, {local_ate:.3} m; {stats:?}"
+    );
+    assert!(steps.is_empty() && local_steps.is_empty(), "{steps:?}");
+    assert!(ate <= 0.25, "aligned ATE {ate}");
+    // The closures, not the front end alone, bring it within the bound.
+    assert!(stats.accepted > 0 && stats.optimisations > 0, "{stats:?}");
+    assert!(local_ate > 2.0 * ate, "before {local_ate}, after {ate}");
+    assert!(!new.slam.closures().is_empty());
+}
