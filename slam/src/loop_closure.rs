@@ -11,12 +11,13 @@
 //! Everything here is a function of the scans and their order: no clock, no threads, so the
 //! same log gives the same map.
 
+use crate::brute_force::brute_force_match;
 use crate::fast::fast_match_at_least;
 use crate::pose_graph::{
     Edge, OptimiseReport, PoseGraph, PoseGraphError, PoseGraphParams, RobustLoss,
 };
 use crate::refine::refine;
-use crate::{Map, ScoreGrid, SearchWindow, SlamParams};
+use crate::{Map, Penalty, ScoreGrid, SearchWindow, SlamParams};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 use serde::{Deserialize, Serialize};
@@ -60,6 +61,13 @@ pub struct LoopClosureParams {
     pub rejected_weight: f64,
     /// Gauss–Newton iterations per optimisation. Default 30.
     pub max_iterations: usize,
+    /// A match is ambiguous, and no closure, when the scan moved this far along either axis
+    /// from the optimum still scores at least `ambiguity_ratio` of it, m: along a corridor the
+    /// score is a ridge, and its best point by a hair can be metres from the truth (measured on
+    /// `loop-building`: closures 9–30 cm along the south corridor). Default 0.3.
+    pub ambiguity_shift_m: f64,
+    /// See `ambiguity_shift_m`; 1 or more turns the test off. Default 0.95.
+    pub ambiguity_ratio: f64,
     /// Optimise once closures have been added and this many keyframes arrived since the last
     /// optimisation (Cartographer optimises every 90 nodes; each optimisation solves the whole
     /// graph). Default 10.
@@ -85,6 +93,8 @@ impl Default for LoopClosureParams {
             rejected_weight: 0.1,
             max_iterations: 30,
             optimise_every_keyframes: 10,
+            ambiguity_shift_m: 0.3,
+            ambiguity_ratio: 0.95,
         }
     }
 }
@@ -98,6 +108,8 @@ impl LoopClosureParams {
             ("loop_closure.window_angular_rad", self.window_angular_rad),
             ("loop_closure.min_fit", self.min_fit),
             ("loop_closure.rejected_weight", self.rejected_weight),
+            ("loop_closure.ambiguity_shift_m", self.ambiguity_shift_m),
+            ("loop_closure.ambiguity_ratio", self.ambiguity_ratio),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((field, format!("must be finite and ≥ 0, got {v}")));
@@ -193,6 +205,8 @@ pub struct LoopClosureStats {
     pub submaps: usize,
     /// Searches of a keyframe against a submap.
     pub searches: usize,
+    /// Matches above the threshold left out as ambiguous (a ridge along a corridor).
+    pub ambiguous: usize,
     /// Searches that found a match above the threshold (constraints added).
     pub accepted: usize,
     /// Accepted constraints the robust loss turned down (weight below `rejected_weight`).
@@ -313,7 +327,7 @@ impl LoopCloser {
             sparse,
         });
         self.finish_submap();
-        if node % self.params.search_every_keyframes == 0 {
+        if node.is_multiple_of(self.params.search_every_keyframes) {
             self.pending += self.search(node);
         }
         if self.pending == 0
@@ -387,6 +401,29 @@ impl LoopCloser {
             }
             let res = submap.grid.geometry().resolution_m;
             let mut pose = window.pose_of(&guess, opt.z, res);
+            if p.ambiguity_ratio < 1.0 {
+                self.stats.ambiguous += 1;
+                let at = |dx: f64, dy: f64| {
+                    let shifted = Pose2::new(pose.x() + dx, pose.y() + dy, pose.theta());
+                    brute_force_match(
+                        &submap.grid,
+                        &kf.sparse,
+                        &shifted,
+                        &SearchWindow::new(0.0, 0.0, 1.0, res),
+                        &Penalty::default(),
+                    )
+                    .score
+                };
+                let d = p.ambiguity_shift_m;
+                let ridge = [at(d, 0.0), at(-d, 0.0), at(0.0, d), at(0.0, -d)]
+                    .into_iter()
+                    .max()
+                    .unwrap_or(0);
+                if f64::from(ridge) >= p.ambiguity_ratio * f64::from(opt.score) {
+                    continue;
+                }
+                self.stats.ambiguous -= 1;
+            }
             if self.slam.refine {
                 pose = refine(
                     &submap.grid,
