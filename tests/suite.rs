@@ -36,6 +36,7 @@ scenario_test!(noisy_sensor, "noisy-sensor");
 scenario_test!(moving_obstacle, "moving-obstacle");
 scenario_test!(corridor, "corridor");
 scenario_test!(unreachable, "unreachable");
+scenario_test!(loop_building, "loop-building");
 
 /// Runs that once failed in a 20-seed sweep (`odoless sweep scenarios/ --seeds 20`), kept as
 /// regressions: a speculative physics contact counted as a collision with 1.4–1.7 cm of
