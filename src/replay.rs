@@ -406,13 +406,11 @@ pub fn replay_log(
         runs.push((n - run_len, n - 1));
     }
     let t0 = Instant::now();
-    if slam.finish_loop_closure() {
-        times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
-        // The last optimisation's time counts in the total, not as a scan.
-        let last = times_ms.pop().unwrap_or(0.0);
-        if let Some(t) = times_ms.last_mut() {
-            *t += last;
-        }
+    // The last optimisation's time counts in the total (with the last scan), not as a scan.
+    if slam.finish_loop_closure()
+        && let Some(t) = times_ms.last_mut()
+    {
+        *t += t0.elapsed().as_secs_f64() * 1e3;
     }
     let traj = slam.trajectory();
     let stamp = |i: usize| log.records[i].scan.stamp_s;

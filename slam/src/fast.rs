@@ -56,23 +56,25 @@ impl Search<'_> {
     }
 
     /// A key no candidate of the node can beat (see [`WindowIndex::tie_key`]).
-    fn lower_key(&self, n: &Node) -> (i64, i32, i32, i32) {
+    /// The smallest dx² + dy² over the node's translations.
+    fn min_translation_sq(&self, n: &Node) -> i64 {
         let w = self.window.linear_cells;
         let size = 1i32 << n.level;
+        min_sq(n.x0, (n.x0 + size - 1).min(w)) + min_sq(n.y0, (n.y0 + size - 1).min(w))
+    }
+
+    fn lower_key(&self, n: &Node) -> (i64, i32, i32, i32) {
         let da = self.da(n.angle);
-        let sq = min_sq(n.x0, (n.x0 + size - 1).min(w)) + min_sq(n.y0, (n.y0 + size - 1).min(w));
+        let sq = self.min_translation_sq(n);
         (sq + i64::from(da) * i64::from(da), da, n.x0, n.y0)
     }
 
     /// An upper bound of the penalised value of the node's candidates: its score bound less
     /// the smallest cost over its translations (all of one angle).
     fn value_bound(&self, n: &Node) -> i64 {
-        let w = self.window.linear_cells;
-        let size = 1i32 << n.level;
         let da = i64::from(self.da(n.angle));
-        let sq = min_sq(n.x0, (n.x0 + size - 1).min(w)) + min_sq(n.y0, (n.y0 + size - 1).min(w));
         i64::from(n.bound) * Penalty::SCALE
-            - self.penalty.per_cell2 * sq
+            - self.penalty.per_cell2 * self.min_translation_sq(n)
             - self.penalty.per_step2 * da * da
     }
 

@@ -183,6 +183,25 @@ struct FinishedSubmap {
     grid: ScoreGrid,
 }
 
+/// The best score of `points` at `pose` moved `shift_m` along +x, −x, +y or −y: near the
+/// optimum's own score on a ridge (a corridor), well below it where the scan pins the pose.
+fn ridge_score(grid: &ScoreGrid, points: &[Point2<f64>], pose: &Pose2, shift_m: f64) -> u32 {
+    let single = SearchWindow::new(0.0, 0.0, 1.0, grid.geometry().resolution_m);
+    [
+        (shift_m, 0.0),
+        (-shift_m, 0.0),
+        (0.0, shift_m),
+        (0.0, -shift_m),
+    ]
+    .into_iter()
+    .map(|(dx, dy)| {
+        let shifted = Pose2::new(pose.x() + dx, pose.y() + dy, pose.theta());
+        brute_force_match(grid, points, &shifted, &single, &Penalty::default()).score
+    })
+    .max()
+    .unwrap_or(0)
+}
+
 /// An accepted loop closure, as drawn in the pictures.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Closure {
@@ -401,28 +420,16 @@ impl LoopCloser {
             }
             let res = submap.grid.geometry().resolution_m;
             let mut pose = window.pose_of(&guess, opt.z, res);
-            if p.ambiguity_ratio < 1.0 {
+            if p.ambiguity_ratio < 1.0
+                && f64::from(ridge_score(
+                    &submap.grid,
+                    &kf.sparse,
+                    &pose,
+                    p.ambiguity_shift_m,
+                )) >= p.ambiguity_ratio * f64::from(opt.score)
+            {
                 self.stats.ambiguous += 1;
-                let at = |dx: f64, dy: f64| {
-                    let shifted = Pose2::new(pose.x() + dx, pose.y() + dy, pose.theta());
-                    brute_force_match(
-                        &submap.grid,
-                        &kf.sparse,
-                        &shifted,
-                        &SearchWindow::new(0.0, 0.0, 1.0, res),
-                        &Penalty::default(),
-                    )
-                    .score
-                };
-                let d = p.ambiguity_shift_m;
-                let ridge = [at(d, 0.0), at(-d, 0.0), at(0.0, d), at(0.0, -d)]
-                    .into_iter()
-                    .max()
-                    .unwrap_or(0);
-                if f64::from(ridge) >= p.ambiguity_ratio * f64::from(opt.score) {
-                    continue;
-                }
-                self.stats.ambiguous -= 1;
+                continue;
             }
             if self.slam.refine {
                 pose = refine(
