@@ -161,6 +161,8 @@ impl ReplayConfig {
                     optimise_every_keyframes: 30,
                     ..LoopClosureParams::default()
                 },
+                first_window_linear_m: 0.4,
+                first_window_angular_rad: 20f64.to_radians(),
                 window_linear_m: 1.6,
                 window_angular_rad: 1.4,
                 angular_step_rad: 0.25f64.to_radians(),
@@ -172,6 +174,9 @@ impl ReplayConfig {
                 submap_scans: 10,
                 score_radius_m: 0.2,
                 likelihood_sigma_m: 0.07,
+                // The roots of the widest window searched (±3 m: 32-cell blocks) need 5
+                // levels; the grids keep no more (the same optima, a third less pooling).
+                pyramid_levels: 5,
                 ..building
             },
         };
@@ -286,6 +291,8 @@ pub struct ReplayReport {
     pub border_searched_scans: usize,
     /// Scans that needed the wide window.
     pub relocalised_scans: usize,
+    /// Scans whose first (small) window's answer stood, without the normal window.
+    pub first_window_scans: usize,
     /// Scans written into the map.
     pub inserted_scans: usize,
     /// Longest run of consecutive uncertain scans.
@@ -365,6 +372,7 @@ pub fn replay_log(
     let mut by_reason = std::collections::BTreeMap::new();
     let mut uncertain_stamps_s = Vec::new();
     let (mut relocalised, mut inserted, mut border_searched) = (0, 0, 0);
+    let mut first_window = 0;
     let mut runs = Vec::new();
     let (mut run_len, mut longest) = (0usize, 0usize);
     for (i, record) in log.records.iter().enumerate() {
@@ -386,6 +394,7 @@ pub fn replay_log(
             fits.push(e.fit);
         }
         relocalised += usize::from(e.relocalised);
+        first_window += usize::from(e.first_window);
         inserted += usize::from(e.inserted);
         border_searched += usize::from(e.border_searches > 0);
         if e.uncertain {
@@ -406,10 +415,10 @@ pub fn replay_log(
         runs.push((n - run_len, n - 1));
     }
     let t0 = Instant::now();
-    // The last optimisation's time counts in the total (with the last scan), not as a scan.
-    if slam.finish_loop_closure()
-        && let Some(t) = times_ms.last_mut()
-    {
+    // Waiting for the loop closure's worker and its last optimisation counts in the total
+    // (with the last scan), not as a scan.
+    slam.finish_loop_closure();
+    if let Some(t) = times_ms.last_mut() {
         *t += t0.elapsed().as_secs_f64() * 1e3;
     }
     let traj = slam.trajectory();
@@ -430,6 +439,7 @@ pub fn replay_log(
         uncertain_stamps_s,
         border_searched_scans: border_searched,
         relocalised_scans: relocalised,
+        first_window_scans: first_window,
         inserted_scans: inserted,
         longest_uncertain_run: longest,
         lost_track: !runs.is_empty(),
@@ -636,7 +646,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
     outln!(
-        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} followed past the window's border, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} placed by the first window, {} followed past the window's border, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
         args.file.display(),
         r.scans,
         r.log_duration_s,
@@ -646,6 +656,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.fit.median,
         r.fit.min,
         r.uncertain_scans,
+        r.first_window_scans,
         r.border_searched_scans,
         r.relocalised_scans,
         r.longest_uncertain_run,

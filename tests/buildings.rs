@@ -77,3 +77,21 @@ fn seattle_keeps_its_heading_where_the_old_front_end_flipped_and_its_loop_closes
     assert!(local_ate > 2.0 * ate, "before {local_ate}, after {ate}");
     assert!(!new.slam.closures().is_empty());
 }
+
+/// The loop closure on its worker thread (the default) ends with exactly the graph, the
+/// closures and the optimised trajectory of the same log run inline: the local SLAM never
+/// reads it back, so the threads' timing cannot change what it computes.
+#[test]
+fn the_loop_closure_worker_ends_where_the_inline_loop_closure_does() {
+    let threaded = replay(&[]);
+    let inline = replay(&["slam.loop_closure.worker_thread=false"]);
+    assert_eq!(threaded.report.loop_closure, inline.report.loop_closure);
+    let stats = threaded.report.loop_closure.expect("loop closure is on");
+    assert!(stats.accepted > 0, "{stats:?}");
+    assert_eq!(threaded.slam.closures(), inline.slam.closures());
+    let (a, b) = (estimated(&threaded), estimated(&inline));
+    assert_eq!(a.len(), b.len());
+    for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(p.pose, q.pose, "scan {i}");
+    }
+}

@@ -18,6 +18,7 @@ pub mod fast;
 pub mod filter;
 pub mod gate;
 pub mod loop_closure;
+pub mod loop_closure_worker;
 pub mod map;
 pub mod matcher;
 pub mod motion;

@@ -28,6 +28,10 @@ use serde::{Deserialize, Serialize};
 pub struct LoopClosureParams {
     /// Build the pose graph and close loops. Default false (paper: none).
     pub enabled: bool,
+    /// Search and optimise on a worker thread, so that the per-scan update never waits for
+    /// them (see [`crate::loop_closure_worker`]); the results, once the run is finished, are
+    /// the same as inline. Default true.
+    pub worker_thread: bool,
     /// Keyframes per finished submap. Default 10.
     pub submap_keyframes: usize,
     /// Submaps holding any of the last this many keyframes are not searched: the local SLAM
@@ -78,6 +82,7 @@ impl Default for LoopClosureParams {
     fn default() -> Self {
         Self {
             enabled: false,
+            worker_thread: true,
             submap_keyframes: 10,
             exclude_recent_keyframes: 30,
             search_radius_m: 15.0,

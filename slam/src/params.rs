@@ -123,6 +123,20 @@ pub struct SlamParams {
     /// centimetres: thinning by distance keeps every far point (unlike a stride) and drops only
     /// near points that land in the same square. Default 0.015 (paper: 0).
     pub localisation_voxel_m: f64,
+    /// Half-width of a small window searched first around the prediction, m; 0 (default)
+    /// searches the normal window straight away. Where consecutive poses are far apart (a
+    /// log that keeps a scan per metre) the normal window must hold every step, and a window
+    /// that wide costs most of the update and holds the wrong answers of a corridor or a
+    /// rectilinear room; most steps are predicted to within a few decimetres, and the small
+    /// window finds them at a fraction of the cost. Its answer stands when its optimum lies
+    /// inside it and its fit is at least `first_window_fit_ratio` of the recent fits; otherwise
+    /// the normal window is searched as without it.
+    pub first_window_linear_m: f64,
+    /// Half-width of the first window's rotation, rad. Default 0 (no first window).
+    pub first_window_angular_rad: f64,
+    /// The first window's answer stands only when its fit is at least this fraction of the
+    /// median fit of the last 5 trusted matches. Default 0.9.
+    pub first_window_fit_ratio: f64,
     /// Half-width of the translational search window, m (paper: 0.05). Default 0.05.
     pub window_linear_m: f64,
     /// Half-width of the rotational search window, rad (paper: 5°). Default 5°.
@@ -221,6 +235,9 @@ impl Default for SlamParams {
             insert_min_rotation_rad: 0.35,
             localisation_stride: 1,
             localisation_voxel_m: 0.015,
+            first_window_linear_m: 0.0,
+            first_window_angular_rad: 0.0,
+            first_window_fit_ratio: 0.9,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
             angular_step_rad: 0.2f64.to_radians(),
@@ -311,6 +328,9 @@ impl SlamParams {
             ("insert_min_rotation_rad", self.insert_min_rotation_rad),
             ("window_linear_m", self.window_linear_m),
             ("window_angular_rad", self.window_angular_rad),
+            ("first_window_linear_m", self.first_window_linear_m),
+            ("first_window_angular_rad", self.first_window_angular_rad),
+            ("first_window_fit_ratio", self.first_window_fit_ratio),
             ("score_radius_m", self.score_radius_m),
             ("min_fit", self.min_fit),
             ("min_constraint_ratio", self.min_constraint_ratio),
@@ -355,6 +375,7 @@ impl SlamParams {
         let cells = |m: f64| m / self.resolution_m;
         for (field, m) in [
             ("window_linear_m", self.window_linear_m),
+            ("first_window_linear_m", self.first_window_linear_m),
             ("relocalise_min_gain", self.relocalise_min_gain),
             ("wide_window_linear_m", self.wide_window_linear_m),
         ] {
@@ -364,6 +385,7 @@ impl SlamParams {
         }
         for (field, a) in [
             ("window_angular_rad", self.window_angular_rad),
+            ("first_window_angular_rad", self.first_window_angular_rad),
             ("wide_window_angular_rad", self.wide_window_angular_rad),
         ] {
             if a > std::f64::consts::PI {

@@ -3,12 +3,16 @@
 use crate::filter::{ScanPoint, filter_scan};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
+use crate::loop_closure_worker::{Closer, KeyframeData};
 use crate::matcher::{MatchResult, match_in_window, match_with_prior};
 use crate::motion::Velocity;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2, Scan};
+
+/// How many trusted matches the first window's fit is compared with.
+const RECENT_FITS: usize = 5;
 
 /// What one update concluded.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,6 +34,9 @@ pub struct Estimate {
     /// Searches of the normal window re-centred on an optimum on its border (see
     /// [`SlamParams::border_searches`]).
     pub border_searches: u32,
+    /// Whether the first (small) window's answer stood (see
+    /// [`SlamParams::first_window_linear_m`]).
+    pub first_window: bool,
     /// Whether the wide window was needed.
     pub relocalised: bool,
     /// Data_valid: valid points in the scan (all of them, before taking every N-th).
@@ -51,6 +58,7 @@ impl Estimate {
             reason,
             inserted: false,
             border_searches: 0,
+            first_window: false,
             relocalised: false,
             valid_points: 0,
             lookups: 0,
@@ -87,6 +95,16 @@ impl Submap {
         self.map.insert_scan(pose, points, surface);
         self.grid.update(&mut self.map);
     }
+
+    /// Writes a scan into the map only: the score grid catches up (over the union of the
+    /// changed cells) when [`Self::update_grid`] is called.
+    fn insert_map_only(&mut self, pose: &Pose2, points: &[Point2<f64>], surface: &[Point2<f64>]) {
+        self.map.insert_scan(pose, points, surface);
+    }
+
+    fn update_grid(&mut self) {
+        self.grid.update(&mut self.map);
+    }
 }
 
 /// The two local submaps of `SlamParams::submap_scans` = K: scans are matched against
@@ -99,7 +117,7 @@ struct Submaps {
 }
 
 /// Odometry-free SLAM: keeps the map and the pose history.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Slam {
     params: SlamParams,
     spec: LaserSpec,
@@ -112,8 +130,11 @@ pub struct Slam {
     trajectory: Vec<TrajectoryPoint>,
     velocity: Velocity,
     last_inserted: Option<Pose2>,
+    /// The fits of the last few trusted matches, newest last: what the first window's fit is
+    /// compared with.
+    recent_fits: std::collections::VecDeque<f64>,
     /// The pose graph over the inserted scans, when loop closure is on.
-    closer: Option<LoopCloser>,
+    closer: Option<Closer>,
 }
 
 impl Slam {
@@ -130,10 +151,7 @@ impl Slam {
             matching: Submap::new(&params),
             filling: Submap::new(&params),
         });
-        let closer = params
-            .loop_closure
-            .enabled
-            .then(|| LoopCloser::new(&params));
+        let closer = params.loop_closure.enabled.then(|| Closer::new(&params));
         Ok(Self {
             params,
             spec,
@@ -144,6 +162,7 @@ impl Slam {
             trajectory: Vec::new(),
             velocity: Velocity::default(),
             last_inserted: None,
+            recent_fits: std::collections::VecDeque::new(),
             closer,
         })
     }
@@ -175,7 +194,10 @@ impl Slam {
                 .map(|m| m.map.memory_bytes() + m.grid.memory_bytes())
                 .sum()
         });
-        let closer = self.closer.as_ref().map_or(0, LoopCloser::memory_bytes);
+        let closer = self
+            .closer
+            .as_ref()
+            .map_or(0, |c| c.read(LoopCloser::memory_bytes));
         self.map.memory_bytes() + self.grid.memory_bytes() + submaps + closer
     }
 
@@ -233,9 +255,29 @@ impl Slam {
                 .step_by(self.params.localisation_stride)
                 .collect();
             let window = SearchWindow::from_params(&self.params);
+            let reference = self.recent_fit();
             let grid = self.score_grid();
-            let mut m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0);
-            estimate.lookups = m.lookups;
+            // 5a. The small window first: its answer stands when it lies inside the window
+            // and fits as well as the recent matches did.
+            let first = SearchWindow::first_from_params(&self.params)
+                .map(|first| {
+                    let f = match_with_prior(grid, &sparse, guess, &first, &self.params, 1.0);
+                    estimate.lookups += f.lookups;
+                    f
+                })
+                .filter(|f| {
+                    reference.is_some_and(|r| {
+                        !f.on_border
+                            && f.fit >= self.params.min_fit
+                            && f.fit >= r * self.params.first_window_fit_ratio
+                    })
+                });
+            estimate.first_window = first.is_some();
+            let mut m = first.unwrap_or_else(|| {
+                let m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0);
+                estimate.lookups += m.lookups;
+                m
+            });
             // 6. A good fit on the border: the motion went on past the window; follow it.
             while estimate.border_searches < self.params.border_searches
                 && m.on_border
@@ -269,6 +311,12 @@ impl Slam {
                 .gate(&m)
                 .or(degenerate.then_some(Uncertainty::Degenerate));
             estimate.uncertain = estimate.reason.is_some();
+            if !estimate.uncertain {
+                if self.recent_fits.len() == RECENT_FITS {
+                    self.recent_fits.pop_front();
+                }
+                self.recent_fits.push_back(m.fit);
+            }
             // 8. Map update only when the location changed (Fig. 3) and the match is trusted.
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
                 let surface = self.insert(&m.pose, &valid, &points);
@@ -304,6 +352,13 @@ impl Slam {
         } else {
             valid.iter().map(|p| p.local).collect()
         }
+    }
+
+    /// The median fit of the last [`RECENT_FITS`] trusted matches (`None` before the first).
+    fn recent_fit(&self) -> Option<f64> {
+        let mut fits: Vec<f64> = self.recent_fits.iter().copied().collect();
+        fits.sort_by(f64::total_cmp);
+        fits.get(fits.len() / 2).copied()
     }
 
     fn gate(&self, m: &MatchResult) -> Option<Uncertainty> {
@@ -346,7 +401,13 @@ impl Slam {
         let stride = self.params.localisation_stride;
         if let Some(closer) = &mut self.closer {
             let sparse = thin(valid, points, voxel_m).step_by(stride).collect();
-            closer.add_keyframe(scan, pose, points.to_vec(), surface, sparse);
+            closer.add_keyframe(KeyframeData {
+                scan,
+                local: pose,
+                points: points.to_vec(),
+                surface,
+                sparse,
+            });
         }
     }
 
@@ -356,39 +417,40 @@ impl Slam {
     pub fn global_trajectory(&self) -> Vec<TrajectoryPoint> {
         match &self.closer {
             None => self.trajectory.clone(),
-            Some(c) => self
-                .trajectory
-                .iter()
-                .enumerate()
-                .map(|(i, t)| TrajectoryPoint {
-                    pose: c.global_pose(i, &t.pose),
-                    ..*t
-                })
-                .collect(),
+            Some(c) => c.read(|c| {
+                self.trajectory
+                    .iter()
+                    .enumerate()
+                    .map(|(i, t)| TrajectoryPoint {
+                        pose: c.global_pose(i, &t.pose),
+                        ..*t
+                    })
+                    .collect()
+            }),
         }
     }
 
     /// Runs the loop closure's last optimisation, so that closures found since the last one
     /// count (at the end of a log). Returns whether it optimised.
     pub fn finish_loop_closure(&mut self) -> bool {
-        self.closer.as_mut().is_some_and(LoopCloser::finish)
+        self.closer.as_mut().is_some_and(Closer::finish)
     }
 
     /// The map rebuilt from the optimised keyframes, when loop closure is on.
     pub fn global_map(&self) -> Option<Map> {
-        self.closer.as_ref().map(LoopCloser::global_map)
+        self.closer.as_ref().map(|c| c.read(LoopCloser::global_map))
     }
 
     /// What the loop closure did, when it is on.
     pub fn loop_closure_stats(&self) -> Option<LoopClosureStats> {
-        self.closer.as_ref().map(LoopCloser::stats)
+        self.closer.as_ref().map(|c| c.read(LoopCloser::stats))
     }
 
     /// The accepted loop closures (empty when loop closure is off).
     pub fn closures(&self) -> Vec<Closure> {
         self.closer
             .as_ref()
-            .map_or(Vec::new(), LoopCloser::closures)
+            .map_or(Vec::new(), |c| c.read(LoopCloser::closures))
     }
 
     fn insert(
@@ -409,10 +471,14 @@ impl Slam {
             Some(s) => {
                 let k = self.params.submap_scans as u32;
                 s.matching.insert(pose, points, &surface);
+                // Nothing is matched against the filling submap until it replaces the
+                // matching one: its score grid is brought up to date once, then, over all the
+                // cells its scans changed, instead of after each of them.
                 if s.matching.map.scans_inserted() > k {
-                    s.filling.insert(pose, points, &surface);
+                    s.filling.insert_map_only(pose, points, &surface);
                 }
                 if s.matching.map.scans_inserted() >= 2 * k {
+                    s.filling.update_grid();
                     s.matching = std::mem::replace(&mut s.filling, Submap::new(&self.params));
                 }
             }
@@ -555,6 +621,76 @@ mod tests {
         );
         let e = run(0);
         assert!(e.relocalised && e.border_searches == 0, "{e:?}");
+    }
+
+    /// The small first window places the scans the prediction brings within its reach, and
+    /// gives way to the normal window when the motion jumps past it: a survey of the arena at
+    /// 2 cm per scan, then a jump of 12 cm (past a first window of ±5 cm, inside the normal
+    /// ±20 cm). Every scan ends on its true pose, and with the first window the poses are the
+    /// normal window's alone wherever its answer stood inside it.
+    #[test]
+    fn the_first_window_places_small_steps_and_gives_way_to_the_normal_window() {
+        let spec = LaserSpec::default();
+        let base = SlamParams {
+            window_linear_m: 0.2,
+            window_angular_rad: 10f64.to_radians(),
+            insert_min_translation_m: 0.05,
+            ..SlamParams::default()
+        };
+        let with_first = SlamParams {
+            first_window_linear_m: 0.05,
+            first_window_angular_rad: 2f64.to_radians(),
+            ..base.clone()
+        };
+        let start = Pose2::new(0.6, 0.9, 0.0);
+        let mut xs: Vec<f64> = (0..12).map(|i| 0.6 + 0.02 * f64::from(i)).collect();
+        xs.push(xs[11] + 0.12);
+        let jumped = xs[12];
+        xs.extend((1..6).map(|i| jumped + 0.02 * f64::from(i)));
+        let run = |params: SlamParams| {
+            let mut slam = Slam::new(params, spec.clone(), start).unwrap();
+            let mut out = Vec::new();
+            for (i, &x) in xs.iter().enumerate() {
+                let truth = Pose2::new(x, 0.9, 0.0);
+                let s = World::arena().scan(
+                    &truth,
+                    &spec,
+                    0.005,
+                    i as u64,
+                    0.1 * i as f64,
+                    Pose2::identity(),
+                );
+                let e = slam.update(&s);
+                assert!(!e.uncertain, "scan {i}: {e:?}");
+                assert!(
+                    e.pose.distance_m(&truth) < 0.02,
+                    "scan {i}: {} vs {truth}",
+                    e.pose
+                );
+                out.push(e);
+            }
+            out
+        };
+        let plain = run(base);
+        let first = run(with_first);
+        assert!(plain.iter().all(|e| !e.first_window));
+        // The first scan is the map, the second has no recent fit to compare with.
+        let placed: Vec<usize> = (0..xs.len()).filter(|&i| first[i].first_window).collect();
+        assert!(placed.len() >= 10, "placed by the first window: {placed:?}");
+        assert!(!first[12].first_window, "the jump: {:?}", first[12]);
+        // Before the jump both ran the same searches on the same maps.
+        for i in 0..12 {
+            assert!(
+                first[i].pose.distance_m(&plain[i].pose) < 1e-9,
+                "scan {i}: {} vs {}",
+                first[i].pose,
+                plain[i].pose
+            );
+        }
+        assert!(
+            first.iter().map(|e| e.lookups).sum::<u64>()
+                < plain.iter().map(|e| e.lookups).sum::<u64>() / 2
+        );
     }
 
     /// With `submap_scans` = K the matcher sees a submap of the last K to 2K inserted scans

@@ -116,6 +116,18 @@ impl SearchWindow {
         )
     }
 
+    /// The small window searched first (`params.first_window_*`), when there is one.
+    pub fn first_from_params(params: &SlamParams) -> Option<Self> {
+        (params.first_window_linear_m > 0.0 || params.first_window_angular_rad > 0.0).then(|| {
+            Self::new(
+                params.first_window_linear_m,
+                params.first_window_angular_rad,
+                params.angular_step_rad,
+                params.resolution_m,
+            )
+        })
+    }
+
     /// The relocalisation window (`params.wide_window_*`, e.g. ±0.5 m, ±20°).
     pub fn wide_from_params(params: &SlamParams) -> Self {
         Self::new(
