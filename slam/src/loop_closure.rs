@@ -375,7 +375,17 @@ impl LoopCloser {
         if end - first < self.params.submap_keyframes {
             return;
         }
-        let mut map = Map::new(&self.slam);
+        // A keyframe searched against the submap lands its points up to its range, the
+        // window and a root block away from the submap's content. A grid that holds all of
+        // them needs no bounds check per lookup: on Intel 45 % of the lookups were near or
+        // past the border of a grid cut to the content, and took a quarter of the whole
+        // replay; with the margin the replay runs a third faster (inline) in less memory (the
+        // margin's tiles are never allocated). Points that land outside the content score 0
+        // either way; inside, the kernel is no longer cut off at the content's edge.
+        let reach_m = self.slam.max_range_m
+            + self.params.window_linear_m
+            + f64::from(1u32 << self.slam.pyramid_levels) * self.slam.resolution_m;
+        let mut map = Map::with_margin(&self.slam, reach_m);
         for kf in &self.keyframes[first..end] {
             map.insert_scan(&kf.local, &kf.points, &kf.surface);
         }

@@ -221,6 +221,18 @@ impl Map {
         }
     }
 
+    /// An empty map that, when it grows, leaves at least `margin_m` (and the usual 0.5 m)
+    /// around what it holds. A score grid over it holds every cell within `margin_m` of the
+    /// map's content, so a search whose points land that far from the content reads them on
+    /// the matcher's fast path rather than the bounds-checked one; tiled, the empty margin
+    /// costs no memory.
+    pub fn with_margin(params: &SlamParams, margin_m: f64) -> Self {
+        Self {
+            grow_margin_m: margin_m.max(0.5),
+            ..Self::new(params)
+        }
+    }
+
     /// Which kind of map this is.
     pub fn kind(&self) -> MapKind {
         self.kind
