@@ -227,3 +227,38 @@ fn csv_has_header(p: &Path) -> bool {
         .map(|s| s.starts_with("index,scenario,params,seed,outcome"))
         .unwrap_or(false)
 }
+
+/// loop-building matched against submaps (`slam.submap_scans = 10`) with loop closure on: the
+/// matches that meet the start area again at the end of the lap find, along the featureless
+/// south corridor, a place 2.3–2.9 m from the truth that overlaps the old submap better than
+/// the truth does. Each such match once went into the graph as a closure and the optimised
+/// trajectory came out 1.4 m off (the robust loss cannot refuse a closure that a chain of 150
+/// keyframes bends to meet); the consistency test (`loop_closure.max_correction_sigmas`) and
+/// the second-optimum test (`loop_closure.ambiguity_elsewhere_m`) now refuse them, and the
+/// optimised trajectory is no worse than the local one.
+#[test]
+fn false_corridor_closures_are_refused() {
+    let file = "scenarios/loop-building.toml";
+    let sets = [
+        "slam.submap_scans=10".to_string(),
+        "slam.loop_closure.enabled=true".to_string(),
+    ];
+    let s = load_with_overrides(Path::new(file), &sets).unwrap();
+    let (r, _) = run_scenario(&s, Path::new(file), &mut |_| {}).unwrap();
+    let stats = r.loop_closure.expect("loop closure is on");
+    eprintln!(
+        "{stats:?}, ATE {} m, optimised {:?} m",
+        r.ate_rmse_m, r.optimised_ate_rmse_m
+    );
+    assert!(r.passed, "{}", r.summary());
+    assert!(
+        stats.searches > 0 && stats.too_far + stats.ambiguous > 0,
+        "{stats:?}"
+    );
+    let optimised = r.optimised_ate_rmse_m.expect("an optimised trajectory");
+    assert!(
+        optimised <= r.ate_rmse_m + 0.005,
+        "{optimised} against {}",
+        r.ate_rmse_m
+    );
+}

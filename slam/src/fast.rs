@@ -38,6 +38,31 @@ struct Search<'a> {
     best: Option<(i64, WindowIndex)>,
     best_score: u32,
     lookups: u64,
+    /// Translations no candidate may have: the square of half-side `r` cells around
+    /// (`dx`, `dy`), at every angle (see [`fast_match_elsewhere`]).
+    exclude: Option<Exclusion>,
+}
+
+/// The translations `[dx − r, dx + r] × [dy − r, dy + r]` (window cells).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Exclusion {
+    /// Centre, window cells.
+    pub dx: i32,
+    /// Centre, window cells.
+    pub dy: i32,
+    /// Half-side, cells.
+    pub r: i32,
+}
+
+impl Exclusion {
+    fn holds(&self, x: i32, y: i32) -> bool {
+        (x - self.dx).abs() <= self.r && (y - self.dy).abs() <= self.r
+    }
+
+    /// Whether the block `[x0, x0 + size) × [y0, y0 + size)` lies inside.
+    fn covers(&self, x0: i32, y0: i32, size: i32) -> bool {
+        self.holds(x0, y0) && self.holds(x0 + size - 1, y0 + size - 1)
+    }
 }
 
 /// Smallest square over the integers in `[a, b]`.
@@ -79,6 +104,12 @@ impl Search<'_> {
     }
 
     fn prunable(&self, n: &Node) -> bool {
+        if self
+            .exclude
+            .is_some_and(|e| e.covers(n.x0, n.y0, 1 << n.level))
+        {
+            return true;
+        }
         match self.best {
             None => false,
             Some((s, z)) => {
@@ -90,6 +121,9 @@ impl Search<'_> {
 
     fn descend(&mut self, n: Node) {
         if n.level == 0 {
+            if self.exclude.is_some_and(|e| e.holds(n.x0, n.y0)) {
+                return;
+            }
             let z = WindowIndex {
                 dx: n.x0,
                 dy: n.y0,
@@ -178,11 +212,13 @@ pub fn fast_match(
     penalty: &Penalty,
     max_level: Option<u32>,
 ) -> WindowOptimum {
-    search_window(grid, points, guess, window, penalty, max_level, None).unwrap_or(WindowOptimum {
-        z: WindowIndex::default(),
-        score: 0,
-        lookups: 0,
-    })
+    search_window(grid, points, guess, window, penalty, max_level, None, None).unwrap_or(
+        WindowOptimum {
+            z: WindowIndex::default(),
+            score: 0,
+            lookups: 0,
+        },
+    )
 }
 
 /// The best candidate of the window whose score is at least `min_score`, or `None` when no
@@ -206,6 +242,32 @@ pub fn fast_match_at_least(
         &Penalty::default(),
         None,
         Some(min_score),
+        None,
+    )
+}
+
+/// [`fast_match_at_least`] over the candidates whose translation lies outside `exclude`: is
+/// there another place, away from an optimum, that scores nearly as well? A corridor's doors
+/// or a building's repeated rooms make such a second optimum metres from the first, which a
+/// test of the optimum's neighbourhood cannot see. Its optimum, when there is one, is the
+/// brute force's over the same candidates.
+pub fn fast_match_elsewhere(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    window: &SearchWindow,
+    min_score: u32,
+    exclude: Exclusion,
+) -> Option<WindowOptimum> {
+    search_window(
+        grid,
+        points,
+        guess,
+        window,
+        &Penalty::default(),
+        None,
+        Some(min_score),
+        Some(exclude),
     )
 }
 
@@ -224,6 +286,7 @@ fn search_window(
     penalty: &Penalty,
     max_level: Option<u32>,
     min_score: Option<u32>,
+    exclude: Option<Exclusion>,
 ) -> Option<WindowOptimum> {
     let top = max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
     let size = 1i32 << top;
@@ -240,6 +303,7 @@ fn search_window(
         best: None,
         best_score: 0,
         lookups: 0,
+        exclude,
     };
     // The prediction itself first (z = 0): a good best score from the start, so that the
     // roots' bounds prune at once.
@@ -251,7 +315,12 @@ fn search_window(
         WindowIndex::default(),
     ));
     search.best_score = s0;
-    if let Some(min) = min_score.filter(|&m| s0 < m) {
+    let centre_excluded = exclude.is_some_and(|e| e.holds(0, 0));
+    if centre_excluded && min_score.is_none() {
+        search.best = None;
+        search.best_score = 0;
+    }
+    if let Some(min) = min_score.filter(|&m| s0 < m || centre_excluded) {
         search.best = Some((i64::from(min) * Penalty::SCALE - 1, NO_CANDIDATE));
         search.best_score = 0;
     }
@@ -413,6 +482,40 @@ mod tests {
                 } else {
                     prop_assert!(above.is_none());
                 }
+            }
+            // Elsewhere: the best candidate outside a square round the optimum, by brute
+            // force over the same candidates.
+            if penalty.is_zero() {
+                let exclude = Exclusion { dx: brute.z.dx, dy: brute.z.dy, r: (gy * 5.0) as i32 };
+                let min = (brute.score / 2).max(1);
+                let g = grid.geometry();
+                let scaled = ScaledPoints::new(&points, g);
+                let mut best: Option<(i64, WindowIndex)> = None;
+                for da in -window.angular_steps..=window.angular_steps {
+                    let cells = scaled.cells(&guess, &window, da, g);
+                    for dy in -window.linear_cells..=window.linear_cells {
+                        for dx in -window.linear_cells..=window.linear_cells {
+                            if exclude.holds(dx, dy) {
+                                continue;
+                            }
+                            let score: u32 = cells
+                                .iter()
+                                .map(|c| u32::from(grid.value(Cell::new(c.ix + dx, c.iy + dy))))
+                                .sum();
+                            let z = WindowIndex { dx, dy, da };
+                            if score >= min && better(i64::from(score), z, best) {
+                                best = Some((i64::from(score), z));
+                            }
+                        }
+                    }
+                }
+                let found = fast_match_elsewhere(&grid, &points, &guess, &window, min, exclude);
+                prop_assert_eq!(
+                    found.map(|f| (i64::from(f.score), f.z)),
+                    best,
+                    "exclusion {:?}",
+                    exclude
+                );
             }
             // And with every possible cap on the pyramid.
             for cap in 0..=levels {

@@ -12,7 +12,7 @@
 //! same log gives the same map.
 
 use crate::brute_force::brute_force_match;
-use crate::fast::fast_match_at_least;
+use crate::fast::{Exclusion, fast_match_at_least, fast_match_elsewhere};
 use crate::pose_graph::{
     Edge, OptimiseReport, PoseGraph, PoseGraphError, PoseGraphParams, RobustLoss,
 };
@@ -70,8 +70,24 @@ pub struct LoopClosureParams {
     /// score is a ridge, and its best point by a hair can be metres from the truth (measured on
     /// `loop-building`: closures 9–30 cm along the south corridor). Default 0.3.
     pub ambiguity_shift_m: f64,
-    /// See `ambiguity_shift_m`; 1 or more turns the test off. Default 0.95.
+    /// See `ambiguity_shift_m` and `ambiguity_elsewhere_m`; 1 or more turns both tests off.
+    /// Default 0.95.
     pub ambiguity_ratio: f64,
+    /// A match is ambiguous, too, when a candidate whose translation is more than this from
+    /// the optimum's (along either axis, at any angle of the window) scores at least
+    /// `ambiguity_ratio` of it: a second place in the window that looks the same, such as the
+    /// next stretch of a corridor with its doors. Measured on `loop-building` with submaps:
+    /// the four closures the ridge test let through were each 2.3–2.9 m along the south
+    /// corridor from the truth, and the optimised trajectory came out 1.4 m off. 0 turns the
+    /// test off. Default 0.5.
+    pub ambiguity_elsewhere_m: f64,
+    /// A match that moves the keyframe more than this many σ of the drift the chain since
+    /// the submap can have (`sequential_sigma_m`·√keyframes, per axis) from where the graph
+    /// puts it is no closure: in a corridor the place that overlaps the submap most can be
+    /// metres along it from the truth, and scores higher than the truth does (on
+    /// `loop-building` with submaps, 2.3–2.9 m off after 148 keyframes whose chain allows
+    /// 0.6 m per σ). 0 turns the test off. Default 3.
+    pub max_correction_sigmas: f64,
     /// Optimise once closures have been added and this many keyframes arrived since the last
     /// optimisation (Cartographer optimises every 90 nodes; each optimisation solves the whole
     /// graph). Default 10.
@@ -100,6 +116,8 @@ impl Default for LoopClosureParams {
             optimise_every_keyframes: 10,
             ambiguity_shift_m: 0.3,
             ambiguity_ratio: 0.95,
+            ambiguity_elsewhere_m: 0.5,
+            max_correction_sigmas: 3.0,
         }
     }
 }
@@ -115,6 +133,14 @@ impl LoopClosureParams {
             ("loop_closure.rejected_weight", self.rejected_weight),
             ("loop_closure.ambiguity_shift_m", self.ambiguity_shift_m),
             ("loop_closure.ambiguity_ratio", self.ambiguity_ratio),
+            (
+                "loop_closure.ambiguity_elsewhere_m",
+                self.ambiguity_elsewhere_m,
+            ),
+            (
+                "loop_closure.max_correction_sigmas",
+                self.max_correction_sigmas,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err((field, format!("must be finite and ≥ 0, got {v}")));
@@ -229,8 +255,12 @@ pub struct LoopClosureStats {
     pub submaps: usize,
     /// Searches of a keyframe against a submap.
     pub searches: usize,
-    /// Matches above the threshold left out as ambiguous (a ridge along a corridor).
+    /// Matches above the threshold left out as ambiguous (a ridge along a corridor, or a
+    /// second place elsewhere in the window that scores nearly as well).
     pub ambiguous: usize,
+    /// Matches above the threshold left out because they would move the keyframe further
+    /// from where the graph puts it than the chain between them can have drifted.
+    pub too_far: usize,
     /// Searches that found a match above the threshold (constraints added).
     pub accepted: usize,
     /// Accepted constraints the robust loss turned down (weight below `rejected_weight`).
@@ -435,6 +465,13 @@ impl LoopCloser {
             }
             let res = submap.grid.geometry().resolution_m;
             let mut pose = window.pose_of(&guess, opt.z, res);
+            let chain = (k - submap.first).max(1) as f64;
+            let allowed_m = p.max_correction_sigmas * p.sequential_sigma_m * chain.sqrt();
+            let (cx, cy) = (f64::from(opt.z.dx) * res, f64::from(opt.z.dy) * res);
+            if p.max_correction_sigmas > 0.0 && (cx.abs() > allowed_m || cy.abs() > allowed_m) {
+                self.stats.too_far += 1;
+                continue;
+            }
             if p.ambiguity_ratio < 1.0
                 && f64::from(ridge_score(
                     &submap.grid,
@@ -442,6 +479,26 @@ impl LoopCloser {
                     &pose,
                     p.ambiguity_shift_m,
                 )) >= p.ambiguity_ratio * f64::from(opt.score)
+            {
+                self.stats.ambiguous += 1;
+                continue;
+            }
+            let r = (p.ambiguity_elsewhere_m / res).round() as i32;
+            if p.ambiguity_ratio < 1.0
+                && p.ambiguity_elsewhere_m > 0.0
+                && fast_match_elsewhere(
+                    &submap.grid,
+                    &kf.sparse,
+                    &guess,
+                    &window,
+                    (p.ambiguity_ratio * f64::from(opt.score)).ceil() as u32,
+                    Exclusion {
+                        dx: opt.z.dx,
+                        dy: opt.z.dy,
+                        r,
+                    },
+                )
+                .is_some()
             {
                 self.stats.ambiguous += 1;
                 continue;
