@@ -212,13 +212,20 @@ pub fn fast_match(
     penalty: &Penalty,
     max_level: Option<u32>,
 ) -> WindowOptimum {
-    search_window(grid, points, guess, window, penalty, max_level, None, None).unwrap_or(
-        WindowOptimum {
-            z: WindowIndex::default(),
-            score: 0,
-            lookups: 0,
-        },
+    search_window(
+        grid,
+        points,
+        guess,
+        window,
+        penalty,
+        max_level,
+        Only::default(),
     )
+    .unwrap_or(WindowOptimum {
+        z: WindowIndex::default(),
+        score: 0,
+        lookups: 0,
+    })
 }
 
 /// The best candidate of the window whose score is at least `min_score`, or `None` when no
@@ -241,8 +248,10 @@ pub fn fast_match_at_least(
         window,
         &Penalty::default(),
         None,
-        Some(min_score),
-        None,
+        Only {
+            min_score: Some(min_score),
+            exclude: None,
+        },
     )
 }
 
@@ -266,9 +275,19 @@ pub fn fast_match_elsewhere(
         window,
         &Penalty::default(),
         None,
-        Some(min_score),
-        Some(exclude),
+        Only {
+            min_score: Some(min_score),
+            exclude: Some(exclude),
+        },
     )
+}
+
+/// Which candidates a search may return: those scoring at least `min_score`, outside
+/// `exclude`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Only {
+    min_score: Option<u32>,
+    exclude: Option<Exclusion>,
 }
 
 /// A candidate no real one ties with: its tie key is larger than any window's.
@@ -285,9 +304,9 @@ fn search_window(
     window: &SearchWindow,
     penalty: &Penalty,
     max_level: Option<u32>,
-    min_score: Option<u32>,
-    exclude: Option<Exclusion>,
+    only: Only,
 ) -> Option<WindowOptimum> {
+    let Only { min_score, exclude } = only;
     let top = max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
     let size = 1i32 << top;
     let w = window.linear_cells;
