@@ -232,7 +232,7 @@ fn csv_has_header(p: &Path) -> bool {
 /// matches that meet the start area again at the end of the lap find, along the featureless
 /// south corridor, a place 2.3–2.9 m from the truth that overlaps the old submap better than
 /// the truth does. Each such match once went into the graph as a closure and the optimised
-/// trajectory came out 1.4 m off (the robust loss cannot refuse a closure that a chain of 150
+/// trajectory came out 1.5 m off (the robust loss cannot refuse a closure that a chain of 150
 /// keyframes bends to meet); the consistency test (`loop_closure.max_correction_sigmas`) and
 /// the second-optimum test (`loop_closure.ambiguity_elsewhere_m`) now refuse them, and the
 /// optimised trajectory is no worse than the local one.

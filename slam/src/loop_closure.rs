@@ -78,7 +78,7 @@ pub struct LoopClosureParams {
     /// `ambiguity_ratio` of it: a second place in the window that looks the same, such as the
     /// next stretch of a corridor with its doors. Measured on `loop-building` with submaps:
     /// the four closures the ridge test let through were each 2.3–2.9 m along the south
-    /// corridor from the truth, and the optimised trajectory came out 1.4 m off. 0 turns the
+    /// corridor from the truth, and the optimised trajectory came out 1.5 m off. 0 turns the
     /// test off. Default 0.5.
     pub ambiguity_elsewhere_m: f64,
     /// A match that moves the keyframe more than this many σ of the drift the chain since
