@@ -134,9 +134,17 @@ pub struct SlamParams {
     pub first_window_linear_m: f64,
     /// Half-width of the first window's rotation, rad. Default 0 (no first window).
     pub first_window_angular_rad: f64,
-    /// The first window's answer stands only when its fit is at least this fraction of the
-    /// median fit of the last 5 trusted matches. Default 0.9.
+    /// The first window's answer stands when its fit is at least this fraction of the median
+    /// fit of the last 5 trusted matches. Default 0.9.
     pub first_window_fit_ratio: f64,
+    /// Below `first_window_fit_ratio` but at least this fraction of the recent fits, the first
+    /// window's answer stands when a check confirms it: the normal window's translations at
+    /// the answer's heading (±2°), searched with the same prior, have their optimum at the
+    /// answer. A scan that fits less well than the last few (a room seen from its doorway) is
+    /// not a wrong answer as long as no other place along the normal window beats it, and most
+    /// of those scans' normal windows found the same pose at twenty times the cost. ≥
+    /// `first_window_fit_ratio` turns the check off. Default 0.7.
+    pub first_window_check_ratio: f64,
     /// Half-width of the translational search window, m (paper: 0.05). Default 0.05.
     pub window_linear_m: f64,
     /// Half-width of the rotational search window, rad (paper: 5°). Default 5°.
@@ -238,6 +246,7 @@ impl Default for SlamParams {
             first_window_linear_m: 0.0,
             first_window_angular_rad: 0.0,
             first_window_fit_ratio: 0.9,
+            first_window_check_ratio: 0.7,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
             angular_step_rad: 0.2f64.to_radians(),
@@ -331,6 +340,7 @@ impl SlamParams {
             ("first_window_linear_m", self.first_window_linear_m),
             ("first_window_angular_rad", self.first_window_angular_rad),
             ("first_window_fit_ratio", self.first_window_fit_ratio),
+            ("first_window_check_ratio", self.first_window_check_ratio),
             ("score_radius_m", self.score_radius_m),
             ("min_fit", self.min_fit),
             ("min_constraint_ratio", self.min_constraint_ratio),

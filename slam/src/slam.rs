@@ -14,6 +14,10 @@ use odoless_robot::{LaserSpec, Pose2, Scan};
 /// How many trusted matches the first window's fit is compared with.
 const RECENT_FITS: usize = 5;
 
+/// Half-width of the heading range of the first window's check (see
+/// [`SlamParams::first_window_check_ratio`]), rad: 2°, the few steps a refined heading moves.
+const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
 /// What one update concluded.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate {
@@ -266,11 +270,30 @@ impl Slam {
                     f
                 })
                 .filter(|f| {
-                    reference.is_some_and(|r| {
-                        !f.on_border
-                            && f.fit >= self.params.min_fit
-                            && f.fit >= r * self.params.first_window_fit_ratio
-                    })
+                    let Some(r) = reference else { return false };
+                    if f.on_border || f.fit < self.params.min_fit {
+                        return false;
+                    }
+                    if f.fit >= r * self.params.first_window_fit_ratio {
+                        return true;
+                    }
+                    if f.fit < r * self.params.first_window_check_ratio {
+                        return false;
+                    }
+                    // Between the two ratios the answer stands only if no place along the
+                    // normal window's translations, at about its heading, beats it.
+                    let check = SearchWindow::new(
+                        self.params.window_linear_m,
+                        CHECK_HEADING_RAD,
+                        self.params.angular_step_rad,
+                        self.params.resolution_m,
+                    );
+                    let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
+                    let c = match_with_prior(grid, &sparse, centre, &check, &self.params, 1.0);
+                    estimate.lookups += c.lookups;
+                    c.window_pose.distance_m(&f.window_pose) <= 1.5 * self.params.resolution_m
+                        && c.window_pose.heading_error_rad(&f.window_pose)
+                            <= 1.5 * self.params.angular_step_rad
                 });
             estimate.first_window = first.is_some();
             let mut m = first.unwrap_or_else(|| {
