@@ -31,7 +31,7 @@ struct Node {
 
 struct Search<'a> {
     grid: &'a ScoreGrid,
-    scans: RotatedScans,
+    scans: &'a RotatedScans,
     window: SearchWindow,
     penalty: Penalty,
     /// The best (penalised value, z) so far, and its score.
@@ -285,9 +285,11 @@ pub fn fast_match_elsewhere(
 /// Which candidates a search may return: those scoring at least `min_score`, outside
 /// `exclude`.
 #[derive(Clone, Copy, Debug, Default)]
-struct Only {
-    min_score: Option<u32>,
-    exclude: Option<Exclusion>,
+pub struct Only {
+    /// The smallest score returned (none: any).
+    pub min_score: Option<u32>,
+    /// The translations never returned (none: all allowed).
+    pub exclude: Option<Exclusion>,
 }
 
 /// A candidate no real one ties with: its tie key is larger than any window's.
@@ -306,88 +308,136 @@ fn search_window(
     max_level: Option<u32>,
     only: Only,
 ) -> Option<WindowOptimum> {
-    let Only { min_score, exclude } = only;
-    let top = max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
-    let size = 1i32 << top;
-    let w = window.linear_cells;
-    let g = grid.geometry();
-    let scaled = ScaledPoints::new(points, g);
-    // Quads read up to `size` beyond a root's origin (see `RotatedScans::quad_scores`).
-    let scans = RotatedScans::new(&scaled, guess, window, grid, w, w + size);
-    let mut search = Search {
-        grid,
-        scans,
-        window: *window,
-        penalty: *penalty,
-        best: None,
-        best_score: 0,
-        lookups: 0,
-        exclude,
-    };
-    // The prediction itself first (z = 0): a good best score from the start, so that the
-    // roots' bounds prune at once.
-    let centre = window.angular_steps as usize;
-    let [s0] = search.scans.scores(centre, grid, 0, [(0, 0)]);
-    search.lookups += search.scans.len(centre) as u64;
-    search.best = Some((
-        penalty.value(s0, WindowIndex::default()),
-        WindowIndex::default(),
-    ));
-    search.best_score = s0;
-    let centre_excluded = exclude.is_some_and(|e| e.holds(0, 0));
-    if centre_excluded && min_score.is_none() {
-        search.best = None;
-        search.best_score = 0;
-    }
-    if let Some(min) = min_score.filter(|&m| s0 < m || centre_excluded) {
-        search.best = Some((i64::from(min) * Penalty::SCALE - 1, NO_CANDIDATE));
-        search.best_score = 0;
-    }
-    // The roots, scored a 2 × 2 group at a time (one pass over the points, one load each).
-    let origins: Vec<(i32, i32)> = (-w..=w)
-        .step_by(2 * size as usize)
-        .flat_map(|y0| (-w..=w).step_by(2 * size as usize).map(move |x0| (x0, y0)))
-        .collect();
-    let mut roots = Vec::with_capacity(4 * origins.len() * window.angular_count());
-    for angle in 0..window.angular_count() {
-        for &(x0, y0) in &origins {
-            let bounds = search.scans.quad_scores(angle, grid, top + 1, (x0, y0));
-            let group = [
-                (x0, y0),
-                (x0 + size, y0),
-                (x0, y0 + size),
-                (x0 + size, y0 + size),
-            ];
-            for (k, &(rx, ry)) in group.iter().enumerate() {
-                if rx <= w && ry <= w {
-                    search.lookups += search.scans.len(angle) as u64;
-                    roots.push(Node {
-                        angle,
-                        x0: rx,
-                        y0: ry,
-                        level: top,
-                        bound: bounds[k],
-                    });
+    Prepared::new(grid, points, guess, window, max_level).search(penalty, only)
+}
+
+/// The part of a search that depends on the points and the window only: the scan rotated to
+/// every angle of the window, the prediction's score and the roots' bounds. Searched more than
+/// once (an optimum, then a second one elsewhere), it is computed once.
+pub struct Prepared<'a> {
+    grid: &'a ScoreGrid,
+    window: SearchWindow,
+    scans: RotatedScans,
+    /// Data_fit at z = 0 and the lookups it took.
+    centre: (u32, u64),
+    /// Every root with its bound, and the lookups the bounds took.
+    roots: Vec<Node>,
+    root_lookups: u64,
+}
+
+impl<'a> Prepared<'a> {
+    /// Rotates `points` to every angle of `window` around `guess` and bounds the roots (at
+    /// [`top_level`], capped by `max_level`).
+    pub fn new(
+        grid: &'a ScoreGrid,
+        points: &[Point2<f64>],
+        guess: &Pose2,
+        window: &SearchWindow,
+        max_level: Option<u32>,
+    ) -> Self {
+        let top =
+            max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
+        let size = 1i32 << top;
+        let w = window.linear_cells;
+        let scaled = ScaledPoints::new(points, grid.geometry());
+        // Quads read up to `size` beyond a root's origin (see `RotatedScans::quad_scores`).
+        let scans = RotatedScans::new(&scaled, guess, window, grid, w, w + size);
+        let centre_angle = window.angular_steps as usize;
+        let [s0] = scans.scores(centre_angle, grid, 0, [(0, 0)]);
+        let centre = (s0, scans.len(centre_angle) as u64);
+        // The roots, scored a 2 × 2 group at a time (one pass over the points, one load each).
+        let origins: Vec<(i32, i32)> = (-w..=w)
+            .step_by(2 * size as usize)
+            .flat_map(|y0| (-w..=w).step_by(2 * size as usize).map(move |x0| (x0, y0)))
+            .collect();
+        let mut roots = Vec::with_capacity(4 * origins.len() * window.angular_count());
+        let mut root_lookups = 0;
+        for angle in 0..window.angular_count() {
+            for &(x0, y0) in &origins {
+                let bounds = scans.quad_scores(angle, grid, top + 1, (x0, y0));
+                let group = [
+                    (x0, y0),
+                    (x0 + size, y0),
+                    (x0, y0 + size),
+                    (x0 + size, y0 + size),
+                ];
+                for (k, &(rx, ry)) in group.iter().enumerate() {
+                    if rx <= w && ry <= w {
+                        root_lookups += scans.len(angle) as u64;
+                        roots.push(Node {
+                            angle,
+                            x0: rx,
+                            y0: ry,
+                            level: top,
+                            bound: bounds[k],
+                        });
+                    }
                 }
             }
         }
-    }
-    roots.retain(|n| !search.prunable(n));
-    search.order(&mut roots);
-    for n in roots {
-        if !search.prunable(&n) {
-            search.descend(n);
+        Self {
+            grid,
+            window: *window,
+            scans,
+            centre,
+            roots,
+            root_lookups,
         }
     }
-    let z = search.best.map_or(WindowIndex::default(), |(_, z)| z);
-    if z == NO_CANDIDATE || min_score.is_some_and(|m| search.best_score < m) {
-        return None;
+
+    /// The best candidate under `penalty` among those `only` allows (see
+    /// [`fast_match_at_least`], [`fast_match_elsewhere`]); `None` when none qualifies.
+    pub fn search(&self, penalty: &Penalty, only: Only) -> Option<WindowOptimum> {
+        let Only { min_score, exclude } = only;
+        let mut search = Search {
+            grid: self.grid,
+            scans: &self.scans,
+            window: self.window,
+            penalty: *penalty,
+            best: None,
+            best_score: 0,
+            lookups: self.centre.1 + self.root_lookups,
+            exclude,
+        };
+        // The prediction itself first (z = 0): a good best score from the start, so that the
+        // roots' bounds prune at once.
+        let s0 = self.centre.0;
+        search.best = Some((
+            penalty.value(s0, WindowIndex::default()),
+            WindowIndex::default(),
+        ));
+        search.best_score = s0;
+        let centre_excluded = exclude.is_some_and(|e| e.holds(0, 0));
+        if centre_excluded && min_score.is_none() {
+            search.best = None;
+            search.best_score = 0;
+        }
+        if let Some(min) = min_score.filter(|&m| s0 < m || centre_excluded) {
+            search.best = Some((i64::from(min) * Penalty::SCALE - 1, NO_CANDIDATE));
+            search.best_score = 0;
+        }
+        let mut roots: Vec<Node> = self
+            .roots
+            .iter()
+            .filter(|n| !search.prunable(n))
+            .copied()
+            .collect();
+        search.order(&mut roots);
+        for n in roots {
+            if !search.prunable(&n) {
+                search.descend(n);
+            }
+        }
+        let z = search.best.map_or(WindowIndex::default(), |(_, z)| z);
+        if z == NO_CANDIDATE || min_score.is_some_and(|m| search.best_score < m) {
+            return None;
+        }
+        Some(WindowOptimum {
+            z,
+            score: search.best_score,
+            lookups: search.lookups,
+        })
     }
-    Some(WindowOptimum {
-        z,
-        score: search.best_score,
-        lookups: search.lookups,
-    })
 }
 
 #[cfg(test)]

@@ -12,7 +12,7 @@
 //! same log gives the same map.
 
 use crate::brute_force::brute_force_match;
-use crate::fast::{Exclusion, fast_match_at_least, fast_match_elsewhere};
+use crate::fast::{Exclusion, Only, Prepared};
 use crate::pose_graph::{
     Edge, OptimiseReport, PoseGraph, PoseGraphError, PoseGraphParams, RobustLoss,
 };
@@ -453,9 +453,20 @@ impl LoopCloser {
             let guess = first_local.compose(&anchor.between(&here));
             let g_max = u32::from(submap.grid.max_value());
             let min_score = (p.min_fit * (kf.sparse.len() as f64) * f64::from(g_max)).ceil();
-            let Some(opt) =
-                fast_match_at_least(&submap.grid, &kf.sparse, &guess, &window, min_score as u32)
-            else {
+            // The scan rotated and the roots bounded once, for the search and for the test of
+            // a second optimum elsewhere.
+            let prepared = Prepared::new(&submap.grid, &kf.sparse, &guess, &window, None);
+            let no_prior = Penalty::default();
+            let at_least = |min_score: u32, exclude: Option<Exclusion>| {
+                prepared.search(
+                    &no_prior,
+                    Only {
+                        min_score: Some(min_score),
+                        exclude,
+                    },
+                )
+            };
+            let Some(opt) = at_least(min_score as u32, None) else {
                 continue;
             };
             // An optimum on the window's border may be the edge of a ridge that goes on
@@ -486,17 +497,13 @@ impl LoopCloser {
             let r = (p.ambiguity_elsewhere_m / res).round() as i32;
             if p.ambiguity_ratio < 1.0
                 && p.ambiguity_elsewhere_m > 0.0
-                && fast_match_elsewhere(
-                    &submap.grid,
-                    &kf.sparse,
-                    &guess,
-                    &window,
+                && at_least(
                     (p.ambiguity_ratio * f64::from(opt.score)).ceil() as u32,
-                    Exclusion {
+                    Some(Exclusion {
                         dx: opt.z.dx,
                         dy: opt.z.dy,
                         r,
-                    },
+                    }),
                 )
                 .is_some()
             {
