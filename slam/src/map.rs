@@ -687,6 +687,37 @@ mod tests {
         assert!((p.x - 1.0).abs() <= 0.005 + 1e-9 && (p.y - 2.5).abs() <= 0.005 + 1e-9);
     }
 
+    /// A map with a margin covers that much around its content, in the same cells, and
+    /// allocates no more tiles for it.
+    #[test]
+    fn a_margin_widens_the_grid_but_allocates_nothing() {
+        let points = [Point2::new(0.3, 0.0), Point2::new(1.0, 0.4)];
+        let mut plain = Map::new(&params(MapKind::Hits));
+        let mut wide = Map::with_margin(&params(MapKind::Hits), 5.0);
+        plain.insert(&Pose2::identity(), &points);
+        wide.insert(&Pose2::identity(), &points);
+        let (g, w) = (plain.geometry(), wide.geometry());
+        assert!(f64::from(w.width) * w.resolution_m >= 10.0 + 1.0);
+        assert!(f64::from(w.height) * w.resolution_m >= 10.0 + 0.4);
+        // 5 m on each side instead of the default 0.5 m.
+        let grown_m = |a: u32, b: u32| f64::from(a - b) * w.resolution_m;
+        assert!(grown_m(w.width, g.width) >= 8.9 && grown_m(w.height, g.height) >= 8.9);
+        let (a, b) = (plain.obstacle_points_m(), wide.obstacle_points_m());
+        assert_eq!(a.len(), b.len());
+        assert!(
+            a.iter().zip(&b).all(|(p, q)| (p - q).norm() < 1e-9),
+            "{a:?} {b:?}"
+        );
+        assert_eq!(plain.allocated_tiles(), wide.allocated_tiles());
+        // Every cell within 5 m of the content lies inside.
+        for p in points {
+            for (dx, dy) in [(-5.0, 0.0), (5.0, 0.0), (0.0, -5.0), (0.0, 5.0)] {
+                let c = w.cell_of(Point2::new(p.x + dx * 0.99, p.y + dy * 0.99));
+                assert!(w.contains(c), "{p} + ({dx}, {dy})");
+            }
+        }
+    }
+
     #[test]
     fn the_map_grows_and_keeps_its_cells() {
         let mut m = Map::new(&params(MapKind::Hits));
