@@ -39,11 +39,15 @@ struct Search<'a> {
     best_score: u32,
     lookups: u64,
     /// Translations no candidate may have: the square of half-side `r` cells around
-    /// (`dx`, `dy`), at every angle (see [`fast_match_elsewhere`]).
+    /// (`dx`, `dy`), at every angle (see [`Exclusion`]).
     exclude: Option<Exclusion>,
 }
 
-/// The translations `[dx − r, dx + r] × [dy − r, dy + r]` (window cells).
+/// The translations `[dx − r, dx + r] × [dy − r, dy + r]` (window cells) that a search
+/// leaves out ([`Only::exclude`]): is there another place, away from an optimum, that scores
+/// nearly as well? A corridor's doors or a building's repeated rooms make such a second
+/// optimum metres from the first, which a test of the optimum's neighbourhood cannot see. The
+/// search's optimum, when there is one, is the brute force's over the same candidates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Exclusion {
     /// Centre, window cells.
@@ -212,20 +216,13 @@ pub fn fast_match(
     penalty: &Penalty,
     max_level: Option<u32>,
 ) -> WindowOptimum {
-    search_window(
-        grid,
-        points,
-        guess,
-        window,
-        penalty,
-        max_level,
-        Only::default(),
-    )
-    .unwrap_or(WindowOptimum {
-        z: WindowIndex::default(),
-        score: 0,
-        lookups: 0,
-    })
+    Prepared::new(grid, points, guess, window, max_level)
+        .search(penalty, Only::default())
+        .unwrap_or(WindowOptimum {
+            z: WindowIndex::default(),
+            score: 0,
+            lookups: 0,
+        })
 }
 
 /// The best candidate of the window whose score is at least `min_score`, or `None` when no
@@ -241,43 +238,11 @@ pub fn fast_match_at_least(
     window: &SearchWindow,
     min_score: u32,
 ) -> Option<WindowOptimum> {
-    search_window(
-        grid,
-        points,
-        guess,
-        window,
+    Prepared::new(grid, points, guess, window, None).search(
         &Penalty::default(),
-        None,
         Only {
             min_score: Some(min_score),
             exclude: None,
-        },
-    )
-}
-
-/// [`fast_match_at_least`] over the candidates whose translation lies outside `exclude`: is
-/// there another place, away from an optimum, that scores nearly as well? A corridor's doors
-/// or a building's repeated rooms make such a second optimum metres from the first, which a
-/// test of the optimum's neighbourhood cannot see. Its optimum, when there is one, is the
-/// brute force's over the same candidates.
-pub fn fast_match_elsewhere(
-    grid: &ScoreGrid,
-    points: &[Point2<f64>],
-    guess: &Pose2,
-    window: &SearchWindow,
-    min_score: u32,
-    exclude: Exclusion,
-) -> Option<WindowOptimum> {
-    search_window(
-        grid,
-        points,
-        guess,
-        window,
-        &Penalty::default(),
-        None,
-        Only {
-            min_score: Some(min_score),
-            exclude: Some(exclude),
         },
     )
 }
@@ -298,18 +263,6 @@ const NO_CANDIDATE: WindowIndex = WindowIndex {
     dy: 1 << 24,
     da: 1 << 24,
 };
-
-fn search_window(
-    grid: &ScoreGrid,
-    points: &[Point2<f64>],
-    guess: &Pose2,
-    window: &SearchWindow,
-    penalty: &Penalty,
-    max_level: Option<u32>,
-    only: Only,
-) -> Option<WindowOptimum> {
-    Prepared::new(grid, points, guess, window, max_level).search(penalty, only)
-}
 
 /// The part of a search that depends on the points and the window only: the scan rotated to
 /// every angle of the window, the prediction's score and the roots' bounds. Searched more than
@@ -386,7 +339,7 @@ impl<'a> Prepared<'a> {
     }
 
     /// The best candidate under `penalty` among those `only` allows (see
-    /// [`fast_match_at_least`], [`fast_match_elsewhere`]); `None` when none qualifies.
+    /// [`fast_match_at_least`], [`Exclusion`]); `None` when none qualifies.
     pub fn search(&self, penalty: &Penalty, only: Only) -> Option<WindowOptimum> {
         let Only { min_score, exclude } = only;
         let mut search = Search {
@@ -578,7 +531,12 @@ mod tests {
                         }
                     }
                 }
-                let found = fast_match_elsewhere(&grid, &points, &guess, &window, min, exclude);
+                let prepared = Prepared::new(&grid, &points, &guess, &window, None);
+                let only = |exclude| Only { min_score: Some(min), exclude };
+                // Searched twice, as the loop closure does: first the optimum, then elsewhere.
+                let first = prepared.search(&penalty, only(None)).map(|f| (f.score, f.z));
+                prop_assert_eq!(first, (brute.score >= min).then_some((brute.score, brute.z)));
+                let found = prepared.search(&penalty, only(Some(exclude)));
                 prop_assert_eq!(
                     found.map(|f| (i64::from(f.score), f.z)),
                     best,

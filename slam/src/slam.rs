@@ -96,8 +96,8 @@ impl Submap {
     }
 
     fn insert(&mut self, pose: &Pose2, points: &[Point2<f64>], surface: &[Point2<f64>]) {
-        self.map.insert_scan(pose, points, surface);
-        self.grid.update(&mut self.map);
+        self.insert_map_only(pose, points, surface);
+        self.update_grid();
     }
 
     /// Writes a scan into the map only: the score grid catches up (over the union of the
@@ -242,6 +242,10 @@ impl Slam {
             ..Estimate::uncertain(scan.stamp_s, guess, None)
         };
         let degenerate = constraint_ratio(&valid) < self.params.min_constraint_ratio;
+        // Every N-th point, thinned: what is matched, here and by the loop closure.
+        let sparse: Vec<Point2<f64>> = thin(&valid, &points, self.params.localisation_voxel_m)
+            .step_by(self.params.localisation_stride)
+            .collect();
         if valid.len() < self.params.min_points.max(1) {
             estimate.reason = Some(Uncertainty::TooFewPoints);
         } else if self.map.is_empty() {
@@ -252,12 +256,9 @@ impl Slam {
             estimate.reason = degenerate.then_some(Uncertainty::Degenerate);
             let surface = self.insert(&self.start.clone(), &valid, &points);
             estimate.inserted = true;
-            self.add_keyframe(self.start, &valid, &points, surface);
+            self.add_keyframe(self.start, &points, surface, &sparse);
         } else {
             // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
-            let sparse: Vec<Point2<f64>> = thin(&valid, &points, self.params.localisation_voxel_m)
-                .step_by(self.params.localisation_stride)
-                .collect();
             let window = SearchWindow::from_params(&self.params);
             let reference = self.recent_fit();
             let grid = self.score_grid();
@@ -344,7 +345,7 @@ impl Slam {
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
                 let surface = self.insert(&m.pose, &valid, &points);
                 estimate.inserted = true;
-                self.add_keyframe(m.pose, &valid, &points, surface);
+                self.add_keyframe(m.pose, &points, surface, &sparse);
             }
         }
         // 9. Velocity (over the last few scans: two poses 25 ms apart differ by little more
@@ -415,21 +416,18 @@ impl Slam {
     fn add_keyframe(
         &mut self,
         pose: Pose2,
-        valid: &[ScanPoint],
         points: &[Point2<f64>],
         surface: Vec<Point2<f64>>,
+        sparse: &[Point2<f64>],
     ) {
         let scan = self.trajectory.len();
-        let voxel_m = self.params.localisation_voxel_m;
-        let stride = self.params.localisation_stride;
         if let Some(closer) = &mut self.closer {
-            let sparse = thin(valid, points, voxel_m).step_by(stride).collect();
             closer.add_keyframe(KeyframeData {
                 scan,
                 local: pose,
                 points: points.to_vec(),
                 surface,
-                sparse,
+                sparse: sparse.to_vec(),
             });
         }
     }
