@@ -240,6 +240,9 @@ pub struct NavStats {
     pub safety_stops: u64,
     /// Scans on which the robot backed out instead of turning next to an obstacle.
     pub back_outs: u64,
+    /// Loop-closure optimisations the robot moved into (its pose, map and occupancy matrix
+    /// corrected; each one drops the current path and plans again in the corrected frame).
+    pub map_corrections: u64,
 }
 
 /// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
@@ -280,8 +283,10 @@ impl Navigator {
     /// A navigator at `cfg.start` with an empty map; `spec` is the laser's.
     pub fn new(cfg: NavConfig, spec: odoless_robot::LaserSpec) -> Result<Self, NavError> {
         cfg.follower.validate().map_err(NavError::Config)?;
-        let slam = Slam::new(cfg.slam.clone(), spec, cfg.start)
+        let mut slam = Slam::new(cfg.slam.clone(), spec, cfg.start)
             .map_err(|e| NavError::Config(format!("slam: {e}")))?;
+        // With loop closure on, the robot navigates in the corrected map (issue 14).
+        slam.track_corrections();
         let area = cfg.nav.area_m.ok_or_else(|| {
             NavError::Config("nav.area_m: the area the robot may move in is not set".into())
         })?;
@@ -398,9 +403,16 @@ impl Navigator {
         let estimate = self.slam.update(&scan);
         profiler.end(Stage::Slam);
 
-        // 3. Occupancy: the map's new obstacle cells, inflated (paper §4).
+        // 3. Occupancy: the map's new obstacle cells, inflated (paper §4). When loop closure
+        // has corrected the map, the matrices are rebuilt from the corrected one and the path
+        // (in the frame before) is planned again.
         profiler.begin(Stage::Occupancy);
-        if estimate.inserted {
+        let applied = self.slam.corrected().map_or(0, |f| u64::from(f.applied));
+        if applied != self.stats.map_corrections {
+            self.stats.map_corrections = applied;
+            self.rebuild_occupancy();
+            self.path = None;
+        } else if estimate.inserted {
             self.update_occupancy();
         }
         profiler.end(Stage::Occupancy);
@@ -427,7 +439,7 @@ impl Navigator {
         if self.stats.scans <= u64::from(self.cfg.nav.settle_scans) {
             return self.hold(robot, estimate);
         }
-        let pose = estimate.pose;
+        let pose = self.navigation_pose(&estimate.pose);
 
         // 4. Plan when there is no path or the path is blocked.
         profiler.begin(Stage::Plan);
@@ -519,32 +531,57 @@ impl Navigator {
     /// full every `rebuild_every_inserts` insertions, so freed cells leave the matrices too.
     fn update_occupancy(&mut self) {
         self.inserts += 1;
-        let map = self.slam.map();
+        let every = self.cfg.nav.rebuild_every_inserts.max(1);
+        if self.navigation_map().kind() == odoless_slam::MapKind::LogOdds
+            && self.inserts.is_multiple_of(every)
+        {
+            self.rebuild_occupancy();
+        } else {
+            let points = self.obstacle_points();
+            self.occupancy.add_points(&points);
+            self.plan_occupancy.add_points(&points);
+        }
+    }
+
+    /// Builds the occupancy matrices afresh from the map's obstacles.
+    fn rebuild_occupancy(&mut self) {
+        let points = self.obstacle_points();
+        for occ in [&mut self.occupancy, &mut self.plan_occupancy] {
+            if let Ok(o) = Occupancy::from_points(
+                *occ.geometry(),
+                &points,
+                occ.inflation_m(),
+                occ.unknown_blocked(),
+            ) {
+                *occ = o;
+            }
+        }
+    }
+
+    /// The centres of the navigation map's obstacle cells (with a log-odds map, those at
+    /// least `nav.obstacle_min_log_odds` when that is set).
+    fn obstacle_points(&self) -> Vec<Point2<f64>> {
+        let map = self.navigation_map();
         let fading = map.kind() == odoless_slam::MapKind::LogOdds;
-        let points: Vec<Point2<f64>> = match self.cfg.nav.obstacle_min_log_odds {
+        match self.cfg.nav.obstacle_min_log_odds {
             Some(min) if fading => map
                 .occupied_cells()
                 .filter(|c| map.value(*c) >= min)
                 .map(|c| map.geometry().center_of(c))
                 .collect(),
             _ => map.obstacle_points_m(),
-        };
-        let every = self.cfg.nav.rebuild_every_inserts.max(1);
-        if fading && self.inserts.is_multiple_of(every) {
-            for occ in [&mut self.occupancy, &mut self.plan_occupancy] {
-                if let Ok(o) = Occupancy::from_points(
-                    *occ.geometry(),
-                    &points,
-                    occ.inflation_m(),
-                    occ.unknown_blocked(),
-                ) {
-                    *occ = o;
-                }
-            }
-        } else {
-            self.occupancy.add_points(&points);
-            self.plan_occupancy.add_points(&points);
         }
+    }
+
+    /// The map the robot navigates in: the loop closure's corrected map once there is one,
+    /// the SLAM's own otherwise.
+    fn navigation_map(&self) -> &odoless_slam::Map {
+        self.slam.corrected().map_or(self.slam.map(), |f| &f.map)
+    }
+
+    /// A pose of the SLAM's local frame in the frame the robot navigates in.
+    fn navigation_pose(&self, local: &Pose2) -> Pose2 {
+        self.slam.corrected().map_or(*local, |f| f.place(local))
     }
 
     /// The SLAM writes a scan into its map only at keyframes (after enough motion), so a robot
@@ -712,7 +749,7 @@ impl Navigator {
     /// the robot too (where the laser is blind): what the follower slows down for and what a
     /// turn in place must clear.
     fn clearance_m(&self, pose: &Pose2) -> f64 {
-        let map = self.slam.map();
+        let map = self.navigation_map();
         let g = map.geometry();
         let r = self.cfg.nav.clearance_search_m;
         let here = pose.position();

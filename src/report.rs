@@ -76,6 +76,8 @@ pub struct RunReport {
     pub collisions: u64,
     /// Plans made because the path became blocked.
     pub replans: u64,
+    /// Loop-closure optimisations the robot moved into (0 without loop closure).
+    pub map_corrections: u64,
     /// Plans made in all.
     pub plans: u64,
     /// Distance the robot actually drove, m.

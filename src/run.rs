@@ -295,6 +295,7 @@ pub fn run_scenario_recorded(
         realtime_factor: sim.time_s() / wall_s.max(1e-9),
         collisions: sim.contacts().events,
         replans: stats.replans,
+        map_corrections: stats.map_corrections,
         plans: stats.plans,
         path_length_m: driven_m,
         min_clearance_m: if min_clearance.is_finite() {

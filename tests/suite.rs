@@ -262,3 +262,43 @@ fn false_corridor_closures_are_refused() {
         r.ate_rmse_m
     );
 }
+
+/// multi-goal matched against submaps with loop closure on: the robot moves into each
+/// optimisation `loop_closure.apply_lag_keyframes` keyframes after it (its pose, map and
+/// occupancy matrix corrected, the path planned again), reaches every goal, and does so the
+/// same way with the loop closure on its thread and inline. The optimised trajectory is
+/// better than the local one (1.2 → 0.4 cm); before closures had to fit 85 % as well as the
+/// keyframe's own match, matches at 0.6 fit moved the map 11 cm in one correction and the
+/// robot following it hit a wall.
+#[test]
+fn the_closed_loop_follows_the_corrected_map() {
+    let file = "scenarios/multi-goal.toml";
+    let run_with = |worker: bool| {
+        let sets = [
+            "slam.submap_scans=10".to_string(),
+            "slam.loop_closure.enabled=true".to_string(),
+            format!("slam.loop_closure.worker_thread={worker}"),
+        ];
+        let s = load_with_overrides(Path::new(file), &sets).unwrap();
+        run_scenario(&s, Path::new(file), &mut |_| {}).unwrap().0
+    };
+    let threaded = run_with(true);
+    let inline = run_with(false);
+    for r in [&threaded, &inline] {
+        eprint!("{}", r.summary());
+        assert!(r.passed, "{}", r.summary());
+        assert!(r.map_corrections >= 1, "{}", r.map_corrections);
+        let optimised = r.optimised_ate_rmse_m.expect("an optimised trajectory");
+        assert!(
+            optimised < r.ate_rmse_m,
+            "optimised {optimised} m against local {} m",
+            r.ate_rmse_m
+        );
+    }
+    assert_eq!(threaded.map_corrections, inline.map_corrections);
+    assert_eq!(threaded.sim_time_s, inline.sim_time_s);
+    assert_eq!(threaded.plans, inline.plans);
+    assert_eq!(threaded.ate_rmse_m, inline.ate_rmse_m);
+    assert_eq!(threaded.optimised_ate_rmse_m, inline.optimised_ate_rmse_m);
+    assert_eq!(threaded.path_length_m, inline.path_length_m);
+}

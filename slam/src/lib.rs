@@ -12,6 +12,7 @@
 
 pub mod brute_force;
 pub mod consistency;
+pub mod corrected;
 pub mod discrete;
 mod error;
 pub mod fast;
@@ -34,6 +35,7 @@ mod window;
 mod synth;
 
 pub use consistency::{Consistency, Correction};
+pub use corrected::CorrectedFrame;
 pub use error::SlamError;
 pub use filter::{BeamClass, FilteredScan, ScanPoint, classify, filter_scan};
 pub use gate::Uncertainty;

@@ -47,6 +47,15 @@ pub struct LoopClosureParams {
     /// A match is a closure when its normalised fit (as the local SLAM's `fit`) is at least
     /// this. Default 0.6.
     pub min_fit: f64,
+    /// A match is a closure only when its fit is also at least this fraction of the fit the
+    /// keyframe had against the local submap: where scans fit well (a simulated laser, about
+    /// 0.9) a match at 0.6 is a poor one, and those pulled the optimised trajectory
+    /// centimetres off (multi-goal with submaps: ATE 1.2 cm local, 2.7 cm optimised with
+    /// `min_fit` alone, 0.4 cm with this). On the CARMEN logs (fits 0.7–0.8) it asks
+    /// 0.6–0.68: aligned ATE Intel 0.137 → 0.132 m, seattle 0.058 → 0.045, ACES 0.144 →
+    /// 0.155, infinite-corridor 0.73 → 0.93, freiburg-101 unchanged. 0 turns it off.
+    /// Default 0.85.
+    pub min_fit_ratio: f64,
     /// Search every this many keyframes (1: every keyframe). Default 1.
     pub search_every_keyframes: usize,
     /// σ of a sequential constraint (between consecutive keyframes, from the local SLAM),
@@ -92,6 +101,12 @@ pub struct LoopClosureParams {
     /// optimisation (Cartographer optimises every 90 nodes; each optimisation solves the whole
     /// graph). Default 10.
     pub optimise_every_keyframes: usize,
+    /// In the closed loop, an optimisation's poses reach the frame the robot navigates in
+    /// (its pose, map and occupancy matrix) this many keyframes after the keyframe that
+    /// triggered it: the worker has that long to finish before the update waits for it, and
+    /// the robot moves in the same frame whatever the threads' timing was. Replays do not
+    /// navigate and ignore it. Default 10.
+    pub apply_lag_keyframes: usize,
 }
 
 impl Default for LoopClosureParams {
@@ -105,6 +120,7 @@ impl Default for LoopClosureParams {
             window_linear_m: 3.0,
             window_angular_rad: 30f64.to_radians(),
             min_fit: 0.6,
+            min_fit_ratio: 0.85,
             search_every_keyframes: 1,
             sequential_sigma_m: 0.05,
             sequential_sigma_rad: 0.5f64.to_radians(),
@@ -118,6 +134,7 @@ impl Default for LoopClosureParams {
             ambiguity_ratio: 0.95,
             ambiguity_elsewhere_m: 0.5,
             max_correction_sigmas: 3.0,
+            apply_lag_keyframes: 10,
         }
     }
 }
@@ -130,6 +147,7 @@ impl LoopClosureParams {
             ("loop_closure.window_linear_m", self.window_linear_m),
             ("loop_closure.window_angular_rad", self.window_angular_rad),
             ("loop_closure.min_fit", self.min_fit),
+            ("loop_closure.min_fit_ratio", self.min_fit_ratio),
             ("loop_closure.rejected_weight", self.rejected_weight),
             ("loop_closure.ambiguity_shift_m", self.ambiguity_shift_m),
             ("loop_closure.ambiguity_ratio", self.ambiguity_ratio),
@@ -176,6 +194,12 @@ impl LoopClosureParams {
                 return Err((field, "must be at least 1".to_string()));
             }
         }
+        if self.min_fit_ratio > 1.0 {
+            return Err((
+                "loop_closure.min_fit_ratio",
+                "is a fraction, must be ≤ 1".into(),
+            ));
+        }
         if self.min_fit > 1.0 {
             return Err(("loop_closure.min_fit", "is a fraction, must be ≤ 1".into()));
         }
@@ -202,6 +226,8 @@ struct Keyframe {
     surface: Vec<Point2<f64>>,
     /// The points matched in a loop search, sensor frame.
     sparse: Vec<Point2<f64>>,
+    /// The local SLAM's fit of its match (1 for the first scan).
+    fit: f64,
 }
 
 /// A finished submap: the map of consecutive keyframes in the local frame.
@@ -285,6 +311,25 @@ pub struct LoopCloser {
     /// Keyframes when the graph was last optimised.
     optimised_at: usize,
     stats: LoopClosureStats,
+    /// Whether each optimisation leaves a [`Snapshot`] for the closed loop.
+    snapshots_wanted: bool,
+    /// The optimisations' snapshots not yet taken, oldest first.
+    snapshots: Vec<Snapshot>,
+}
+
+/// The graph as one optimisation left it, for the closed loop to move into: the map of every
+/// keyframe so far at its optimised pose, and the last keyframe's local and global poses (the
+/// correction of everything after it).
+#[derive(Clone, Debug)]
+pub struct Snapshot {
+    /// Keyframes in the graph when it was optimised.
+    pub keyframes: usize,
+    /// The last of them in the local frame.
+    pub last_local: Pose2,
+    /// The last of them in the global frame.
+    pub last_global: Pose2,
+    /// The map of the keyframes at their global poses.
+    pub map: Map,
 }
 
 impl LoopCloser {
@@ -307,7 +352,26 @@ impl LoopCloser {
             pending: 0,
             optimised_at: 0,
             stats: LoopClosureStats::default(),
+            snapshots_wanted: false,
+            snapshots: Vec::new(),
         }
+    }
+
+    /// Makes each later optimisation leave a [`Snapshot`] (the closed loop follows them).
+    pub fn want_snapshots(&mut self) {
+        self.snapshots_wanted = true;
+    }
+
+    /// Keyframes taken in so far.
+    pub fn keyframes(&self) -> usize {
+        self.keyframes.len()
+    }
+
+    /// The newest snapshot of an optimisation with at most `keyframes` keyframes, if one was
+    /// left since the last call; older ones are dropped, newer ones kept.
+    pub fn take_snapshot(&mut self, keyframes: usize) -> Option<Snapshot> {
+        let n = self.snapshots.partition_point(|s| s.keyframes <= keyframes);
+        self.snapshots.drain(..n).next_back()
     }
 
     /// What it did so far.
@@ -356,6 +420,7 @@ impl LoopCloser {
         points: Vec<Point2<f64>>,
         surface: Vec<Point2<f64>>,
         sparse: Vec<Point2<f64>>,
+        fit: f64,
     ) -> bool {
         let p = &self.params;
         let global = match self.keyframes.last() {
@@ -379,6 +444,7 @@ impl LoopCloser {
             points,
             surface,
             sparse,
+            fit,
         });
         self.finish_submap();
         if node.is_multiple_of(self.params.search_every_keyframes) {
@@ -389,7 +455,17 @@ impl LoopCloser {
         {
             return false;
         }
-        self.optimise().is_ok()
+        let optimised = self.optimise().is_ok();
+        if optimised && self.snapshots_wanted {
+            let last = self.keyframes.len() - 1;
+            self.snapshots.push(Snapshot {
+                keyframes: self.keyframes.len(),
+                last_local: self.keyframes[last].local,
+                last_global: self.global(last),
+                map: self.global_map(),
+            });
+        }
+        optimised
     }
 
     /// Optimises the graph if closures were added since the last optimisation (at the end of
@@ -452,7 +528,8 @@ impl LoopCloser {
             let first_local = self.keyframes[submap.first].local;
             let guess = first_local.compose(&anchor.between(&here));
             let g_max = u32::from(submap.grid.max_value());
-            let min_score = (p.min_fit * (kf.sparse.len() as f64) * f64::from(g_max)).ceil();
+            let min_fit = p.min_fit.max(p.min_fit_ratio * kf.fit.min(1.0));
+            let min_score = (min_fit * (kf.sparse.len() as f64) * f64::from(g_max)).ceil();
             // The scan rotated and the roots bounded once, for the search and for the test of
             // a second optimum elsewhere.
             let prepared = Prepared::new(&submap.grid, &kf.sparse, &guess, &window, None);

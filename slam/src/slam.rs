@@ -1,5 +1,6 @@
 //! The mapper: one [`Slam::update`] per scan, as the paper's Fig. 3 flowchart.
 
+use crate::corrected::{CorrectedFrame, Follower};
 use crate::filter::{ScanPoint, filter_scan};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
@@ -139,6 +140,8 @@ pub struct Slam {
     recent_fits: std::collections::VecDeque<f64>,
     /// The pose graph over the inserted scans, when loop closure is on.
     closer: Option<Closer>,
+    /// The corrected frame, when a closed loop follows the loop closure.
+    follower: Option<Follower>,
 }
 
 impl Slam {
@@ -168,6 +171,7 @@ impl Slam {
             last_inserted: None,
             recent_fits: std::collections::VecDeque::new(),
             closer,
+            follower: None,
         })
     }
 
@@ -256,7 +260,7 @@ impl Slam {
             estimate.reason = degenerate.then_some(Uncertainty::Degenerate);
             let surface = self.insert(&self.start.clone(), &valid, &points);
             estimate.inserted = true;
-            self.add_keyframe(self.start, &points, surface, &sparse);
+            self.add_keyframe(self.start, &points, surface, &sparse, 1.0);
         } else {
             // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
             let window = SearchWindow::from_params(&self.params);
@@ -345,7 +349,7 @@ impl Slam {
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
                 let surface = self.insert(&m.pose, &valid, &points);
                 estimate.inserted = true;
-                self.add_keyframe(m.pose, &points, surface, &sparse);
+                self.add_keyframe(m.pose, &points, surface, &sparse, m.fit);
             }
         }
         // 9. Velocity (over the last few scans: two poses 25 ms apart differ by little more
@@ -419,17 +423,41 @@ impl Slam {
         points: &[Point2<f64>],
         surface: Vec<Point2<f64>>,
         sparse: &[Point2<f64>],
+        fit: f64,
     ) {
         let scan = self.trajectory.len();
         if let Some(closer) = &mut self.closer {
+            let upto = self
+                .follower
+                .as_mut()
+                .and_then(|f| f.add_keyframe(pose, points, &surface));
             closer.add_keyframe(KeyframeData {
                 scan,
                 local: pose,
                 points: points.to_vec(),
                 surface,
                 sparse: sparse.to_vec(),
+                fit,
             });
+            if let (Some(follower), Some(upto)) = (&mut self.follower, upto) {
+                follower.apply(closer.snapshot_at(upto), upto);
+            }
         }
+    }
+
+    /// Makes the SLAM follow the loop closure's optimisations into a corrected frame (see
+    /// [`crate::corrected`]): what a closed loop navigates in. Without loop closure, nothing.
+    pub fn track_corrections(&mut self) {
+        if let Some(closer) = &mut self.closer {
+            closer.want_snapshots();
+            self.follower = Some(Follower::new(&self.params));
+        }
+    }
+
+    /// The corrected frame, once an optimisation has been moved into (see
+    /// [`Slam::track_corrections`]).
+    pub fn corrected(&self) -> Option<&CorrectedFrame> {
+        self.follower.as_ref().and_then(Follower::frame)
     }
 
     /// The trajectory in the loop closure's global frame: each scan placed by its local motion
