@@ -328,6 +328,7 @@ impl StageClock {
             scan: ms(Stage::Scan),
             slam: ms(Stage::Slam),
             occupancy: ms(Stage::Occupancy),
+            movers: ms(Stage::Movers),
             plan: ms(Stage::Plan),
             follow: ms(Stage::Follow),
         }

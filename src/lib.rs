@@ -11,6 +11,7 @@ pub mod consistency;
 pub mod drive_cmd;
 pub mod eval;
 pub mod logs;
+pub mod movers;
 pub mod nav;
 pub mod noise;
 pub mod picture;

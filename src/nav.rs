@@ -6,7 +6,11 @@
 //! `robot::Laser + robot::Drive` and knows nothing of the backend behind them: time comes with
 //! the scans, and every error path stops the wheels.
 
+use crate::movers::{
+    Background, Beams, Mover, conflict, moving_returns, swept_points, without_movers,
+};
 use odoless_planner::follower::{Follower, FollowerParams, SkidSteerLimits};
+use odoless_planner::movers::{Tracker, clusters};
 use odoless_planner::{Occupancy, PlanError, PlannerParams, plan};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Cell, DeviceError, Drive, GridGeometry, Laser, Pose2, WheelCmd};
@@ -73,6 +77,15 @@ pub struct NavParams {
     /// from the whole map every this many map insertions, so that moved objects fade from them
     /// too. Default 20.
     pub rebuild_every_inserts: u32,
+    /// How far ahead the path is checked against the tracked movers' predicted motion, s.
+    /// Default 2.
+    pub mover_horizon_s: f64,
+    /// Room kept between the robot's safety zone and a tracked mover's body, m. Default 0.1.
+    pub mover_clearance_m: f64,
+    /// How long the robot waits for a mover that blocks its path (or its goal) before it
+    /// plans around it, and, when no way round is left, ends the run `unreachable`, s.
+    /// Default 5.
+    pub mover_wait_s: f64,
 }
 
 impl Default for NavParams {
@@ -95,6 +108,9 @@ impl Default for NavParams {
             obstacle_min_log_odds: None,
             footprint_m: [0.20, 0.16],
             rebuild_every_inserts: 20,
+            mover_horizon_s: 2.0,
+            mover_clearance_m: 0.1,
+            mover_wait_s: 5.0,
         }
     }
 }
@@ -140,6 +156,8 @@ pub enum Stage {
     Slam,
     /// Occupancy matrix update.
     Occupancy,
+    /// Moving obstacles: detection and tracking.
+    Movers,
     /// Planning and path checks.
     Plan,
     /// Path following and the wheel command.
@@ -148,10 +166,11 @@ pub enum Stage {
 
 impl Stage {
     /// All stages, in loop order.
-    pub const ALL: [Stage; 5] = [
+    pub const ALL: [Stage; 6] = [
         Stage::Scan,
         Stage::Slam,
         Stage::Occupancy,
+        Stage::Movers,
         Stage::Plan,
         Stage::Follow,
     ];
@@ -162,6 +181,7 @@ impl Stage {
             Stage::Scan => "scan",
             Stage::Slam => "slam",
             Stage::Occupancy => "occupancy",
+            Stage::Movers => "movers",
             Stage::Plan => "plan",
             Stage::Follow => "follow",
         }
@@ -243,12 +263,27 @@ pub struct NavStats {
     /// Loop-closure optimisations the robot moved into (its pose, map and occupancy matrix
     /// corrected; each one drops the current path and plans again in the corrected frame).
     pub map_corrections: u64,
+    /// Scans on which the robot waited for a tracked mover to pass its path.
+    pub yields: u64,
+    /// Plans made around tracked movers (their predicted motion blocked the path or the
+    /// robot's place).
+    pub mover_replans: u64,
+    /// Movers tracked (confirmed tracks started).
+    pub movers_tracked: u64,
 }
 
 /// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
 pub struct Navigator {
     cfg: NavConfig,
     slam: Slam,
+    /// The moving obstacles seen so far (SLAM local frame).
+    tracker: Tracker,
+    /// The laser's beam directions.
+    beams: Beams,
+    /// Consecutive scans spent waiting for a mover.
+    yield_run: u32,
+    /// Stamp until which the path planned round the movers is followed without waiting.
+    around_movers_until_s: f64,
     /// The matrix paths are checked against (safety zone = robot radius + margin).
     occupancy: Occupancy,
     /// The same obstacles with the extra planning margin.
@@ -271,6 +306,27 @@ pub struct Navigator {
     last_stamp_s: Option<f64>,
 }
 
+/// The nearest surface nearer than `min_range_m` in `ranges` (consecutive returns, m): the
+/// smallest median of [`NEAR_RUN`] consecutive returns, so that a wall is seen through the
+/// range noise and a lone noisy or mixed return is not (with 25 mm of noise, a wall 17 cm
+/// away returns under 15 cm on one beam in five); infinity when there is none.
+fn near_surface_m(ranges: &[f64], min_range_m: f64) -> f64 {
+    let mut best = f64::INFINITY;
+    let mut window = [0.0; NEAR_RUN];
+    for run in ranges.windows(NEAR_RUN) {
+        if run.iter().filter(|r| **r < min_range_m).count() <= NEAR_RUN / 2 {
+            continue;
+        }
+        window.copy_from_slice(run);
+        window.sort_by(f64::total_cmp);
+        best = best.min(window[NEAR_RUN / 2]);
+    }
+    best
+}
+
+/// Consecutive returns whose median makes a near surface.
+const NEAR_RUN: usize = 9;
+
 /// Why a navigator could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum NavError {
@@ -283,6 +339,7 @@ impl Navigator {
     /// A navigator at `cfg.start` with an empty map; `spec` is the laser's.
     pub fn new(cfg: NavConfig, spec: odoless_robot::LaserSpec) -> Result<Self, NavError> {
         cfg.follower.validate().map_err(NavError::Config)?;
+        let beams = Beams::new(&spec);
         let mut slam = Slam::new(cfg.slam.clone(), spec, cfg.start)
             .map_err(|e| NavError::Config(format!("slam: {e}")))?;
         // With loop closure on, the robot navigates in the corrected map (issue 14).
@@ -307,9 +364,14 @@ impl Navigator {
         )
         .map_err(|e| NavError::Config(format!("planner: {e}")))?;
         let follower = Follower::new(cfg.follower.clone(), cfg.limits);
+        let tracker = Tracker::new(cfg.planner.movers.clone());
         Ok(Self {
             cfg,
             slam,
+            tracker,
+            beams,
+            yield_run: 0,
+            around_movers_until_s: f64::NEG_INFINITY,
             occupancy,
             plan_occupancy,
             inserts: 0,
@@ -398,9 +460,13 @@ impl Navigator {
             .map_or(robot.spec().period_s(), |t| (scan.stamp_s - t).max(0.0));
         self.last_stamp_s = Some(scan.stamp_s);
 
-        // 2. SLAM: filter, match, insert (paper Fig. 3).
+        // 2. SLAM: filter, match, insert (paper Fig. 3), without the beams that hit a
+        // tracked mover where it is predicted to be (movers stay out of the map).
+        profiler.begin(Stage::Movers);
+        let masked = self.without_movers(&scan, robot.spec());
+        profiler.end(Stage::Movers);
         profiler.begin(Stage::Slam);
-        let estimate = self.slam.update(&scan);
+        let estimate = self.slam.update(masked.as_ref().unwrap_or(&scan));
         profiler.end(Stage::Slam);
 
         // 3. Occupancy: the map's new obstacle cells, inflated (paper §4). When loop closure
@@ -440,6 +506,11 @@ impl Navigator {
             return self.hold(robot, estimate);
         }
         let pose = self.navigation_pose(&estimate.pose);
+
+        // 3b. Movers: the returns where the map knows free space, clustered and tracked.
+        profiler.begin(Stage::Movers);
+        self.track_movers(&scan, robot.spec(), &estimate.pose);
+        profiler.end(Stage::Movers);
 
         // 4. Plan when there is no path or the path is blocked.
         profiler.begin(Stage::Plan);
@@ -483,17 +554,66 @@ impl Navigator {
                 }
             }
         }
+        // 4b. The path against the movers' predicted motion: wait while one will cross it (or
+        // reach the robot); after `nav.mover_wait_s`, plan round them.
+        let movers = self.movers_now(scan.stamp_s);
+        let reach = self.cfg.planner.inflation_m() + self.cfg.nav.mover_clearance_m;
+        let found = self.path.as_deref().and_then(|p| {
+            conflict(
+                p,
+                pose.position(),
+                self.cfg.follower.max_speed_mps,
+                &movers,
+                self.cfg.nav.mover_horizon_s,
+                reach,
+            )
+        });
+        // A mover that will reach the robot where it stands is waited for too: driving on
+        // or round it in its way is worse than letting it pass (or strike a robot that stands
+        // still, which the report counts apart).
+        let escaping = scan.stamp_s < self.around_movers_until_s;
+        let waited_s = f64::from(self.yield_run) * robot.spec().period_s();
+        let mut yielding = found.is_some() && !escaping;
+        if yielding && waited_s >= self.cfg.nav.mover_wait_s {
+            // Waited long enough: a way round the movers, or the goal is unreachable.
+            match self.plan_around(pose.position(), goal, &movers) {
+                Ok(p) => {
+                    planned = true;
+                    yielding = false;
+                    self.stats.plans += 1;
+                    self.stats.mover_replans += 1;
+                    self.path = Some(p.smoothed.clone());
+                    self.last_plan = Some(p);
+                    self.follower.reset_path();
+                    self.around_movers_until_s = scan.stamp_s + 0.5;
+                    self.yield_run = 0;
+                }
+                Err(e) => {
+                    profiler.end(Stage::Plan);
+                    let msg = format!("blocked by a mover for {waited_s:.1} s: {e}");
+                    return self.fail(robot, Outcome::Unreachable, msg, Some(estimate));
+                }
+            }
+        }
         profiler.end(Stage::Plan);
+        if yielding {
+            self.yield_run += 1;
+            self.stats.yields += 1;
+            return self.hold(robot, estimate);
+        }
+        self.yield_run = 0;
 
         // 5. Follow and command the wheels.
         profiler.begin(Stage::Follow);
         let path = self.path.as_deref().unwrap_or_default();
-        let clearance = self.clearance_m(&pose);
+        let clearance = self.map_clearance_m(&pose);
         let step = self.follower.step(&pose, path, tolerance, clearance, dt_s);
         let mut cmd = step.cmd;
         let [length, width] = self.cfg.nav.footprint_m;
         let sweep_radius = 0.5 * length.hypot(width);
-        if step.turning_in_place && clearance < sweep_radius + self.cfg.nav.turn_clearance_m {
+        let turn_room = sweep_radius + self.cfg.nav.turn_clearance_m;
+        let turn_clearance = self.turn_clearance_m(clearance, &scan, robot.spec());
+        if step.turning_in_place && turn_clearance < turn_room {
             // Turning here would swing the footprint's corners into an obstacle: back out
             // straight along the way the robot came (driven, hence free) first.
             let v = -self.cfg.nav.back_out_speed_mps;
@@ -524,6 +644,112 @@ impl Navigator {
         let sent = robot.command(cmd);
         profiler.end(Stage::Follow);
         self.sent(sent, robot, estimate, cmd, planned, replanned)
+    }
+
+    /// The scan without the beams that hit a confirmed mover where it is predicted at this
+    /// scan, seen from the SLAM's predicted pose; `None` when none does.
+    fn without_movers(
+        &self,
+        scan: &odoless_robot::Scan,
+        spec: &odoless_robot::LaserSpec,
+    ) -> Option<odoless_robot::Scan> {
+        let last = self.slam.trajectory().last()?;
+        let movers: Vec<Mover> = self
+            .tracker
+            .confirmed()
+            .map(|t| Mover::from_track(t, &Pose2::identity(), scan.stamp_s))
+            .collect();
+        if movers.is_empty() {
+            return None;
+        }
+        let predicted = self
+            .slam
+            .velocity()
+            .predict(&last.pose, scan.stamp_s - last.stamp_s);
+        without_movers(
+            scan,
+            spec,
+            &self.beams,
+            &predicted,
+            &movers,
+            self.cfg.nav.mover_clearance_m,
+        )
+    }
+
+    /// Detects and tracks the movers in `scan`, taken at `pose` (SLAM local frame). Only a
+    /// map that knows free space (log-odds) can tell them; with hit counts nothing moves.
+    fn track_movers(
+        &mut self,
+        scan: &odoless_robot::Scan,
+        spec: &odoless_robot::LaserSpec,
+        pose: &Pose2,
+    ) {
+        let params = self.tracker.params().clone();
+        if !params.enabled || self.slam.map().kind() != odoless_slam::MapKind::LogOdds {
+            return;
+        }
+        let background = Background {
+            map: self.slam.map(),
+            grid: self.slam.score_grid(),
+            free_log_odds: 2.0 * self.cfg.slam.log_odds_miss,
+            occupancy: &self.occupancy,
+            frame: self
+                .slam
+                .corrected()
+                .map_or(Pose2::identity(), |f| f.transform),
+        };
+        let points = moving_returns(
+            scan,
+            spec,
+            &self.beams,
+            pose,
+            &background,
+            params.max_range_m,
+        );
+        let before: Vec<u32> = self.tracker.confirmed().map(|t| t.id).collect();
+        self.tracker
+            .update(scan.stamp_s, &clusters(&points, &params));
+        let new = self
+            .tracker
+            .confirmed()
+            .filter(|t| !before.contains(&t.id))
+            .count();
+        self.stats.movers_tracked += new as u64;
+    }
+
+    /// The confirmed movers in the navigation frame, predicted to `stamp_s`.
+    fn movers_now(&self, stamp_s: f64) -> Vec<Mover> {
+        let frame = self
+            .slam
+            .corrected()
+            .map_or(Pose2::identity(), |f| f.transform);
+        self.tracker
+            .confirmed()
+            .map(|t| Mover::from_track(t, &frame, stamp_s))
+            .collect()
+    }
+
+    /// The movers tracked now (SLAM local frame), for pictures and reports.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    /// Plans with the movers' bodies over the next `nav.mover_horizon_s` added to the
+    /// matrices (for this plan only: the movers stay out of the static matrices).
+    fn plan_around(
+        &mut self,
+        from: Point2<f64>,
+        goal: Point2<f64>,
+        movers: &[Mover],
+    ) -> Result<odoless_planner::Plan, PlanError> {
+        let points = swept_points(movers, self.cfg.nav.mover_horizon_s);
+        let (occupancy, plan_occupancy) = (self.occupancy.clone(), self.plan_occupancy.clone());
+        self.occupancy.add_points(&points);
+        self.plan_occupancy.add_points(&points);
+        let result = self.plan_to(from, goal);
+        self.occupancy = occupancy;
+        self.plan_occupancy = plan_occupancy;
+        result
     }
 
     /// Adds the map's obstacle cells to the occupancy matrices (cells already there cost one
@@ -745,10 +971,30 @@ impl Navigator {
         })
     }
 
+    /// The room a turn in place has: the map's clearance (`map_clearance_m`), or none when
+    /// this scan shows a surface nearer than `slam.min_range_m`, which the map never holds (the
+    /// paper's 15 cm filter is for the map, not for collisions): a robot that starts with its
+    /// front against a wall backs out until the wall is far enough to be mapped, instead of
+    /// swinging its corners into it. (Backing out only until the near surface cleared the
+    /// corners left 1 cm, and the range noise took it: 1 seed in 50 still hit the wall.)
+    fn turn_clearance_m(
+        &self,
+        map_clearance_m: f64,
+        scan: &odoless_robot::Scan,
+        spec: &odoless_robot::LaserSpec,
+    ) -> f64 {
+        let ranges: Vec<f64> = scan.returns(spec).map(|(_, _, r)| r).collect();
+        if near_surface_m(&ranges, self.cfg.slam.min_range_m).is_finite() {
+            0.0
+        } else {
+            map_clearance_m
+        }
+    }
+
     /// Distance from the robot to the nearest mapped obstacle within the search radius, behind
     /// the robot too (where the laser is blind): what the follower slows down for and what a
     /// turn in place must clear.
-    fn clearance_m(&self, pose: &Pose2) -> f64 {
+    fn map_clearance_m(&self, pose: &Pose2) -> f64 {
         let map = self.navigation_map();
         let g = map.geometry();
         let r = self.cfg.nav.clearance_search_m;
@@ -854,4 +1100,27 @@ fn device_message(which: &str, e: &DeviceError) -> String {
 
 fn empty_estimate(pose: Pose2) -> Estimate {
     Estimate::uncertain(0.0, pose, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wall 11 cm away is a near surface through the noise; a wall 17 cm away whose noisy
+    /// returns dip under 15 cm on one beam in four is not, nor is a lone mixed return.
+    #[test]
+    fn near_surfaces_are_runs_of_returns_not_lone_ones() {
+        let noisy = |base: f64| -> Vec<f64> {
+            (0..200)
+                .map(|i| base + if i % 4 == 0 { -0.03 } else { 0.01 })
+                .collect()
+        };
+        let near = near_surface_m(&noisy(0.11), 0.15);
+        assert!((near - 0.11).abs() < 0.031, "{near}");
+        assert!(near_surface_m(&noisy(0.17), 0.15).is_infinite());
+        let mut far = vec![2.0; 100];
+        far[50] = 0.05;
+        assert!(near_surface_m(&far, 0.15).is_infinite());
+        assert!(near_surface_m(&[], 0.15).is_infinite());
+    }
 }

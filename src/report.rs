@@ -21,6 +21,8 @@ pub struct StageTimes {
     pub slam: f64,
     /// Occupancy update.
     pub occupancy: f64,
+    /// Moving obstacles: detection, tracking and keeping them out of the SLAM's scan.
+    pub movers: f64,
     /// Planning and path checks.
     pub plan: f64,
     /// Following and commanding.
@@ -72,12 +74,20 @@ pub struct RunReport {
     pub wall_time_s: f64,
     /// Simulated seconds per wall second.
     pub realtime_factor: f64,
-    /// Contacts with obstacles.
+    /// Contacts that began while the robot moved (it drove into something).
     pub collisions: u64,
+    /// Contacts that began while the robot stood still (a mover struck it).
+    pub struck_while_still: u64,
     /// Plans made because the path became blocked.
     pub replans: u64,
     /// Loop-closure optimisations the robot moved into (0 without loop closure).
     pub map_corrections: u64,
+    /// Movers the loop tracked (confirmed tracks).
+    pub movers_tracked: u64,
+    /// Scans on which the robot waited for a mover to pass.
+    pub yields: u64,
+    /// Plans made around movers' predicted motion.
+    pub mover_replans: u64,
     /// Plans made in all.
     pub plans: u64,
     /// Distance the robot actually drove, m.
@@ -160,6 +170,13 @@ impl RunReport {
             self.min_clearance_m,
             self.path_length_m
         );
+        if self.struck_while_still > 0 {
+            let _ = writeln!(
+                s,
+                "  struck while standing still {} time(s) (not counted as collisions)",
+                self.struck_while_still
+            );
+        }
         if !self.message.is_empty() {
             let _ = writeln!(s, "  {}", self.message);
         }

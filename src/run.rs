@@ -255,7 +255,10 @@ pub fn run_scenario_recorded(
         if let Some(o) = info.finished {
             break (o, info.message.unwrap_or_default());
         }
-        if sim.contacts().events > 0 {
+        // The robot moving into something ends the run; a mover striking the robot while it
+        // stands still does not (no planner can prevent it): it is counted apart.
+        let c = sim.contacts();
+        if c.events > c.events_while_still {
             use odoless_robot::Drive;
             let _ = sim.stop();
             break (Outcome::Collision, format!("touched an obstacle at {now}"));
@@ -293,9 +296,13 @@ pub fn run_scenario_recorded(
         sim_time_s: sim.time_s(),
         wall_time_s: wall_s,
         realtime_factor: sim.time_s() / wall_s.max(1e-9),
-        collisions: sim.contacts().events,
+        collisions: sim.contacts().events - sim.contacts().events_while_still,
+        struck_while_still: sim.contacts().events_while_still,
         replans: stats.replans,
         map_corrections: stats.map_corrections,
+        movers_tracked: stats.movers_tracked,
+        yields: stats.yields,
+        mover_replans: stats.mover_replans,
         plans: stats.plans,
         path_length_m: driven_m,
         min_clearance_m: if min_clearance.is_finite() {
@@ -314,6 +321,7 @@ pub fn run_scenario_recorded(
             scan: stage(Stage::Scan),
             slam: stage(Stage::Slam),
             occupancy: stage(Stage::Occupancy),
+            movers: stage(Stage::Movers),
             plan: stage(Stage::Plan),
             follow: stage(Stage::Follow),
         },

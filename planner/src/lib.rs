@@ -24,6 +24,7 @@ pub mod edt;
 mod error;
 mod escape;
 pub mod follower;
+pub mod movers;
 pub mod nearest;
 pub mod occupancy;
 mod params;

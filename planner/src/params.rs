@@ -104,6 +104,8 @@ pub struct PlannerParams {
     /// How far a start inside the safety zone may be moved to the nearest free cell, metres.
     /// Default 0.5.
     pub escape_max_m: f64,
+    /// Moving obstacles: how they are told from the map and tracked (`planner.movers.*`).
+    pub movers: crate::movers::MoverParams,
 }
 
 impl Default for PlannerParams {
@@ -125,6 +127,7 @@ impl Default for PlannerParams {
             smooth: true,
             smooth_rounds: 40,
             escape_max_m: 0.5,
+            movers: crate::movers::MoverParams::default(),
         }
     }
 }
@@ -153,6 +156,9 @@ impl PlannerParams {
             if !v.is_finite() || v < 0.0 {
                 return bad(field, format!("must be finite and ≥ 0, got {v}"));
             }
+        }
+        if let Err((field, reason)) = self.movers.validate() {
+            return bad(field, reason);
         }
         if let Some(step) = self.step_m
             && (!step.is_finite() || step <= 0.0)

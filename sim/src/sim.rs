@@ -16,11 +16,17 @@ use std::collections::BTreeSet;
 /// within which its solver keeps resting contacts.
 const TOUCH_M: f32 = 1e-3;
 
+/// A robot whose true wheel speeds are both below this stands still, m/s.
+pub const STILL_MPS: f64 = 0.005;
+
 /// Contacts between the robot and anything else.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ContactStats {
     /// Number of contacts that began (a collider that was not touching the robot and now is).
     pub events: u64,
+    /// Of those, the ones that began while the robot stood still (its true wheel speeds below
+    /// [`STILL_MPS`]): something struck it, which no planner can prevent.
+    pub events_while_still: u64,
     /// Physics steps during which the robot touched something.
     pub steps_in_contact: u64,
     /// Whether the robot touches something now.
@@ -258,7 +264,12 @@ impl Sim {
             })
             .map(|other| other.into_raw_parts())
             .collect();
-        self.contacts.events += now.difference(&self.touching).count() as u64;
+        let began = now.difference(&self.touching).count() as u64;
+        self.contacts.events += began;
+        let w = &self.wheels;
+        if w.left_mps.abs().max(w.right_mps.abs()) < STILL_MPS {
+            self.contacts.events_while_still += began;
+        }
         self.contacts.touching = !now.is_empty();
         if self.contacts.touching {
             self.contacts.steps_in_contact += 1;

@@ -1,0 +1,299 @@
+//! The loop's side of the moving obstacles (issue 15): which returns of a scan are movers (they
+//! land where the map knows free space, away from anything mapped), the beams to keep out of
+//! the SLAM map (those that hit a tracked mover where it is predicted to be), and the path
+//! checked against the movers' predicted motion over the next seconds. The tracking itself is
+//! [`odoless_planner::movers`]. Only scans come in: nothing of the simulator's movers.
+
+use odoless_planner::Occupancy;
+use odoless_planner::movers::Track;
+use odoless_robot::nalgebra::{Point2, Vector2};
+use odoless_robot::{LaserSpec, Pose2, Scan};
+use odoless_slam::{Map, ScoreGrid};
+
+/// A tracked mover in the frame the robot navigates in.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Mover {
+    /// Where it is now.
+    pub position: Point2<f64>,
+    /// Its velocity, m/s.
+    pub velocity: Vector2<f64>,
+    /// Its body's radius as the laser saw it, m.
+    pub radius_m: f64,
+}
+
+impl Mover {
+    /// `track` moved into the navigation frame (`frame` ∘ the SLAM's local frame), predicted
+    /// to `stamp_s`.
+    pub fn from_track(track: &Track, frame: &Pose2, stamp_s: f64) -> Self {
+        let p = track.position_after(stamp_s - track.stamp_s);
+        let (s, c) = frame.theta().sin_cos();
+        let v = track.velocity();
+        Self {
+            position: frame.transform_point(&p),
+            velocity: Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y),
+            radius_m: track.radius_m,
+        }
+    }
+
+    /// Where it is predicted `t_s` from now.
+    pub fn at(&self, t_s: f64) -> Point2<f64> {
+        self.position + self.velocity * t_s
+    }
+}
+
+/// The direction (sin, cos) of every step of a laser, computed once: the two passes over each
+/// scan below would otherwise take a `sin_cos` per beam, most of their cost.
+#[derive(Clone, Debug)]
+pub struct Beams {
+    sin_cos: Vec<(f64, f64)>,
+}
+
+impl Beams {
+    /// The directions of `spec`'s steps 0 ..= AMAX.
+    pub fn new(spec: &LaserSpec) -> Self {
+        Self {
+            sin_cos: (0..=spec.amax)
+                .map(|step| spec.angle_rad(step).sin_cos())
+                .collect(),
+        }
+    }
+
+    /// The returns of `scan`: (index in `ranges_mm`, point in the sensor frame).
+    fn returns<'a>(
+        &'a self,
+        scan: &'a Scan,
+        spec: &'a LaserSpec,
+    ) -> impl Iterator<Item = (usize, f64, Point2<f64>)> + 'a {
+        scan.ranges_mm
+            .iter()
+            .enumerate()
+            .filter(move |(_, mm)| **mm >= spec.dmin_mm)
+            .map(move |(i, mm)| {
+                let step = scan.step(i);
+                let (s, c) = self
+                    .sin_cos
+                    .get(step as usize)
+                    .copied()
+                    .unwrap_or_else(|| spec.angle_rad(step).sin_cos());
+                let r = f64::from(*mm) / 1000.0;
+                (i, r, Point2::new(r * c, r * s))
+            })
+    }
+}
+
+/// Where the returns of a scan are looked for movers.
+pub struct Background<'a> {
+    /// The SLAM's map (local frame).
+    pub map: &'a Map,
+    /// Its score grid: no mapped obstacle's kernel may reach a mover's return.
+    pub grid: &'a ScoreGrid,
+    /// A cell seen free at least this much (log-odds) is free.
+    pub free_log_odds: f32,
+    /// The static occupancy matrix (navigation frame): a mover's return lies outside every
+    /// mapped obstacle's safety zone, so that the noise of a wall's returns (25 mm on a
+    /// noisy laser) never makes one.
+    pub occupancy: &'a Occupancy,
+    /// The navigation frame from the local one.
+    pub frame: Pose2,
+}
+
+/// The returns of `scan` taken at `pose` (the SLAM's local frame), within `max_range_m`,
+/// that land in a cell the map has seen free, no mapped obstacle's score kernel reaches and
+/// that is free in the occupancy matrix; local frame, in beam order.
+pub fn moving_returns(
+    scan: &Scan,
+    spec: &LaserSpec,
+    beams: &Beams,
+    pose: &Pose2,
+    background: &Background<'_>,
+    max_range_m: f64,
+) -> Vec<Point2<f64>> {
+    let b = background;
+    beams
+        .returns(scan, spec)
+        .filter(|(_, r, _)| *r <= max_range_m)
+        .filter_map(|(_, _, q)| {
+            let p = pose.transform_point(&q);
+            // Most returns are on mapped walls: the kernel test, first, turns them down.
+            let moving = b.grid.value(b.grid.geometry().cell_of(p)) == 0
+                && b.map.value(b.map.geometry().cell_of(p)) <= b.free_log_odds
+                && b.occupancy.point_free(b.frame.transform_point(&p));
+            moving.then_some(p)
+        })
+        .collect()
+}
+
+/// A copy of `scan` without the beams that end within `margin_m` of a tracked mover's body
+/// where it is predicted at the scan (seen from `pose`, the predicted local pose); `None` when
+/// no beam does.
+pub fn without_movers(
+    scan: &Scan,
+    spec: &LaserSpec,
+    beams: &Beams,
+    pose: &Pose2,
+    movers: &[Mover],
+    margin_m: f64,
+) -> Option<Scan> {
+    if movers.is_empty() {
+        return None;
+    }
+    // A beam can end on a mover only at about the mover's distance from the laser.
+    let here = pose.position();
+    let bands: Vec<(f64, f64)> = movers
+        .iter()
+        .map(|m| {
+            let (d, reach) = ((m.position - here).norm(), m.radius_m + margin_m);
+            (d - reach, d + reach)
+        })
+        .collect();
+    let mut masked: Option<Scan> = None;
+    for (i, r, q) in beams.returns(scan, spec) {
+        if !bands.iter().any(|(lo, hi)| (*lo..=*hi).contains(&r)) {
+            continue;
+        }
+        let p = pose.transform_point(&q);
+        if movers
+            .iter()
+            .any(|m| (p - m.position).norm() <= m.radius_m + margin_m)
+        {
+            // An error code (below the sensor's minimum range): not a return.
+            masked.get_or_insert_with(|| scan.clone()).ranges_mm[i] = 0;
+        }
+    }
+    masked
+}
+
+/// What the movers' predicted motion does to the robot's plan.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Conflict {
+    /// A mover will cross the path ahead, `in_s` from now, but not reach the robot where it
+    /// stands: wait for it.
+    Ahead {
+        /// When, s from now.
+        in_s: f64,
+    },
+    /// A mover will come within reach of the robot where it stands: get out of its way.
+    Here {
+        /// When, s from now.
+        in_s: f64,
+    },
+}
+
+/// Checks the robot driving `path` from `here` at `speed_mps` against `movers` over
+/// `horizon_s` (every 0.1 s): a conflict is a mover's body within `reach_m` of the robot's
+/// centre plus the mover's radius.
+pub fn conflict(
+    path: &[Point2<f64>],
+    here: Point2<f64>,
+    speed_mps: f64,
+    movers: &[Mover],
+    horizon_s: f64,
+    reach_m: f64,
+) -> Option<Conflict> {
+    if movers.is_empty() {
+        return None;
+    }
+    const DT_S: f64 = 0.1;
+    let steps = (horizon_s / DT_S).ceil().max(0.0) as u32;
+    let route = route_from(path, here);
+    let mut ahead = None;
+    for k in 0..=steps {
+        let t = f64::from(k) * DT_S;
+        let robot = point_along(&route, speed_mps * t);
+        for m in movers {
+            let p = m.at(t);
+            let reach = reach_m + m.radius_m;
+            if (p - here).norm() < reach {
+                return Some(Conflict::Here { in_s: t });
+            }
+            if ahead.is_none() && (p - robot).norm() < reach {
+                ahead = Some(Conflict::Ahead { in_s: t });
+            }
+        }
+    }
+    ahead
+}
+
+/// `here`, then the path from the point after the segment nearest to `here`.
+fn route_from(path: &[Point2<f64>], here: Point2<f64>) -> Vec<Point2<f64>> {
+    let nearest = path
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (i, distance_to_segment(here, w[0], w[1])))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(0, |(i, _)| i + 1);
+    std::iter::once(here)
+        .chain(path.iter().skip(nearest).copied())
+        .collect()
+}
+
+fn distance_to_segment(p: Point2<f64>, a: Point2<f64>, b: Point2<f64>) -> f64 {
+    let ab = b - a;
+    let t = ((p - a).dot(&ab) / ab.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+    (p - (a + ab * t)).norm()
+}
+
+/// The point `s_m` along `route` (its end beyond it).
+fn point_along(route: &[Point2<f64>], mut s_m: f64) -> Point2<f64> {
+    for w in route.windows(2) {
+        let d = (w[1] - w[0]).norm();
+        if s_m <= d {
+            return w[0] + (w[1] - w[0]) * (s_m / d.max(1e-12));
+        }
+        s_m -= d;
+    }
+    route.last().copied().unwrap_or(Point2::origin())
+}
+
+/// Points that cover each mover's body (a disc of its radius) where it is predicted over the
+/// next `horizon_s`: what a plan around the movers adds to its matrix.
+pub fn swept_points(movers: &[Mover], horizon_s: f64) -> Vec<Point2<f64>> {
+    const DT_S: f64 = 0.1;
+    let steps = (horizon_s / DT_S).ceil().max(0.0) as u32;
+    let mut out = Vec::new();
+    for m in movers {
+        for k in 0..=steps {
+            let c = m.at(f64::from(k) * DT_S);
+            out.push(c);
+            for j in 0..8 {
+                let a = f64::from(j) * std::f64::consts::FRAC_PI_4;
+                out.push(c + Vector2::new(a.cos(), a.sin()) * m.radius_m);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mover(x: f64, y: f64, vx: f64, vy: f64) -> Mover {
+        Mover {
+            position: Point2::new(x, y),
+            velocity: Vector2::new(vx, vy),
+            radius_m: 0.08,
+        }
+    }
+
+    /// The robot drives east along y = 0 at 0.3 m/s. A mover walking north across x = 1 m
+    /// reaches the path ahead but never the robot where it stands: wait. One walking west
+    /// along the path towards the robot reaches it within the horizon. One walking away, or
+    /// far to the side, is no conflict.
+    #[test]
+    fn conflicts_ahead_and_here() {
+        let path = [Point2::new(0.0, 0.0), Point2::new(3.0, 0.0)];
+        let here = Point2::new(0.0, 0.0);
+        let check = |m: Mover| conflict(&path, here, 0.3, &[m], 2.0, 0.2);
+        assert!(matches!(
+            check(mover(0.6, -0.5, 0.0, 0.3)),
+            Some(Conflict::Ahead { .. })
+        ));
+        assert!(matches!(
+            check(mover(0.7, 0.0, -0.3, 0.0)),
+            Some(Conflict::Here { .. })
+        ));
+        assert_eq!(check(mover(1.5, 0.0, 0.5, 0.0)), None);
+        assert_eq!(check(mover(1.0, 1.0, 0.0, 0.0)), None);
+    }
+}
