@@ -693,10 +693,7 @@ impl Navigator {
             grid: self.slam.score_grid(),
             free_log_odds: 2.0 * self.cfg.slam.log_odds_miss,
             occupancy: &self.occupancy,
-            frame: self
-                .slam
-                .corrected()
-                .map_or(Pose2::identity(), |f| f.transform),
+            frame: self.navigation_frame(),
         };
         let points = moving_returns(
             scan,
@@ -719,10 +716,7 @@ impl Navigator {
 
     /// The confirmed movers in the navigation frame, predicted to `stamp_s`.
     fn movers_now(&self, stamp_s: f64) -> Vec<Mover> {
-        let frame = self
-            .slam
-            .corrected()
-            .map_or(Pose2::identity(), |f| f.transform);
+        let frame = self.navigation_frame();
         self.tracker
             .confirmed()
             .map(|t| Mover::from_track(t, &frame, stamp_s))
@@ -803,6 +797,14 @@ impl Navigator {
     /// the SLAM's own otherwise.
     fn navigation_map(&self) -> &odoless_slam::Map {
         self.slam.corrected().map_or(self.slam.map(), |f| &f.map)
+    }
+
+    /// The frame the robot navigates in, from the SLAM's local one: the loop closure's
+    /// correction once there is one, the identity otherwise.
+    fn navigation_frame(&self) -> Pose2 {
+        self.slam
+            .corrected()
+            .map_or(Pose2::identity(), |f| f.transform)
     }
 
     /// A pose of the SLAM's local frame in the frame the robot navigates in.
