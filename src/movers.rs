@@ -19,6 +19,8 @@ pub struct Mover {
     pub velocity: Vector2<f64>,
     /// Its body's radius as the laser saw it, m.
     pub radius_m: f64,
+    /// How long it has been tracked, s: a young track's velocity is still rough.
+    pub tracked_s: f64,
 }
 
 impl Mover {
@@ -32,6 +34,7 @@ impl Mover {
             position: frame.transform_point(&p),
             velocity: Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y),
             radius_m: track.radius_m,
+            tracked_s: stamp_s - track.born_s,
         }
     }
 
@@ -214,6 +217,41 @@ pub fn conflict(
     ahead
 }
 
+/// Whether one of `movers` comes within `reach_m` (plus its radius) of `here` over the next
+/// `horizon_s` (every 0.1 s): it will reach a robot that stands there.
+pub fn reaches(movers: &[Mover], here: Point2<f64>, horizon_s: f64, reach_m: f64) -> bool {
+    const DT_S: f64 = 0.1;
+    let steps = (horizon_s / DT_S).ceil().max(0.0) as u32;
+    movers.iter().any(|m| {
+        (0..=steps).any(|k| (m.at(f64::from(k) * DT_S) - here).norm() < reach_m + m.radius_m)
+    })
+}
+
+/// Whether one of `movers`, tracked for at least `min_tracked_s`, walks straight at `here`
+/// (its velocity within 15° of the line to it) and reaches it within `horizon_s` (see
+/// [`reaches`]): one coming head-on, which waiting cannot let pass. A mover that crosses
+/// nearby is waited for instead (a young track's velocity is too rough to tell the two
+/// apart: 20° off on the crossing movers one second in).
+pub fn heading_for(
+    movers: &[Mover],
+    here: Point2<f64>,
+    horizon_s: f64,
+    reach_m: f64,
+    min_tracked_s: f64,
+) -> bool {
+    let cos_max = 15f64.to_radians().cos();
+    movers
+        .iter()
+        .filter(|m| m.tracked_s >= min_tracked_s)
+        .any(|m| {
+            let to = here - m.position;
+            let v = m.velocity;
+            v.norm() > 1e-3
+                && v.dot(&to) >= cos_max * v.norm() * to.norm()
+                && reaches(std::slice::from_ref(m), here, horizon_s, reach_m)
+        })
+}
+
 /// `here`, then the path from the point after the segment nearest to `here`.
 fn route_from(path: &[Point2<f64>], here: Point2<f64>) -> Vec<Point2<f64>> {
     let nearest = path
@@ -245,6 +283,79 @@ fn point_along(route: &[Point2<f64>], mut s_m: f64) -> Point2<f64> {
     route.last().copied().unwrap_or(Point2::origin())
 }
 
+/// How the robot moves when it steps out of a mover's way (see [`escape_point`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Escape {
+    /// Look this far ahead for the movers' bodies, s.
+    pub horizon_s: f64,
+    /// Room between the robot's centre and a mover's body, m.
+    pub reach_m: f64,
+    /// The farthest point tried, m.
+    pub max_m: f64,
+    /// The speed assumed on the way there, m/s.
+    pub speed_mps: f64,
+    /// The turn rate assumed before it sets off, rad/s.
+    pub turn_rate_radps: f64,
+}
+
+/// Where the robot at `here`, heading `heading_rad`, can step out of the way of `movers` that
+/// will reach it: the cheapest point (rings 0.15 m apart out to `max_m`, every 15°; distance
+/// plus 0.15 m per rad of turn) that it can drive to in a straight line through free space
+/// (`is_free`, sampled every 2 cm) with no mover's body coming within `reach_m` of it while
+/// it turns on the spot, on its way (at `speed_mps`) or there, until `horizon_s` after it has
+/// arrived. `None` when there is no such point.
+pub fn escape_point(
+    here: Point2<f64>,
+    heading_rad: f64,
+    movers: &[Mover],
+    e: &Escape,
+    is_free: impl Fn(Point2<f64>) -> bool,
+) -> Option<Point2<f64>> {
+    const RING_M: f64 = 0.15;
+    const DIRECTIONS: u32 = 24;
+    const TURN_COST_M_PER_RAD: f64 = 0.15;
+    const DT_S: f64 = 0.1;
+    // Clear of every mover while it turns where it stands, on its way and until `horizon_s`
+    // after it has arrived.
+    let clear = |p: Point2<f64>, turn_s: f64| {
+        let drive_s = (p - here).norm() / e.speed_mps.max(1e-3);
+        let end_s = turn_s + drive_s + e.horizon_s;
+        let steps = (end_s / DT_S).ceil() as u32;
+        movers.iter().all(|m| {
+            (0..=steps).all(|k| {
+                let t = f64::from(k) * DT_S;
+                let u = ((t - turn_s).max(0.0) / drive_s.max(1e-9)).min(1.0);
+                let robot = here + (p - here) * u;
+                (m.at(t) - robot).norm() >= e.reach_m + m.radius_m
+            })
+        })
+    };
+    let reachable = |p: Point2<f64>| {
+        let d = (p - here).norm();
+        let n = (d / 0.02).ceil().max(1.0) as u32;
+        (1..=n).all(|i| is_free(here + (p - here) * (f64::from(i) / f64::from(n))))
+    };
+    let rings = (e.max_m / RING_M).floor().max(0.0) as u32;
+    let mut best: Option<(f64, Point2<f64>)> = None;
+    for ring in 1..=rings {
+        let r = f64::from(ring) * RING_M;
+        for j in 0..DIRECTIONS {
+            let a = heading_rad + std::f64::consts::TAU * f64::from(j) / f64::from(DIRECTIONS);
+            let p = here + Vector2::new(a.cos(), a.sin()) * r;
+            let turn = (a - heading_rad).sin().atan2((a - heading_rad).cos()).abs();
+            let cost = r + TURN_COST_M_PER_RAD * turn;
+            if best.is_some_and(|(c, _)| c <= cost)
+                || !clear(p, turn / e.turn_rate_radps.max(1e-3))
+                || !reachable(p)
+            {
+                continue;
+            }
+            best = Some((cost, p));
+        }
+    }
+    best.map(|(_, p)| p)
+}
+
 /// Points that cover each mover's body (a disc of its radius) where it is predicted over the
 /// next `horizon_s`: what a plan around the movers adds to its matrix.
 pub fn swept_points(movers: &[Mover], horizon_s: f64) -> Vec<Point2<f64>> {
@@ -273,6 +384,7 @@ mod tests {
             position: Point2::new(x, y),
             velocity: Vector2::new(vx, vy),
             radius_m: 0.08,
+            tracked_s: 10.0,
         }
     }
 
@@ -295,5 +407,50 @@ mod tests {
         ));
         assert_eq!(check(mover(1.5, 0.0, 0.5, 0.0)), None);
         assert_eq!(check(mover(1.0, 1.0, 0.0, 0.0)), None);
+        // Head-on, the one walking at the robot; the one crossing close by is not.
+        assert!(heading_for(
+            &[mover(0.7, 0.0, -0.3, 0.0)],
+            here,
+            2.0,
+            0.2,
+            1.0
+        ));
+        assert!(!heading_for(
+            &[mover(0.3, -0.5, 0.0, 0.3)],
+            here,
+            2.0,
+            0.3,
+            1.0
+        ));
+        assert!(reaches(&[mover(0.3, -0.5, 0.0, 0.3)], here, 2.0, 0.3));
+    }
+
+    /// A mover walking west along y = 0 towards the robot at the origin: the robot steps
+    /// aside, off the mover's lane and clear of its body; with a wall along y = 0.3 on its left
+    /// it steps to the right; boxed in, there is nowhere to go.
+    #[test]
+    fn the_escape_point_leaves_the_movers_lane() {
+        let here = Point2::new(0.0, 0.0);
+        let m = [mover(1.5, 0.0, -0.2, 0.0)];
+        let reach = 0.26;
+        let e = Escape {
+            horizon_s: 5.0,
+            reach_m: reach,
+            max_m: 0.8,
+            speed_mps: 0.15,
+            turn_rate_radps: 1.0,
+        };
+        let p = escape_point(here, 0.0, &m, &e, |_| true).unwrap();
+        assert!(p.y.abs() >= reach + 0.08 - 1e-9, "{p}");
+        assert!((p - here).norm() <= 0.8 + 1e-9);
+        let walled = escape_point(here, 0.0, &m, &e, |q| q.y < 0.3).unwrap();
+        assert!(walled.y < -(reach + 0.08 - 1e-9), "{walled}");
+        assert_eq!(
+            escape_point(here, 0.0, &m, &e, |q| q.coords.norm() < 0.2),
+            None
+        );
+        // Too slow to get out of the way of a fast one: stay (and be struck standing).
+        let fast = [mover(0.6, 0.0, -1.0, 0.0)];
+        assert_eq!(escape_point(here, 0.0, &fast, &e, |_| true), None);
     }
 }

@@ -7,7 +7,8 @@
 //! the scans, and every error path stops the wheels.
 
 use crate::movers::{
-    Background, Beams, Mover, conflict, moving_returns, swept_points, without_movers,
+    Background, Beams, Escape, Mover, conflict, escape_point, heading_for, moving_returns,
+    swept_points, without_movers,
 };
 use odoless_planner::follower::{Follower, FollowerParams, SkidSteerLimits};
 use odoless_planner::movers::{Tracker, clusters};
@@ -86,6 +87,14 @@ pub struct NavParams {
     /// plans around it, and, when no way round is left, ends the run `unreachable`, s.
     /// Default 5.
     pub mover_wait_s: f64,
+    /// A mover predicted to reach the robot where it stands within this many seconds (one
+    /// walking towards it along its way) is not waited for: the robot steps out of its way
+    /// first (the nearest point no mover comes near over this time, within
+    /// `mover_evade_max_m`, reached in a straight line through free space), then plans on.
+    /// 0 only waits. Default 5.
+    pub mover_evade_horizon_s: f64,
+    /// How far the robot looks for a place out of a mover's way, m. Default 0.8.
+    pub mover_evade_max_m: f64,
 }
 
 impl Default for NavParams {
@@ -111,6 +120,8 @@ impl Default for NavParams {
             mover_horizon_s: 2.0,
             mover_clearance_m: 0.1,
             mover_wait_s: 5.0,
+            mover_evade_horizon_s: 5.0,
+            mover_evade_max_m: 0.8,
         }
     }
 }
@@ -270,7 +281,13 @@ pub struct NavStats {
     pub mover_replans: u64,
     /// Movers tracked (confirmed tracks started).
     pub movers_tracked: u64,
+    /// Times the robot stepped out of the way of a mover coming towards it.
+    pub evasions: u64,
 }
+
+/// A mover is stepped away from only once it has been tracked this long, s (see
+/// [`heading_for`]).
+const MIN_TRACKED_TO_EVADE_S: f64 = 2.0;
 
 /// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
 pub struct Navigator {
@@ -284,6 +301,8 @@ pub struct Navigator {
     yield_run: u32,
     /// Stamp until which the path planned round the movers is followed without waiting.
     around_movers_until_s: f64,
+    /// Where the robot is stepping to out of a mover's way, and until when it may try.
+    evading: Option<(Point2<f64>, f64)>,
     /// The matrix paths are checked against (safety zone = robot radius + margin).
     occupancy: Occupancy,
     /// The same obstacles with the extra planning margin.
@@ -372,6 +391,7 @@ impl Navigator {
             beams,
             yield_run: 0,
             around_movers_until_s: f64::NEG_INFINITY,
+            evading: None,
             occupancy,
             plan_occupancy,
             inserts: 0,
@@ -535,6 +555,8 @@ impl Navigator {
             self.stop_run = 0;
         }
         if blocked != Some(false) {
+            // A way out of a mover's path that is blocked is given up: plan to the goal.
+            self.evading = None;
             match self.plan_to(pose.position(), goal) {
                 Ok(p) => {
                     planned = true;
@@ -568,10 +590,43 @@ impl Navigator {
                 reach,
             )
         });
-        // A mover that will reach the robot where it stands is waited for too: driving on
-        // or round it in its way is worse than letting it pass (or strike a robot that stands
-        // still, which the report counts apart).
-        let escaping = scan.stamp_s < self.around_movers_until_s;
+        // A mover that will reach the robot where it stands: step out of its way (or, with
+        // nowhere to go, wait: driving on or round it in its way is worse than letting it pass
+        // or strike a robot that stands still, which the report counts apart).
+        if let Some((_, until_s)) = self.evading
+            && scan.stamp_s > until_s
+        {
+            self.evading = None;
+            self.path = None;
+        }
+        let evade_s = self.cfg.nav.mover_evade_horizon_s;
+        let escape = Escape {
+            horizon_s: evade_s,
+            reach_m: reach,
+            max_m: self.cfg.nav.mover_evade_max_m,
+            speed_mps: 0.5 * self.cfg.follower.max_speed_mps,
+            turn_rate_radps: 0.7 * self.cfg.follower.max_turn_rate_radps,
+        };
+        if self.evading.is_none()
+            && evade_s > 0.0
+            && heading_for(
+                &movers,
+                pose.position(),
+                evade_s,
+                reach,
+                MIN_TRACKED_TO_EVADE_S,
+            )
+            && let Some(to) = escape_point(pose.position(), pose.theta(), &movers, &escape, |p| {
+                self.occupancy.point_free(p)
+            })
+        {
+            self.evading = Some((to, scan.stamp_s + evade_s));
+            self.path = Some(vec![pose.position(), to]);
+            self.follower.reset_path();
+            self.stats.evasions += 1;
+            self.yield_run = 0;
+        }
+        let escaping = scan.stamp_s < self.around_movers_until_s || self.evading.is_some();
         let waited_s = f64::from(self.yield_run) * robot.spec().period_s();
         let mut yielding = found.is_some() && !escaping;
         if yielding && waited_s >= self.cfg.nav.mover_wait_s {
@@ -628,7 +683,12 @@ impl Navigator {
         } else {
             self.stop_run = 0;
         }
-        if step.at_goal {
+        if step.at_goal && self.evading.take().is_some() {
+            // Out of the mover's way: stand, and plan to the goal again on the next scan.
+            self.path = None;
+            cmd = WheelCmd::STOP;
+            self.follower.stopped();
+        } else if step.at_goal {
             self.stats.goals_reached += 1;
             self.goal += 1;
             self.path = None;

@@ -88,6 +88,8 @@ pub struct RunReport {
     pub yields: u64,
     /// Plans made around movers' predicted motion.
     pub mover_replans: u64,
+    /// Times the robot stepped out of the way of a mover coming towards it.
+    pub evasions: u64,
     /// Plans made in all.
     pub plans: u64,
     /// Distance the robot actually drove, m.

@@ -303,6 +303,7 @@ pub fn run_scenario_recorded(
         movers_tracked: stats.movers_tracked,
         yields: stats.yields,
         mover_replans: stats.mover_replans,
+        evasions: stats.evasions,
         plans: stats.plans,
         path_length_m: driven_m,
         min_clearance_m: if min_clearance.is_finite() {

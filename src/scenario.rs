@@ -15,6 +15,11 @@
 //! center_m = [0.5, 1.0]
 //! size_m = [0.3, 0.2]
 //! angle_deg = 0.0
+//!                                  # "polygon": points_m = [[x, y], …] round the outline,
+//!                                  # convex or not (an outline that crosses itself is an error)
+//! [[world.movers]]                 # a cylinder on a path: radius_m, waypoints_m, speed_mps,
+//!                                  # start_delay_s, back_and_forth, waits_s (one per waypoint),
+//!                                  # appear_s, disappear_s (absent before and after)
 //! [robot]                          # start = [x_m, y_m, heading_deg], footprint_m, track_m, slip, …
 //! [laser]                          # noise model; [laser.spec] the PP values
 //! [physics]                        # rate_hz

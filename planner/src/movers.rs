@@ -15,10 +15,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MoverParams {
-    /// Track moving obstacles at all. Default false for now: on `noisy-sensor` (25 mm of
-    /// noise, a mixed return at every edge) the noise still makes a track now and then that
-    /// stands in the robot's way (seed 12 times out waiting for it); the mover scenarios turn
-    /// it on.
+    /// Track moving obstacles at all. Default true.
     pub enabled: bool,
     /// Consecutive returns (in beam order) closer than this belong to one cluster, m.
     /// Default 0.1.
@@ -34,10 +31,11 @@ pub struct MoverParams {
     /// A track counts (is kept out of the map, planned around) after this many associated
     /// scans. Default 5.
     pub confirm_scans: u32,
-    /// A track counts only once it has moved this far from where it was first seen, m: the
-    /// noise and mixed returns at an edge stay where they are (on `noisy-sensor` they made
-    /// tracks that stood in the robot's way), a mover moves. A mover that stops later stays
-    /// tracked. Default 0.1.
+    /// A track counts only once it has moved this far from where it was first seen, m (the
+    /// mean of its last `confirm_scans` clusters from the mean of its first): the noise and
+    /// mixed returns at an edge stay where they are (on `noisy-sensor` they made tracks that
+    /// stood in the robot's way), a mover moves. A mover that stops later stays tracked.
+    /// Default 0.1.
     pub min_travel_m: f64,
     /// A confirmed track is dropped after this long without a cluster, s. Default 1.
     pub max_unseen_s: f64,
@@ -56,7 +54,7 @@ pub struct MoverParams {
 impl Default for MoverParams {
     fn default() -> Self {
         Self {
-            enabled: false,
+            enabled: true,
             cluster_gap_m: 0.1,
             min_cluster_points: 3,
             max_cluster_size_m: 0.8,
@@ -148,13 +146,19 @@ pub struct Track {
     pub stamp_s: f64,
     /// Time of the last associated cluster, s.
     pub seen_s: f64,
+    /// Time of its first cluster, s.
+    pub born_s: f64,
     /// Scans with an associated cluster.
     pub hits: u32,
     /// The largest radius its clusters had, m (a laser sees one side of a mover: its
     /// clusters are arcs, narrower than the body).
     pub radius_m: f64,
-    /// Where it was first seen.
+    /// Where it was first seen: the mean of its first `confirm_scans` cluster centres.
     pub origin: Point2<f64>,
+    /// The last `confirm_scans` cluster centres, newest last: their mean is where it is now
+    /// for the travel test, so that one cluster of something else within the gate (the far
+    /// side of a post, a mixed return) cannot make a post travel.
+    recent: std::collections::VecDeque<Point2<f64>>,
     /// Whether it counts: seen on `confirm_scans` scans and moved `min_travel_m`.
     pub confirmed: bool,
 }
@@ -274,9 +278,17 @@ impl Tracker {
             t.seen_s = stamp_s;
             t.hits += 1;
             t.radius_m = t.radius_m.max(clusters[ci].radius_m);
+            let n = self.params.confirm_scans.max(1) as usize;
+            if t.recent.len() == n {
+                t.recent.pop_front();
+            }
+            t.recent.push_back(clusters[ci].centre);
+            let mean = mean(&t.recent);
+            if t.hits as usize <= n {
+                t.origin = mean;
+            }
             t.confirmed = t.confirmed
-                || (t.hits >= self.params.confirm_scans
-                    && (t.position() - t.origin).norm() >= self.params.min_travel_m);
+                || (t.hits as usize > n && (mean - t.origin).norm() >= self.params.min_travel_m);
         }
         for (c, used) in clusters.iter().zip(cluster_used) {
             if used {
@@ -291,9 +303,11 @@ impl Tracker {
                 covariance,
                 stamp_s,
                 seen_s: stamp_s,
+                born_s: stamp_s,
                 hits: 1,
                 radius_m: c.radius_m,
                 origin: c.centre,
+                recent: std::collections::VecDeque::from([c.centre]),
                 confirmed: false,
             });
             self.next_id += 1;
@@ -308,6 +322,14 @@ impl Tracker {
             stamp_s - t.seen_s <= max
         });
     }
+}
+
+/// The mean of `points` (the origin when there are none).
+fn mean(points: &std::collections::VecDeque<Point2<f64>>) -> Point2<f64> {
+    let sum = points
+        .iter()
+        .fold(Vector2::zeros(), |sum, p| sum + p.coords);
+    Point2::from(sum / points.len().max(1) as f64)
 }
 
 #[cfg(test)]
@@ -395,31 +417,54 @@ mod tests {
         assert_eq!(tracker.confirmed().count(), 0);
     }
 
+    /// A post whose track once takes in a cluster of something else inside the gate (what
+    /// made a false mover of a post on `noisy-sensor`, seed 12: one cluster 0.13 m off moved
+    /// the filtered position 0.1 m) does not travel.
+    #[test]
+    fn one_stray_cluster_does_not_make_a_post_travel() {
+        let mut tracker = Tracker::new(MoverParams::default());
+        for k in 0..80 {
+            let stray = k == 6;
+            let c = [Cluster {
+                centre: if stray {
+                    Point2::new(0.8, 0.8)
+                } else {
+                    Point2::new(1.0, 1.0)
+                },
+                radius_m: 0.05,
+            }];
+            tracker.update(f64::from(k) * 0.025, &c);
+        }
+        assert_eq!(tracker.tracks().len(), 1);
+        assert_eq!(tracker.confirmed().count(), 0);
+    }
+
     #[test]
     fn unseen_tracks_are_dropped_and_new_ones_wait_for_confirmation() {
         let p = MoverParams::default();
         let mut tracker = Tracker::new(p.clone());
-        // 0.05 m per scan: it has moved 0.15 m by the 4th scan, and counts on the 5th.
+        // 0.05 m per scan: the mean of its last 5 clusters lies 0.1 m from the mean of its
+        // first 5 on the 7th scan, and it counts from the 8th (0.15 m, clear of rounding).
         let c = |k: u32| {
             [Cluster {
                 centre: Point2::new(1.0 + 0.05 * f64::from(k), 1.0),
                 radius_m: 0.05,
             }]
         };
-        for k in 0..4 {
+        for k in 0..7 {
             tracker.update(f64::from(k) * 0.025, &c(k));
         }
         assert_eq!(tracker.confirmed().count(), 0);
         // A tentative track not seen for longer than `tentative_unseen_s` is gone …
         let mut lone = tracker.clone();
-        lone.update(0.075 + p.tentative_unseen_s + 0.01, &[]);
+        lone.update(0.15 + p.tentative_unseen_s + 0.01, &[]);
         assert!(lone.tracks().is_empty());
         // … a confirmed one lasts `max_unseen_s`.
-        tracker.update(0.1, &c(4));
+        tracker.update(0.175, &c(7));
         assert_eq!(tracker.confirmed().count(), 1);
-        tracker.update(0.1 + p.max_unseen_s - 0.01, &[]);
+        tracker.update(0.175 + p.max_unseen_s - 0.01, &[]);
         assert_eq!(tracker.confirmed().count(), 1);
-        tracker.update(0.1 + p.max_unseen_s + 0.01, &[]);
+        tracker.update(0.175 + p.max_unseen_s + 0.01, &[]);
         assert!(tracker.tracks().is_empty());
     }
 }

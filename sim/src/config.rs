@@ -11,7 +11,7 @@ pub struct WorldConfig {
     /// The walls (required: `[world.arena]`, whose keys all have defaults). The inner
     /// lower-left corner is the world origin.
     pub arena: ArenaConfig,
-    /// Static objects (boxes, cylinders, convex polygons), world coordinates.
+    /// Static objects (boxes, cylinders, polygons), world coordinates.
     #[serde(default)]
     pub objects: Vec<ObjectConfig>,
     /// Moving obstacles: cylinders on a path (kinematic bodies).
@@ -19,8 +19,10 @@ pub struct WorldConfig {
     pub movers: Vec<MoverConfig>,
 }
 
-/// A cylinder moving at constant speed along a polyline (a person, another robot). It is a
-/// kinematic body: it pushes the robot aside and the laser sees it.
+/// A cylinder moving at constant speed along a polyline (a person, another robot), standing
+/// at waypoints for a while if asked (a person who stops in a doorway), and present only
+/// between `appear_s` and `disappear_s` (someone who comes in through a door and leaves). It
+/// is a kinematic body: it pushes the robot aside and the laser sees it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MoverConfig {
@@ -36,41 +38,85 @@ pub struct MoverConfig {
     /// After the last waypoint: walk the path back (true) or stop there (false). Default false.
     #[serde(default)]
     pub back_and_forth: bool,
+    /// How long it stands at each waypoint, seconds, one per waypoint (at the first one after
+    /// `start_delay_s`; walking back, at each one again). Default: none.
+    #[serde(default)]
+    pub waits_s: Vec<f64>,
+    /// When it enters the world, seconds; before that it is nowhere (no collider, no
+    /// returns). Its path's clock starts at 0 all the same. Default 0.
+    #[serde(default)]
+    pub appear_s: f64,
+    /// When it leaves the world for good, seconds. Default: never.
+    #[serde(default)]
+    pub disappear_s: Option<f64>,
 }
 
 impl MoverConfig {
-    /// The mover's position at simulated time `t_s`.
+    /// Whether the mover is in the world at simulated time `t_s`.
+    pub fn present_at(&self, t_s: f64) -> bool {
+        t_s >= self.appear_s && self.disappear_s.is_none_or(|end| t_s < end)
+    }
+
+    /// Where the `index`-th mover's body is at `t_s`: on its path when present, else parked
+    /// far outside any world (beyond every laser's range, apart from the other movers).
+    pub fn place_at(&self, index: usize, t_s: f64) -> [f64; 2] {
+        if self.present_at(t_s) {
+            self.position_at(t_s)
+        } else {
+            [-1.0e4 - 10.0 * index as f64, -1.0e4]
+        }
+    }
+
+    /// The mover's position on its path at simulated time `t_s` (where it would be if present).
     pub fn position_at(&self, t_s: f64) -> [f64; 2] {
         let w = &self.waypoints_m;
         let Some(first) = w.first() else {
             return [0.0, 0.0];
         };
-        let legs: Vec<f64> = w
-            .windows(2)
-            .map(|p| (p[1][0] - p[0][0]).hypot(p[1][1] - p[0][1]))
-            .collect();
-        let total: f64 = legs.iter().sum();
+        // The path as a timeline: a wait at each waypoint, then the leg to the next; walking
+        // back, the legs reversed with the waits at the inner waypoints again.
+        let wait = |i: usize| self.waits_s.get(i).copied().unwrap_or(0.0).max(0.0);
+        let mut steps: Vec<(usize, usize, f64)> = Vec::new(); // (from, to, seconds)
+        let leg_s = |a: usize, b: usize| {
+            let (p, q) = (w[a], w[b]);
+            if self.speed_mps > 0.0 {
+                (q[0] - p[0]).hypot(q[1] - p[1]) / self.speed_mps
+            } else {
+                0.0
+            }
+        };
+        for i in 0..w.len() {
+            steps.push((i, i, wait(i)));
+            if i + 1 < w.len() {
+                steps.push((i, i + 1, leg_s(i, i + 1)));
+            }
+        }
+        if self.back_and_forth && w.len() > 1 {
+            for i in (0..w.len() - 1).rev() {
+                steps.push((i + 1, i, leg_s(i + 1, i)));
+                if i > 0 {
+                    steps.push((i, i, wait(i)));
+                }
+            }
+        }
+        let total: f64 = steps.iter().map(|s| s.2).sum();
         if total <= 0.0 || self.speed_mps <= 0.0 {
             return *first;
         }
-        let mut d = ((t_s - self.start_delay_s).max(0.0)) * self.speed_mps;
+        let mut t = (t_s - self.start_delay_s).max(0.0);
         if self.back_and_forth {
-            d %= 2.0 * total;
-            if d > total {
-                d = 2.0 * total - d;
-            }
-        } else {
-            d = d.min(total);
+            t %= total;
         }
-        for (i, len) in legs.iter().enumerate() {
-            if d <= *len || i == legs.len() - 1 {
-                let u = if *len > 0.0 { (d / len).min(1.0) } else { 0.0 };
-                let (a, b) = (w[i], w[i + 1]);
-                return [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])];
+        for &(a, b, dur) in &steps {
+            if t <= dur {
+                let u = if dur > 0.0 { t / dur } else { 0.0 };
+                let (p, q) = (w[a], w[b]);
+                return [p[0] + u * (q[0] - p[0]), p[1] + u * (q[1] - p[1])];
             }
-            d -= len;
+            t -= dur;
         }
-        *first
+        // Past the end of a one-way path: it stays at the last waypoint.
+        *w.last().unwrap_or(first)
     }
 }
 
@@ -117,7 +163,8 @@ pub enum ObjectConfig {
         /// Radius, metres.
         radius_m: f64,
     },
-    /// A convex polygon; the vertices are wrapped in their convex hull.
+    /// A polygon, convex or not (an L-shaped wall, a U of shelves), its vertices in order
+    /// round the outline; an outline that crosses itself is an error.
     Polygon {
         /// Vertices, metres.
         points_m: Vec<[f64; 2]>,
@@ -276,12 +323,8 @@ impl SimConfig {
                     positive(&format!("world.objects[{i}].radius_m"), *radius_m)?;
                 }
                 ObjectConfig::Polygon { points_m } => {
-                    if points_m.len() < 3 {
-                        return Err(format!(
-                            "world.objects[{i}].points_m needs at least 3 vertices, got {}",
-                            points_m.len()
-                        ));
-                    }
+                    crate::polygon::check_simple(points_m)
+                        .map_err(|why| format!("world.objects[{i}].points_m: the polygon {why}"))?;
                 }
             }
         }
@@ -294,6 +337,32 @@ impl SimConfig {
             }
             if !(m.speed_mps.is_finite() && m.speed_mps >= 0.0) {
                 return Err(format!("world.movers[{i}].speed_mps must not be negative"));
+            }
+            if !m.waits_s.is_empty() && m.waits_s.len() != m.waypoints_m.len() {
+                return Err(format!(
+                    "world.movers[{i}].waits_s needs one value per waypoint ({}), got {}",
+                    m.waypoints_m.len(),
+                    m.waits_s.len()
+                ));
+            }
+            if let Some(bad) = m.waits_s.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
+                return Err(format!(
+                    "world.movers[{i}].waits_s must be finite and not negative, got {bad}"
+                ));
+            }
+            if !(m.appear_s.is_finite() && m.appear_s >= 0.0) {
+                return Err(format!(
+                    "world.movers[{i}].appear_s must be finite and not negative, got {}",
+                    m.appear_s
+                ));
+            }
+            if let Some(end) = m.disappear_s
+                && !(end.is_finite() && end > m.appear_s)
+            {
+                return Err(format!(
+                    "world.movers[{i}].disappear_s ({end}) must come after appear_s ({})",
+                    m.appear_s
+                ));
             }
         }
         let r = &self.robot;

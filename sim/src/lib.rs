@@ -9,6 +9,7 @@
 mod config;
 mod error;
 mod laser;
+mod polygon;
 mod raycast;
 mod sim;
 mod skid_steer;

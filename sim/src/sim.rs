@@ -183,13 +183,18 @@ impl Sim {
             .fold(f64::INFINITY, f64::min)
     }
 
-    /// Positions of the moving obstacles now, metres.
-    pub fn mover_positions(&self) -> Vec<[f64; 2]> {
-        self.movers
+    /// Positions of the moving obstacles now, metres, in the scenario's order; `None` for one
+    /// that is not in the world at the moment (see `appear_s`, `disappear_s`).
+    pub fn mover_positions(&self) -> Vec<Option<[f64; 2]>> {
+        self.cfg
+            .world
+            .movers
             .iter()
-            .map(|h| {
+            .zip(&self.movers)
+            .map(|(m, h)| {
                 let t = self.physics.bodies[*h].translation();
-                [f64::from(t.x), f64::from(t.y)]
+                m.present_at(self.time_s)
+                    .then(|| [f64::from(t.x), f64::from(t.y)])
             })
             .collect()
     }
@@ -220,9 +225,16 @@ impl Sim {
         body.set_linvel(Vector::new(c, s) * v as f32, true);
         body.set_angvel(omega as f32, true);
         let t_next = self.time_s + self.dt_s;
-        for (m, h) in self.cfg.world.movers.iter().zip(&self.movers) {
-            let p = vec2(m.position_at(t_next));
-            self.physics.bodies[*h].set_next_kinematic_position(Pose::from_translation(p));
+        for (i, (m, h)) in self.cfg.world.movers.iter().zip(&self.movers).enumerate() {
+            let p = Pose::from_translation(vec2(m.place_at(i, t_next)));
+            let body = &mut self.physics.bodies[*h];
+            if m.present_at(self.time_s) == m.present_at(t_next) {
+                body.set_next_kinematic_position(p);
+            } else {
+                // Coming into the world or leaving it: a jump, not a motion through it.
+                body.set_position(p, true);
+                body.set_next_kinematic_position(p);
+            }
         }
         self.physics.step();
         self.time_s += self.dt_s;

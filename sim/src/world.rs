@@ -2,6 +2,7 @@
 
 use crate::SimError;
 use crate::config::{ObjectConfig, WorldConfig};
+use crate::polygon;
 use rapier2d::prelude::*;
 
 /// Converts a world point in metres (f64, above the seam) to rapier's f32 vector.
@@ -41,27 +42,44 @@ pub fn build_static_world(
             ObjectConfig::Cylinder { center_m, radius_m } => {
                 ColliderBuilder::ball(*radius_m as f32).translation(vec2(*center_m))
             }
-            ObjectConfig::Polygon { points_m } => {
-                let pts: Vec<Vector> = points_m.iter().map(|p| vec2(*p)).collect();
-                ColliderBuilder::convex_hull(&pts).ok_or_else(|| {
-                    SimError::Config(format!(
-                        "world.objects[{i}]: the polygon's points have no 2D convex hull (collinear?)"
-                    ))
-                })?
-            }
+            ObjectConfig::Polygon { points_m } => polygon_collider(points_m).map_err(|why| {
+                SimError::Config(format!("world.objects[{i}].points_m: the polygon {why}"))
+            })?,
         };
         handles.push(physics.insert_collider(col, None));
     }
     Ok(handles)
 }
 
+/// A polygon's collider: one convex shape when it is convex, else the triangles of its
+/// outline (see [`crate::polygon`]).
+fn polygon_collider(points_m: &[[f64; 2]]) -> Result<ColliderBuilder, String> {
+    polygon::check_simple(points_m)?;
+    let pts: Vec<Vector> = points_m.iter().map(|p| vec2(*p)).collect();
+    if polygon::is_convex(points_m) {
+        return ColliderBuilder::convex_hull(&pts)
+            .ok_or_else(|| "has no 2D convex hull (its vertices are collinear)".to_string());
+    }
+    let parts = polygon::triangulate(points_m)?
+        .into_iter()
+        .map(|[a, b, c]| {
+            (
+                Pose::IDENTITY,
+                SharedShape::triangle(pts[a], pts[b], pts[c]),
+            )
+        })
+        .collect();
+    Ok(ColliderBuilder::compound(parts))
+}
+
 /// Inserts the moving obstacles as kinematic bodies; returns their body handles in order.
 pub fn build_movers(physics: &mut PhysicsWorld, cfg: &WorldConfig) -> Vec<RigidBodyHandle> {
     cfg.movers
         .iter()
-        .map(|m| {
+        .enumerate()
+        .map(|(i, m)| {
             let body =
-                RigidBodyBuilder::kinematic_position_based().translation(vec2(m.position_at(0.0)));
+                RigidBodyBuilder::kinematic_position_based().translation(vec2(m.place_at(i, 0.0)));
             physics
                 .insert(body, ColliderBuilder::ball(m.radius_m as f32))
                 .0

@@ -403,6 +403,9 @@ fn a_moving_obstacle_follows_its_path_and_the_laser_sees_it() {
         speed_mps: 0.5,
         start_delay_s: 0.0,
         back_and_forth: true,
+        waits_s: vec![],
+        appear_s: 0.0,
+        disappear_s: None,
     });
     let mut sim = Sim::new(&cfg, 1).unwrap();
     let mut ahead = Vec::new();
@@ -411,7 +414,7 @@ fn a_moving_obstacle_follows_its_path_and_the_laser_sees_it() {
         ahead.push(scan.ranges_mm[540]);
     }
     // 6 s at 0.5 m/s on a 1.4 m path walked back and forth: 3 m → back at x = 0.3 + 0.2.
-    let p = sim.mover_positions()[0];
+    let p = sim.mover_positions()[0].unwrap();
     assert!(
         (p[0] - 0.5).abs() < 0.01 && (p[1] - 1.2).abs() < 1e-6,
         "mover at {p:?}"
@@ -420,4 +423,95 @@ fn a_moving_obstacle_follows_its_path_and_the_laser_sees_it() {
     // near side (0.8 m).
     assert!(ahead.contains(&1700));
     assert!(ahead.iter().any(|r| (795..=805).contains(r)), "{ahead:?}");
+}
+
+/// A mover that comes in at 1 s, stands 2 s at its middle waypoint (a doorway) and leaves at
+/// 5 s: the laser sees it only while it is in the world, standing still while it waits.
+#[test]
+fn a_mover_appears_waits_at_a_waypoint_and_disappears() {
+    let mut cfg = config(vec![], [1.0, 0.3, 90.0], true);
+    cfg.world.movers.push(odoless_sim::MoverConfig {
+        radius_m: 0.1,
+        waypoints_m: vec![[0.4, 1.2], [1.0, 1.2], [1.6, 1.2]],
+        speed_mps: 0.5,
+        start_delay_s: 0.0,
+        back_and_forth: false,
+        waits_s: vec![0.0, 2.0, 0.0],
+        appear_s: 1.0,
+        disappear_s: Some(5.0),
+    });
+    let m = cfg.world.movers[0].clone();
+    // 0.6 m at 0.5 m/s: at the doorway at 1.2 s, there until 3.2 s, at the end at 4.4 s.
+    for (t, x) in [
+        (0.6, 0.7),
+        (1.2, 1.0),
+        (2.0, 1.0),
+        (3.2, 1.0),
+        (3.8, 1.3),
+        (4.6, 1.6),
+    ] {
+        let p = m.position_at(t);
+        assert!(
+            (p[0] - x).abs() < 1e-9 && (p[1] - 1.2).abs() < 1e-9,
+            "at {t} s: {p:?}"
+        );
+    }
+    let mut sim = Sim::new(&cfg, 1).unwrap();
+    let mut ahead = Vec::new();
+    for _ in 0..240 {
+        let scan = sim.next_scan().unwrap();
+        let present = sim.mover_positions()[0];
+        ahead.push((scan.stamp_s, scan.ranges_mm[540], present));
+    }
+    for (t, range_mm, present) in ahead {
+        // Straight ahead from (1.0, 0.3): the mover's near side at 0.8 m while it stands in
+        // the doorway, else the top wall at 1.7 m.
+        if (1.3..3.1).contains(&t) {
+            assert!((795..=805).contains(&range_mm), "at {t} s: {range_mm} mm");
+            assert!(present.is_some());
+        }
+        if !(0.95..=5.05).contains(&t) {
+            assert_eq!(range_mm, 1700, "at {t} s");
+            assert_eq!(present, None, "at {t} s");
+        }
+    }
+}
+
+/// A concave polygon is its outline, not its hull: looking into the notch of an L, the laser
+/// sees the notch's inner wall (1.1 m) where the hull would put a face at 0.7 m; an outline
+/// that crosses itself is an error that names the key.
+#[test]
+fn a_concave_polygon_keeps_its_notch_and_a_crossed_one_is_an_error() {
+    let l = vec![
+        [0.5, 1.0],
+        [1.5, 1.0],
+        [1.5, 1.2],
+        [0.7, 1.2],
+        [0.7, 1.6],
+        [0.5, 1.6],
+    ];
+    let cfg = config(
+        vec![ObjectConfig::Polygon { points_m: l }],
+        [1.8, 1.4, 180.0],
+        true,
+    );
+    let mut sim = Sim::new(&cfg, 1).unwrap();
+    let scan = sim.next_scan().unwrap();
+    let ahead = scan.ranges_mm[540];
+    assert!((1095..=1105).contains(&ahead), "{ahead} mm");
+    assert!(sim.obstacle_at([0.6, 1.5]) && !sim.obstacle_at([1.0, 1.4]));
+    let crossed = config(
+        vec![ObjectConfig::Polygon {
+            points_m: vec![[0.2, 0.2], [0.8, 0.4], [0.8, 0.2], [0.2, 0.6]],
+        }],
+        [1.5, 1.5, 0.0],
+        true,
+    );
+    let err = Sim::new(&crossed, 1)
+        .err()
+        .expect("a crossed outline must fail");
+    assert!(
+        err.to_string().contains("world.objects[0].points_m") && err.to_string().contains("cross"),
+        "{err}"
+    );
 }
