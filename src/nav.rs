@@ -84,9 +84,12 @@ pub struct NavParams {
     /// Room kept between the robot's safety zone and a tracked mover's body, m. Default 0.1.
     pub mover_clearance_m: f64,
     /// How long the robot waits for a mover that blocks its path (or its goal) before it
-    /// plans around it, and, when no way round is left, ends the run `unreachable`, s.
-    /// Default 5.
+    /// plans around it, s. Default 5.
     pub mover_wait_s: f64,
+    /// With no way round the movers, how long the robot waits in all before it ends the run
+    /// `unreachable` ("blocked by a mover"), s: a person standing in the only doorway for a
+    /// few seconds is waited for. Default 15.
+    pub mover_give_up_s: f64,
     /// A mover predicted to reach the robot where it stands within this many seconds (one
     /// walking towards it along its way) is not waited for: the robot steps out of its way
     /// first (the nearest point no mover comes near over this time, within
@@ -120,6 +123,7 @@ impl Default for NavParams {
             mover_horizon_s: 2.0,
             mover_clearance_m: 0.1,
             mover_wait_s: 5.0,
+            mover_give_up_s: 15.0,
             mover_evade_horizon_s: 5.0,
             mover_evade_max_m: 0.8,
         }
@@ -629,8 +633,14 @@ impl Navigator {
         let escaping = scan.stamp_s < self.around_movers_until_s || self.evading.is_some();
         let waited_s = f64::from(self.yield_run) * robot.spec().period_s();
         let mut yielding = found.is_some() && !escaping;
-        if yielding && waited_s >= self.cfg.nav.mover_wait_s {
-            // Waited long enough: a way round the movers, or the goal is unreachable.
+        // Waited long enough: a way round the movers (tried every 0.5 s), or, after
+        // `mover_give_up_s`, the goal is unreachable.
+        let wait_scans = (self.cfg.nav.mover_wait_s / robot.spec().period_s()).ceil() as u32;
+        let retry_scans = (0.5 / robot.spec().period_s()).ceil().max(1.0) as u32;
+        if yielding
+            && self.yield_run >= wait_scans
+            && (self.yield_run - wait_scans).is_multiple_of(retry_scans)
+        {
             match self.plan_around(pose.position(), goal, &movers) {
                 Ok(p) => {
                     planned = true;
@@ -643,11 +653,13 @@ impl Navigator {
                     self.around_movers_until_s = scan.stamp_s + 0.5;
                     self.yield_run = 0;
                 }
-                Err(e) => {
+                Err(e) if waited_s >= self.cfg.nav.mover_give_up_s => {
                     profiler.end(Stage::Plan);
                     let msg = format!("blocked by a mover for {waited_s:.1} s: {e}");
                     return self.fail(robot, Outcome::Unreachable, msg, Some(estimate));
                 }
+                // No way round yet: wait on.
+                Err(_) => {}
             }
         }
         profiler.end(Stage::Plan);

@@ -41,6 +41,7 @@ scenario_test!(close_start, "close-start");
 scenario_test!(crossing_mover, "crossing-mover");
 scenario_test!(head_on_mover, "head-on-mover");
 scenario_test!(crossing_movers, "crossing-movers");
+scenario_test!(doorway_mover, "doorway-mover");
 
 /// Runs that once failed in a 20-seed sweep (`odoless sweep scenarios/ --seeds 20`), kept as
 /// regressions: a speculative physics contact counted as a collision with 1.4–1.7 cm of
