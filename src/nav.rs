@@ -289,6 +289,18 @@ pub struct NavStats {
     pub evasions: u64,
 }
 
+/// How often a confirmed track's position is logged for pictures and reports, s.
+const TRACK_LOG_PERIOD_S: f64 = 0.25;
+
+/// A tracked mover's positions as the loop saw them (see [`Navigator::mover_tracks`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MoverTrack {
+    /// The track's id (in order of creation; tentative tracks take ids too).
+    pub id: u32,
+    /// `[stamp_s, x_m, y_m]` every 0.25 s while it was confirmed, navigation frame.
+    pub points: Vec<[f64; 3]>,
+}
+
 /// A mover is stepped away from only once it has been tracked this long, s (see
 /// [`heading_for`]).
 const MIN_TRACKED_TO_EVADE_S: f64 = 2.0;
@@ -307,6 +319,8 @@ pub struct Navigator {
     around_movers_until_s: f64,
     /// Where the robot is stepping to out of a mover's way, and until when it may try.
     evading: Option<(Point2<f64>, f64)>,
+    /// The confirmed tracks as the loop saw them (navigation frame), for pictures and reports.
+    track_log: Vec<MoverTrack>,
     /// The matrix paths are checked against (safety zone = robot radius + margin).
     occupancy: Occupancy,
     /// The same obstacles with the extra planning margin.
@@ -396,6 +410,7 @@ impl Navigator {
             yield_run: 0,
             around_movers_until_s: f64::NEG_INFINITY,
             evading: None,
+            track_log: Vec::new(),
             occupancy,
             plan_occupancy,
             inserts: 0,
@@ -784,6 +799,38 @@ impl Navigator {
             .filter(|t| !before.contains(&t.id))
             .count();
         self.stats.movers_tracked += new as u64;
+        // Every TRACK_LOG_PERIOD_S, where each confirmed track seen on this scan is.
+        let frame = self.navigation_frame();
+        for t in self
+            .tracker
+            .confirmed()
+            .filter(|t| t.seen_s == scan.stamp_s)
+        {
+            let p = frame.transform_point(&t.position());
+            let k = match self.track_log.iter().position(|l| l.id == t.id) {
+                Some(k) => k,
+                None => {
+                    self.track_log.push(MoverTrack {
+                        id: t.id,
+                        points: Vec::new(),
+                    });
+                    self.track_log.len() - 1
+                }
+            };
+            let log = &mut self.track_log[k];
+            if log
+                .points
+                .last()
+                .is_none_or(|l| scan.stamp_s - l[0] >= TRACK_LOG_PERIOD_S)
+            {
+                log.points.push([scan.stamp_s, p.x, p.y]);
+            }
+        }
+    }
+
+    /// The movers' tracks as the loop saw them, in the navigation frame.
+    pub fn mover_tracks(&self) -> &[MoverTrack] {
+        &self.track_log
     }
 
     /// The confirmed movers in the navigation frame, predicted to `stamp_s`.

@@ -26,6 +26,8 @@ pub mod colour {
     pub const GREEN: Rgb<u8> = Rgb([20, 160, 60]);
     /// Mixed pixels and other flagged points.
     pub const ORANGE: Rgb<u8> = Rgb([250, 150, 0]);
+    /// Tracked movers.
+    pub const PURPLE: Rgb<u8> = Rgb([150, 40, 190]);
 }
 
 /// An image that maps a world rectangle onto pixels, y up.

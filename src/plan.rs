@@ -7,7 +7,8 @@ use crate::picture::{Canvas, colour};
 use anyhow::{Context, bail};
 use odoless_planner::pgm::sidecar_path;
 use odoless_planner::{
-    CellClass, Occupancy, Plan, Planner, PlannerParams, load_map, path_length, plan,
+    CellClass, Occupancy, Plan, Planner, PlannerParams, load_map, path_length, search,
+    smooth_result,
 };
 use odoless_robot::nalgebra::Point2;
 use serde::Serialize;
@@ -34,6 +35,11 @@ pub struct PlanArgs {
     /// Iteration limit (the library default is the paper's 500, enough for 2 m maps only).
     #[arg(long, default_value_t = 20_000)]
     pub max_iterations: u32,
+    /// Planning budget, ms: what the query's collision checks may cost, counted in the cells
+    /// they visit (deterministic: the same on every machine); the iteration limit stays the
+    /// backstop. Default: none.
+    #[arg(long)]
+    pub budget_ms: Option<f64>,
     /// Inflate the map's dark cells by this safety-zone radius, metres (for a raw, uninflated
     /// map). Without it the map is taken as already inflated.
     #[arg(long)]
@@ -65,6 +71,7 @@ struct Summary<'a> {
     inflate_m: Option<f64>,
     params: &'a PlannerParams,
     iterations: u32,
+    budget_used_ms: f64,
     tree_nodes: usize,
     escaped_to: Option<[f64; 2]>,
     raw_length_m: f64,
@@ -93,6 +100,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         planner,
         seed: args.seed,
         max_iterations: args.max_iterations,
+        budget_ms: args.budget_ms,
         ..Default::default()
     };
     params.validate()?;
@@ -103,8 +111,20 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     }
     let occ =
         Occupancy::from_blocked_cells(map.geometry, &map.blocked, args.inflate_m.unwrap_or(0.0))?;
-    let result = plan(&occ, start, goal, &params)
+    // The search and the smoothing apart: the budget counts the search only.
+    let clock = std::time::Instant::now();
+    let found = search(&occ, start, goal, &params)
         .with_context(|| format!("planning on {}", args.map.display()))?;
+    let search_ms = clock.elapsed().as_secs_f64() * 1e3;
+    let smoothed = smooth_result(&occ, &found, &params);
+    let result = Plan {
+        raw: found.path,
+        smoothed,
+        trees: found.trees,
+        iterations: found.iterations,
+        budget_used_ms: found.budget_used_ms,
+        escaped_to: found.escaped_to,
+    };
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
@@ -126,6 +146,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         inflate_m: args.inflate_m,
         params: &params,
         iterations: result.iterations,
+        budget_used_ms: result.budget_used_ms,
         tree_nodes: result.trees.iter().map(|t| t.len()).sum(),
         escaped_to: result.escaped_to.as_ref().map(xy),
         raw_length_m: path_length(&result.raw),
@@ -162,6 +183,11 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         summary.raw_length_m,
         result.smoothed.len(),
         summary.smoothed_length_m
+    )?;
+    outln!(
+        "planning budget used {:.2} ms (the search's collision checks, counted); the search took {:.2} ms here",
+        result.budget_used_ms,
+        search_ms
     )?;
     outln!("wrote {} and {}", png.display(), json.display())?;
     Ok(())

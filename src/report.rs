@@ -84,6 +84,8 @@ pub struct RunReport {
     pub map_corrections: u64,
     /// Movers the loop tracked (confirmed tracks).
     pub movers_tracked: u64,
+    /// Their tracks as the loop saw them: `[stamp_s, x_m, y_m]` every 0.25 s, map frame.
+    pub mover_tracks: Vec<crate::nav::MoverTrack>,
     /// Scans on which the robot waited for a mover to pass.
     pub yields: u64,
     /// Plans made around movers' predicted motion.
@@ -213,7 +215,7 @@ pub fn write_run(
 
 /// The paper's Figs. 14–16 in one picture: the safety zone (gray), the map points (black), the
 /// RRT tree (light gray), the smoothed path (blue), the true (green) and estimated (red)
-/// trajectories and the goals.
+/// trajectories, the tracked movers' trails (purple) and the goals.
 pub fn map_picture(art: &RunArtifacts) -> Canvas {
     draw_map(&art.navigator, &art.truth, &art.estimate, &art.goals)
 }
@@ -261,6 +263,18 @@ pub fn draw_map(
     let est: Vec<Point2<f64>> = estimate.iter().map(|t| t.1.position()).collect();
     c.polyline(&truth, 1, colour::GREEN);
     c.polyline(&est, 0, colour::RED);
+    // The movers as the loop tracked them: a purple trail each, a dot where last seen.
+    for track in nav.mover_tracks() {
+        let trail: Vec<Point2<f64>> = track
+            .points
+            .iter()
+            .map(|p| Point2::new(p[1], p[2]))
+            .collect();
+        c.polyline(&trail, 0, colour::PURPLE);
+        if let Some(last) = trail.last() {
+            c.dot(*last, 2, colour::PURPLE);
+        }
+    }
     if let Some(s) = truth.first().or(est.first()) {
         c.dot(*s, 4, colour::GREEN);
     }

@@ -301,6 +301,7 @@ pub fn run_scenario_recorded(
         replans: stats.replans,
         map_corrections: stats.map_corrections,
         movers_tracked: stats.movers_tracked,
+        mover_tracks: nav.mover_tracks().to_vec(),
         yields: stats.yields,
         mover_replans: stats.mover_replans,
         evasions: stats.evasions,

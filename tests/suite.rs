@@ -42,6 +42,7 @@ scenario_test!(crossing_mover, "crossing-mover");
 scenario_test!(head_on_mover, "head-on-mover");
 scenario_test!(crossing_movers, "crossing-movers");
 scenario_test!(doorway_mover, "doorway-mover");
+scenario_test!(building_30m, "building-30m");
 
 /// Runs that once failed in a 20-seed sweep (`odoless sweep scenarios/ --seeds 20`), kept as
 /// regressions: a speculative physics contact counted as a collision with 1.4–1.7 cm of
@@ -306,4 +307,34 @@ fn the_closed_loop_follows_the_corrected_map() {
     assert_eq!(threaded.ate_rmse_m, inline.ate_rmse_m);
     assert_eq!(threaded.optimised_ate_rmse_m, inline.optimised_ate_rmse_m);
     assert_eq!(threaded.path_length_m, inline.path_length_m);
+}
+
+/// A mover walking head-on at the robot: the robot steps out of its way (before, it waited and
+/// was struck 3–4 times a run), and the report holds the mover's track as the loop saw it,
+/// along the mover's lane (y = 1.25 m) and nowhere else.
+#[test]
+fn the_robot_steps_out_of_a_head_on_movers_way_and_reports_its_track() {
+    let r = run("head-on-mover");
+    assert!(r.evasions >= 1, "{}", r.summary());
+    assert_eq!(r.struck_while_still, 0, "{}", r.summary());
+    assert_eq!(r.collisions, 0);
+    let points: Vec<[f64; 3]> = r
+        .mover_tracks
+        .iter()
+        .flat_map(|t| t.points.clone())
+        .collect();
+    assert!(points.len() >= 20, "{:?}", r.mover_tracks);
+    for p in &points {
+        assert!(
+            (p[2] - 1.25).abs() < 0.25,
+            "a track point off the lane: {p:?}"
+        );
+    }
+    // The mover walks 4.6 m along its lane: the loop saw it over metres of it, not at one spot.
+    let (lo, hi) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p[1]), hi.max(p[1]))
+        });
+    assert!(hi - lo > 1.5, "tracked along x from {lo} to {hi} only");
 }

@@ -62,4 +62,12 @@ pub enum PlanError {
         /// Iterations spent.
         iterations: u32,
     },
+    /// The planning budget was spent without connecting start and goal.
+    #[error("no path found within the planning budget of {budget_ms} ms ({iterations} iterations)")]
+    BudgetSpent {
+        /// Iterations spent.
+        iterations: u32,
+        /// The budget, ms (see `PlannerParams::budget_ms`).
+        budget_ms: f64,
+    },
 }

@@ -44,6 +44,6 @@ pub use escape::escape_start;
 pub use occupancy::{CellClass, Occupancy, Update};
 pub use params::{Planner, PlannerParams};
 pub use pgm::{MapError, MapFile, load_map};
-pub use search::{Plan, SearchResult, plan, search, smooth_result};
+pub use search::{CELLS_PER_MS, Plan, SearchResult, plan, search, smooth_result};
 pub use smooth::{path_length, smooth};
 pub use tree::Tree;

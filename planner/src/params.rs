@@ -79,7 +79,15 @@ pub struct PlannerParams {
     /// default range).
     pub step_m: Option<f64>,
     /// Iteration limit: samples drawn before giving up, count. Default 500 (paper §7, Fig. 15).
+    /// With a budget (`budget_ms`) it is the backstop.
     pub max_iterations: u32,
+    /// The planning budget of one query, ms: what its collision checks may cost, counted in
+    /// the cells they visit (`CELLS_PER_MS` per ms, measured on this project's 2-core
+    /// machine), so that a query plans the same on every machine and under any load. A
+    /// 30 m building needs tens of thousands of iterations where a room needs hundreds: a
+    /// budget holds for both, an iteration count for one of them. `None` (default, and the
+    /// paper) leaves only `max_iterations`.
+    pub budget_ms: Option<f64>,
     /// Probability that q_rand is the goal itself (RRT and RRT*), 0..1. Default 0.05.
     pub goal_bias: f64,
     /// A new node this close to the goal tries an edge to it, metres. Default 0.05.
@@ -117,6 +125,7 @@ impl Default for PlannerParams {
             planner: Planner::Rrt,
             step_m: None,
             max_iterations: 500,
+            budget_ms: None,
             goal_bias: 0.05,
             goal_tolerance_m: 0.05,
             connect_goal: true,
@@ -167,6 +176,11 @@ impl PlannerParams {
         }
         if self.max_iterations == 0 {
             return bad("max_iterations", "must be ≥ 1");
+        }
+        if let Some(ms) = self.budget_ms
+            && (!ms.is_finite() || ms <= 0.0)
+        {
+            return bad("budget_ms", format!("must be finite and > 0, got {ms}"));
         }
         if !(0.0..=1.0).contains(&self.goal_bias) {
             return bad(

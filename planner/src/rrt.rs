@@ -14,7 +14,6 @@ use rand_chacha::ChaCha8Rng;
 
 /// Grows one tree from the start (see the module docs).
 pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanError> {
-    let occ = s.occ;
     let p = s.params;
     let mut tree = Tree::new(s.start);
     let (lo, hi) = s.region_corners();
@@ -22,13 +21,16 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
     nn.insert(s.start);
     let tol2 = p.goal_tolerance_m * p.goal_tolerance_m;
     let reaches_goal = |q: &Point2<f64>, connect: bool| {
-        (connect || (s.goal - q).norm_squared() <= tol2) && occ.segment_free(*q, s.goal)
+        (connect || (s.goal - q).norm_squared() <= tol2) && s.segment_free(*q, s.goal)
     };
     if reaches_goal(&s.start, p.connect_goal) {
         let g = tree.add(s.goal, 0);
         return Ok(done(tree, g, 0));
     }
     for it in 1..=p.max_iterations {
+        if s.out_of_budget() {
+            return Err(s.exhausted(it - 1));
+        }
         let q_rand = s.biased_sample(rng);
         let Some((near, q_new)) = s.extend(&nn, &tree.nodes, q_rand) else {
             continue;
@@ -43,9 +45,7 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
             return Ok(done(tree, g, it));
         }
     }
-    Err(PlanError::IterationLimit {
-        iterations: p.max_iterations,
-    })
+    Err(s.exhausted(p.max_iterations))
 }
 
 fn done(tree: Tree, goal_node: usize, iterations: u32) -> Found {

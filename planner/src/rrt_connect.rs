@@ -47,7 +47,7 @@ impl Side {
                 return Some(near);
             }
             let q_new = steer(q_near, q, s.step_m);
-            if !s.occ.segment_free(q_new, q_near) {
+            if !s.segment_free(q_new, q_near) {
                 return None;
             }
             near = self.add(q_new, near);
@@ -57,7 +57,7 @@ impl Side {
 
 /// Grows the two trees until they meet (see the module docs).
 pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanError> {
-    if s.occ.segment_free(s.start, s.goal) {
+    if s.segment_free(s.start, s.goal) {
         let mut tree = Tree::new(s.start);
         tree.add(s.goal, 0);
         return Ok(Found {
@@ -70,6 +70,9 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
     let mut b = Side::new(s.goal, s);
     let mut a_is_start = true;
     for it in 1..=s.params.max_iterations {
+        if s.out_of_budget() {
+            return Err(s.exhausted(it - 1));
+        }
         let q_rand = s.sample(rng);
         if let Some(i) = a.extend(s, q_rand) {
             let q = a.tree.nodes[i];
@@ -93,9 +96,7 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
         std::mem::swap(&mut a, &mut b);
         a_is_start = !a_is_start;
     }
-    Err(PlanError::IterationLimit {
-        iterations: s.params.max_iterations,
-    })
+    Err(s.exhausted(s.params.max_iterations))
 }
 
 #[cfg(test)]

@@ -27,7 +27,7 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
     nn.insert(s.start);
     let tol2 = p.goal_tolerance_m * p.goal_tolerance_m;
     let reaches_goal = |q: &Point2<f64>| {
-        (p.connect_goal || (s.goal - q).norm_squared() <= tol2) && occ.segment_free(*q, s.goal)
+        (p.connect_goal || (s.goal - q).norm_squared() <= tol2) && s.segment_free(*q, s.goal)
     };
     let mut goal_parents: Vec<usize> = Vec::new();
     if reaches_goal(&s.start) {
@@ -42,6 +42,10 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
         if let Some(f) = first_found
             && it > f.saturating_add(p.star_refine_iterations)
         {
+            break;
+        }
+        // Out of budget: the best path so far, if any (the refinement is what is cut).
+        if s.out_of_budget() {
             break;
         }
         iterations = it;
@@ -64,7 +68,7 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
         candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let Some(&(c_new, parent)) = candidates
             .iter()
-            .find(|(_, j)| *j == near || occ.segment_free(q_new, tree.nodes[*j]))
+            .find(|(_, j)| *j == near || s.segment_free(q_new, tree.nodes[*j]))
         else {
             continue;
         };
@@ -79,7 +83,7 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
                 continue;
             }
             let via = c_new + (tree.nodes[j] - q_new).norm();
-            if via + 1e-12 < cost[j] && occ.segment_free(q_new, tree.nodes[j]) {
+            if via + 1e-12 < cost[j] && s.segment_free(q_new, tree.nodes[j]) {
                 let old = tree.parents[j] as usize;
                 if let Some(k) = children[old].iter().position(|&c| c as usize == j) {
                     children[old].swap_remove(k);
@@ -105,7 +109,7 @@ pub(crate) fn grow(s: &Setup<'_>, rng: &mut ChaCha8Rng) -> Result<Found, PlanErr
         .map(|&i| (cost[i] + (s.goal - tree.nodes[i]).norm(), i))
         .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let Some((_, i)) = best else {
-        return Err(PlanError::IterationLimit { iterations });
+        return Err(s.exhausted(iterations));
     };
     let mut path = tree.path_from_root(i);
     if tree.nodes[i] != s.goal {

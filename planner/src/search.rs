@@ -24,6 +24,8 @@ pub struct SearchResult {
     pub trees: Vec<Tree>,
     /// Iterations (samples) used.
     pub iterations: u32,
+    /// The planning budget used, ms (the collision checks' cells at [`CELLS_PER_MS`]).
+    pub budget_used_ms: f64,
     /// Where the start was moved to when it lay in the safety zone.
     pub escaped_to: Option<Point2<f64>>,
 }
@@ -39,6 +41,8 @@ pub struct Plan {
     pub trees: Vec<Tree>,
     /// Iterations used.
     pub iterations: u32,
+    /// The search's planning budget used, ms (see [`PlannerParams::budget_ms`]).
+    pub budget_used_ms: f64,
     /// Where the start was moved to when it lay in the safety zone.
     pub escaped_to: Option<Point2<f64>>,
 }
@@ -53,9 +57,45 @@ pub(crate) struct Setup<'a> {
     pub step_m: f64,
     /// `[min_x, min_y, max_x, max_y]`, metres.
     pub region: [f64; 4],
+    /// Cells the collision checks have visited so far (see [`PlannerParams::budget_ms`]).
+    pub work_cells: std::cell::Cell<u64>,
+    /// The most they may visit.
+    pub budget_cells: u64,
 }
 
+/// Collision-check cells per millisecond of the planning budget: what this project's release
+/// build's search visits per ms on the 2-core machine it was measured on (RRT-Connect on the
+/// 20 m office benchmark map, `odoless plan`, seeds 0–7: 0.3 M cells in 3.1–3.5 ms beyond the
+/// query's fixed 3.5 ms of set-up). The budget is counted in cells, not read from a clock, so
+/// that the same query plans the same on every machine and under any load.
+pub const CELLS_PER_MS: f64 = 90_000.0;
+
 impl Setup<'_> {
+    /// [`Occupancy::segment_free`], counted against the budget (the cells a walk from `a` to
+    /// `b` visits at most).
+    pub fn segment_free(&self, a: Point2<f64>, b: Point2<f64>) -> bool {
+        let cells = ((b - a).norm() / self.occ.geometry().resolution_m).ceil() as u64 + 1;
+        self.work_cells.set(self.work_cells.get() + cells);
+        self.occ.segment_free(a, b)
+    }
+
+    /// Whether the collision checks have used up the budget.
+    pub fn out_of_budget(&self) -> bool {
+        self.work_cells.get() >= self.budget_cells
+    }
+
+    /// The error for a search that ran out of budget or iterations after `iterations`.
+    pub fn exhausted(&self, iterations: u32) -> PlanError {
+        if self.out_of_budget() {
+            PlanError::BudgetSpent {
+                iterations,
+                budget_ms: self.params.budget_ms.unwrap_or(f64::INFINITY),
+            }
+        } else {
+            PlanError::IterationLimit { iterations }
+        }
+    }
+
     /// A uniform sample of the sampling region.
     pub fn sample(&self, rng: &mut ChaCha8Rng) -> Point2<f64> {
         let [x0, y0, x1, y1] = self.region;
@@ -90,9 +130,7 @@ impl Setup<'_> {
         let q_near = nodes[near];
         let q_new = steer(q_near, q_rand, self.step_m);
         // Walk from q_new: a blocked cell is likelier far from the tree, so this exits earlier.
-        self.occ
-            .segment_free(q_new, q_near)
-            .then_some((near, q_new))
+        self.segment_free(q_new, q_near).then_some((near, q_new))
     }
 
     /// The region's lower-left and upper-right corners.
@@ -192,6 +230,10 @@ pub fn search(
         goal,
         step_m: params.step_m.unwrap_or(0.2 * diagonal),
         region,
+        work_cells: std::cell::Cell::new(0),
+        budget_cells: params
+            .budget_ms
+            .map_or(u64::MAX, |ms| (ms * CELLS_PER_MS).ceil() as u64),
     };
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let found = match params.planner {
@@ -207,6 +249,7 @@ pub fn search(
         path,
         trees: found.trees,
         iterations: found.iterations,
+        budget_used_ms: setup.work_cells.get() as f64 / CELLS_PER_MS,
         escaped_to,
     })
 }
@@ -251,6 +294,7 @@ pub fn plan(
         smoothed,
         trees: result.trees,
         iterations: result.iterations,
+        budget_used_ms: result.budget_used_ms,
         escaped_to: result.escaped_to,
     })
 }
