@@ -100,6 +100,30 @@ pub struct NavParams {
     pub mover_evade_max_m: f64,
 }
 
+impl NavParams {
+    /// Rejects mover settings that cannot be meant; the error names the key. (A horizon is
+    /// checked every 0.1 s: a year of it would never finish.)
+    pub fn validate(&self) -> Result<(), String> {
+        for (key, v, max) in [
+            ("nav.mover_horizon_s", self.mover_horizon_s, 60.0),
+            (
+                "nav.mover_evade_horizon_s",
+                self.mover_evade_horizon_s,
+                60.0,
+            ),
+            ("nav.mover_clearance_m", self.mover_clearance_m, 10.0),
+            ("nav.mover_evade_max_m", self.mover_evade_max_m, 10.0),
+            ("nav.mover_wait_s", self.mover_wait_s, 3600.0),
+            ("nav.mover_give_up_s", self.mover_give_up_s, 3600.0),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(format!("{key} must lie in 0..={max}, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for NavParams {
     fn default() -> Self {
         Self {

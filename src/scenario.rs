@@ -245,6 +245,7 @@ impl Scenario {
             .validate()
             .map_err(|e| format!("planner: {e}"))?;
         self.follower.validate()?;
+        self.nav.validate()?;
         if !(self.time_limit_s.is_finite() && self.time_limit_s > 0.0) {
             return Err(format!(
                 "time_limit_s must be positive, got {}",

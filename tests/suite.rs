@@ -338,3 +338,20 @@ fn the_robot_steps_out_of_a_head_on_movers_way_and_reports_its_track() {
         });
     assert!(hi - lo > 1.5, "tracked along x from {lo} to {hi} only");
 }
+
+/// Mover settings that cannot be meant are refused before the run, naming the key: a horizon
+/// of a billion seconds would never finish its checks.
+#[test]
+fn mover_settings_that_cannot_be_meant_are_refused() {
+    for set in [
+        "nav.mover_evade_horizon_s=1e9",
+        "nav.mover_horizon_s=-1",
+        "nav.mover_give_up_s=nan",
+    ] {
+        let key = set.split('=').next().unwrap();
+        let err = load_with_overrides(Path::new("scenarios/head-on-mover.toml"), &[set.into()])
+            .err()
+            .unwrap_or_else(|| panic!("{set} was accepted"));
+        assert!(err.to_string().contains(key), "{set}: {err}");
+    }
+}
