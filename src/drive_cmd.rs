@@ -204,6 +204,7 @@ impl DriveConfig {
         self.follower.validate()?;
         self.motors.validate()?;
         self.utm.validate()?;
+        self.nav.validate()?;
         if !(self.nav.time_limit_s.is_finite() && self.nav.time_limit_s > 0.0) {
             return Err(format!(
                 "nav.time_limit_s must be positive, got {}",

@@ -374,3 +374,19 @@ fn a_missing_laser_is_a_clear_error_with_the_motors_stopped() {
     assert!(!log.duties.is_empty(), "{log:?}");
     assert!(log.duties.iter().all(|d| (d.m1, d.m2) == (0, 0)), "{log:?}");
 }
+
+/// The robot's configuration refuses the same impossible mover settings as a scenario.
+#[test]
+fn a_drive_config_with_an_impossible_mover_horizon_is_an_error() {
+    let Err(err) = odoless::drive_cmd::DriveConfig::from_toml(
+        "[nav]\nmover_evade_horizon_s = 1e9\n",
+        Path::new("robot.toml"),
+    ) else {
+        panic!("a 1e9 s horizon must be refused");
+    };
+    let msg = err.to_string();
+    assert!(
+        msg.contains("robot.toml") && msg.contains("nav.mover_evade_horizon_s"),
+        "{msg}"
+    );
+}
