@@ -174,6 +174,13 @@ impl RunReport {
             self.min_clearance_m,
             self.path_length_m
         );
+        if self.movers_tracked > 0 {
+            let _ = writeln!(
+                s,
+                "  movers tracked {}; waited for them {} scan(s), planned round them {} time(s), stepped out of their way {} time(s) (tracks in map.png, report.json)",
+                self.movers_tracked, self.yields, self.mover_replans, self.evasions
+            );
+        }
         if self.struck_while_still > 0 {
             let _ = writeln!(
                 s,
