@@ -10,6 +10,9 @@ use odoless_robot::nalgebra::{Point2, Vector2};
 use odoless_robot::{LaserSpec, Pose2, Scan};
 use odoless_slam::{Map, ScoreGrid};
 
+/// The movers' predicted motion is checked every this many seconds, s.
+const PREDICTION_STEP_S: f64 = 0.1;
+
 /// A tracked mover in the frame the robot navigates in.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mover {
@@ -196,12 +199,11 @@ pub fn conflict(
     if movers.is_empty() {
         return None;
     }
-    const DT_S: f64 = 0.1;
-    let steps = (horizon_s / DT_S).ceil().max(0.0) as u32;
+    let steps = (horizon_s / PREDICTION_STEP_S).ceil().max(0.0) as u32;
     let route = route_from(path, here);
     let mut ahead = None;
     for k in 0..=steps {
-        let t = f64::from(k) * DT_S;
+        let t = f64::from(k) * PREDICTION_STEP_S;
         let robot = point_along(&route, speed_mps * t);
         for m in movers {
             let p = m.at(t);
@@ -220,10 +222,10 @@ pub fn conflict(
 /// Whether one of `movers` comes within `reach_m` (plus its radius) of `here` over the next
 /// `horizon_s` (every 0.1 s): it will reach a robot that stands there.
 pub fn reaches(movers: &[Mover], here: Point2<f64>, horizon_s: f64, reach_m: f64) -> bool {
-    const DT_S: f64 = 0.1;
-    let steps = (horizon_s / DT_S).ceil().max(0.0) as u32;
+    let steps = (horizon_s / PREDICTION_STEP_S).ceil().max(0.0) as u32;
     movers.iter().any(|m| {
-        (0..=steps).any(|k| (m.at(f64::from(k) * DT_S) - here).norm() < reach_m + m.radius_m)
+        (0..=steps)
+            .any(|k| (m.at(f64::from(k) * PREDICTION_STEP_S) - here).norm() < reach_m + m.radius_m)
     })
 }
 
@@ -314,16 +316,15 @@ pub fn escape_point(
     const RING_M: f64 = 0.15;
     const DIRECTIONS: u32 = 24;
     const TURN_COST_M_PER_RAD: f64 = 0.15;
-    const DT_S: f64 = 0.1;
     // Clear of every mover while it turns where it stands, on its way and until `horizon_s`
     // after it has arrived.
     let clear = |p: Point2<f64>, turn_s: f64| {
         let drive_s = (p - here).norm() / e.speed_mps.max(1e-3);
         let end_s = turn_s + drive_s + e.horizon_s;
-        let steps = (end_s / DT_S).ceil() as u32;
+        let steps = (end_s / PREDICTION_STEP_S).ceil() as u32;
         movers.iter().all(|m| {
             (0..=steps).all(|k| {
-                let t = f64::from(k) * DT_S;
+                let t = f64::from(k) * PREDICTION_STEP_S;
                 let u = ((t - turn_s).max(0.0) / drive_s.max(1e-9)).min(1.0);
                 let robot = here + (p - here) * u;
                 (m.at(t) - robot).norm() >= e.reach_m + m.radius_m
@@ -340,9 +341,11 @@ pub fn escape_point(
     for ring in 1..=rings {
         let r = f64::from(ring) * RING_M;
         for j in 0..DIRECTIONS {
-            let a = heading_rad + std::f64::consts::TAU * f64::from(j) / f64::from(DIRECTIONS);
+            let step = std::f64::consts::TAU / f64::from(DIRECTIONS);
+            let a = heading_rad + step * f64::from(j);
             let p = here + Vector2::new(a.cos(), a.sin()) * r;
-            let turn = (a - heading_rad).sin().atan2((a - heading_rad).cos()).abs();
+            // The turn to face it, either way round.
+            let turn = step * f64::from(j.min(DIRECTIONS - j));
             let cost = r + TURN_COST_M_PER_RAD * turn;
             if best.is_some_and(|(c, _)| c <= cost)
                 || !clear(p, turn / e.turn_rate_radps.max(1e-3))
@@ -359,12 +362,11 @@ pub fn escape_point(
 /// Points that cover each mover's body (a disc of its radius) where it is predicted over the
 /// next `horizon_s`: what a plan around the movers adds to its matrix.
 pub fn swept_points(movers: &[Mover], horizon_s: f64) -> Vec<Point2<f64>> {
-    const DT_S: f64 = 0.1;
-    let steps = (horizon_s / DT_S).ceil().max(0.0) as u32;
+    let steps = (horizon_s / PREDICTION_STEP_S).ceil().max(0.0) as u32;
     let mut out = Vec::new();
     for m in movers {
         for k in 0..=steps {
-            let c = m.at(f64::from(k) * DT_S);
+            let c = m.at(f64::from(k) * PREDICTION_STEP_S);
             out.push(c);
             for j in 0..8 {
                 let a = f64::from(j) * std::f64::consts::FRAC_PI_4;

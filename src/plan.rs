@@ -117,14 +117,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         .with_context(|| format!("planning on {}", args.map.display()))?;
     let search_ms = clock.elapsed().as_secs_f64() * 1e3;
     let smoothed = smooth_result(&occ, &found, &params);
-    let result = Plan {
-        raw: found.path,
-        smoothed,
-        trees: found.trees,
-        iterations: found.iterations,
-        budget_used_ms: found.budget_used_ms,
-        escaped_to: found.escaped_to,
-    };
+    let result = Plan::from_search(found, smoothed);
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

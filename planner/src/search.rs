@@ -47,6 +47,20 @@ pub struct Plan {
     pub escaped_to: Option<Point2<f64>>,
 }
 
+impl Plan {
+    /// A search's result with its smoothed path (see [`smooth_result`]).
+    pub fn from_search(result: SearchResult, smoothed: Vec<Point2<f64>>) -> Self {
+        Self {
+            raw: result.path,
+            smoothed,
+            trees: result.trees,
+            iterations: result.iterations,
+            budget_used_ms: result.budget_used_ms,
+            escaped_to: result.escaped_to,
+        }
+    }
+}
+
 /// The query as the planners see it: free start (after any escape), goal, step and sampling
 /// region clipped to the matrix.
 pub(crate) struct Setup<'a> {
@@ -289,14 +303,7 @@ pub fn plan(
 ) -> Result<Plan, PlanError> {
     let result = search(occ, start, goal, params)?;
     let smoothed = smooth_result(occ, &result, params);
-    Ok(Plan {
-        raw: result.path,
-        smoothed,
-        trees: result.trees,
-        iterations: result.iterations,
-        budget_used_ms: result.budget_used_ms,
-        escaped_to: result.escaped_to,
-    })
+    Ok(Plan::from_search(result, smoothed))
 }
 
 #[cfg(test)]
