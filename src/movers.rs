@@ -13,6 +13,15 @@ use odoless_slam::{Map, ScoreGrid};
 /// The movers' predicted motion is checked every this many seconds, s.
 const PREDICTION_STEP_S: f64 = 0.1;
 
+/// A track younger than this, s, has a rough direction: 20° off on the crossing movers one
+/// second in (the filter's own velocity σ, 0.08 m/s at steady state, says more, and would
+/// rule every way out).
+pub const YOUNG_TRACK_S: f64 = 2.0;
+
+/// How far a young track's direction may be off either way, radians: a way out of its path
+/// must be clear of all three directions.
+const YOUNG_SPREAD_RAD: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
 /// A tracked mover in the frame the robot navigates in.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Mover {
@@ -44,6 +53,24 @@ impl Mover {
     /// Where it is predicted `t_s` from now.
     pub fn at(&self, t_s: f64) -> Point2<f64> {
         self.position + self.velocity * t_s
+    }
+
+    /// The directions it may be walking in: its velocity, and for a young track (see
+    /// [`YOUNG_TRACK_S`]) that velocity turned [`YOUNG_SPREAD_RAD`] either way.
+    fn possible(&self) -> impl Iterator<Item = Self> + '_ {
+        let spread = if self.tracked_s < YOUNG_TRACK_S {
+            &[0.0, -YOUNG_SPREAD_RAD, YOUNG_SPREAD_RAD][..]
+        } else {
+            &[0.0][..]
+        };
+        spread.iter().map(move |&a| {
+            let (s, c) = a.sin_cos();
+            let v = self.velocity;
+            Self {
+                velocity: Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y),
+                ..*self
+            }
+        })
     }
 }
 
@@ -290,46 +317,69 @@ fn point_along(route: &[Point2<f64>], mut s_m: f64) -> Point2<f64> {
 pub struct Escape {
     /// Look this far ahead for the movers' bodies, s.
     pub horizon_s: f64,
-    /// Room between the robot's centre and a mover's body, m.
+    /// Room wanted between the robot's centre and a mover's body, m.
     pub reach_m: f64,
+    /// Room below which the robot's body would touch a mover's, m (the footprint's
+    /// circumscribed radius and a little): a way out with less is no way out.
+    pub contact_m: f64,
     /// The farthest point tried, m.
     pub max_m: f64,
     /// The speed assumed on the way there, m/s.
     pub speed_mps: f64,
+    /// The speed of backing straight out, m/s (no turn first).
+    pub reverse_speed_mps: f64,
     /// The turn rate assumed before it sets off, rad/s.
     pub turn_rate_radps: f64,
 }
 
+/// A way out of a mover's path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EscapeMove {
+    /// Where to.
+    pub to: Point2<f64>,
+    /// Straight back, without turning: the laser cannot see behind, but the robot came that way.
+    pub reverse: bool,
+}
+
 /// Where the robot at `here`, heading `heading_rad`, can step out of the way of `movers` that
-/// will reach it: the cheapest point (rings 0.15 m apart out to `max_m`, every 15°; distance
-/// plus 0.15 m per rad of turn) that it can drive to in a straight line through free space
-/// (`is_free`, sampled every 2 cm) with no mover's body coming within `reach_m` of it while
-/// it turns on the spot, on its way (at `speed_mps`) or there, until `horizon_s` after it has
-/// arrived. `None` when there is no such point.
+/// will reach it. Tried: rings 0.15 m apart out to `max_m`, every 15° (turning to face the
+/// point first), and straight back; each reachable in a straight line through free space
+/// (`is_free`, sampled every 2 cm). Each is worth the least room it leaves between the robot's
+/// centre and a mover's body while it turns on the spot, on its way (at `speed_mps`, or
+/// `reverse_speed_mps` backwards) and there until `horizon_s` after it has arrived, whichever
+/// way a young track may be walking; room beyond `reach_m` counts as `reach_m`, and among
+/// equals the cheapest wins (distance plus 0.15 m per rad of turn). A mover seen late leaves
+/// less than `reach_m` everywhere: the way that keeps the most room is taken, unless it would
+/// still touch (less than `contact_m`). `None` when there is no such way.
 pub fn escape_point(
     here: Point2<f64>,
     heading_rad: f64,
     movers: &[Mover],
     e: &Escape,
     is_free: impl Fn(Point2<f64>) -> bool,
-) -> Option<Point2<f64>> {
+) -> Option<EscapeMove> {
     const RING_M: f64 = 0.15;
     const DIRECTIONS: u32 = 24;
     const TURN_COST_M_PER_RAD: f64 = 0.15;
-    // Clear of every mover while it turns where it stands, on its way and until `horizon_s`
-    // after it has arrived.
-    let clear = |p: Point2<f64>, turn_s: f64| {
-        let drive_s = (p - here).norm() / e.speed_mps.max(1e-3);
+    // The least room to any mover while it turns where it stands, on its way and until
+    // `horizon_s` after it has arrived (capped at `reach_m`).
+    let room = |p: Point2<f64>, turn_s: f64, speed_mps: f64| {
+        let drive_s = (p - here).norm() / speed_mps.max(1e-3);
         let end_s = turn_s + drive_s + e.horizon_s;
         let steps = (end_s / PREDICTION_STEP_S).ceil() as u32;
-        movers.iter().all(|m| {
-            (0..=steps).all(|k| {
+        let mut least = e.reach_m;
+        for m in movers.iter().flat_map(Mover::possible) {
+            for k in 0..=steps {
                 let t = f64::from(k) * PREDICTION_STEP_S;
                 let u = ((t - turn_s).max(0.0) / drive_s.max(1e-9)).min(1.0);
                 let robot = here + (p - here) * u;
-                (m.at(t) - robot).norm() >= e.reach_m + m.radius_m
-            })
-        })
+                least = least.min((m.at(t) - robot).norm() - m.radius_m);
+                if least < e.contact_m {
+                    return least;
+                }
+            }
+        }
+        least
     };
     let reachable = |p: Point2<f64>| {
         let d = (p - here).norm();
@@ -337,26 +387,42 @@ pub fn escape_point(
         (1..=n).all(|i| is_free(here + (p - here) * (f64::from(i) / f64::from(n))))
     };
     let rings = (e.max_m / RING_M).floor().max(0.0) as u32;
-    let mut best: Option<(f64, Point2<f64>)> = None;
+    let step = std::f64::consts::TAU / f64::from(DIRECTIONS);
+    // (room, cost, move): the most room first, then the least cost.
+    let mut best: Option<(f64, f64, EscapeMove)> = None;
+    let mut consider = |to: Point2<f64>, turn_rad: f64, reverse: bool| {
+        let cost = (to - here).norm() + TURN_COST_M_PER_RAD * turn_rad;
+        if best.is_some_and(|(r, c, _)| r >= e.reach_m && c <= cost) || !reachable(to) {
+            return;
+        }
+        let (turn_s, speed) = if reverse {
+            (0.0, e.reverse_speed_mps)
+        } else {
+            (turn_rad / e.turn_rate_radps.max(1e-3), e.speed_mps)
+        };
+        let r = room(to, turn_s, speed);
+        if r < e.contact_m {
+            return;
+        }
+        let better = best.is_none_or(|(br, bc, _)| r > br + 1e-9 || (r >= br - 1e-9 && cost < bc));
+        if better {
+            best = Some((r, cost, EscapeMove { to, reverse }));
+        }
+    };
     for ring in 1..=rings {
         let r = f64::from(ring) * RING_M;
         for j in 0..DIRECTIONS {
-            let step = std::f64::consts::TAU / f64::from(DIRECTIONS);
             let a = heading_rad + step * f64::from(j);
             let p = here + Vector2::new(a.cos(), a.sin()) * r;
             // The turn to face it, either way round.
-            let turn = step * f64::from(j.min(DIRECTIONS - j));
-            let cost = r + TURN_COST_M_PER_RAD * turn;
-            if best.is_some_and(|(c, _)| c <= cost)
-                || !clear(p, turn / e.turn_rate_radps.max(1e-3))
-                || !reachable(p)
-            {
-                continue;
-            }
-            best = Some((cost, p));
+            consider(p, step * f64::from(j.min(DIRECTIONS - j)), false);
+        }
+        if e.reverse_speed_mps > 0.0 {
+            let back = here - Vector2::new(heading_rad.cos(), heading_rad.sin()) * r;
+            consider(back, 0.0, true);
         }
     }
-    best.map(|(_, p)| p)
+    best.map(|(_, _, m)| m)
 }
 
 /// Points that cover each mover's body (a disc of its radius) where it is predicted over the
@@ -427,6 +493,18 @@ mod tests {
         assert!(reaches(&[mover(0.3, -0.5, 0.0, 0.3)], here, 2.0, 0.3));
     }
 
+    fn escape(reverse_speed_mps: f64) -> Escape {
+        Escape {
+            horizon_s: 5.0,
+            reach_m: 0.26,
+            contact_m: 0.15,
+            max_m: 0.8,
+            speed_mps: 0.15,
+            reverse_speed_mps,
+            turn_rate_radps: 1.0,
+        }
+    }
+
     /// A mover walking west along y = 0 towards the robot at the origin: the robot steps
     /// aside, off the mover's lane and clear of its body; with a wall along y = 0.3 on its left
     /// it steps to the right; boxed in, there is nowhere to go.
@@ -434,19 +512,14 @@ mod tests {
     fn the_escape_point_leaves_the_movers_lane() {
         let here = Point2::new(0.0, 0.0);
         let m = [mover(1.5, 0.0, -0.2, 0.0)];
-        let reach = 0.26;
-        let e = Escape {
-            horizon_s: 5.0,
-            reach_m: reach,
-            max_m: 0.8,
-            speed_mps: 0.15,
-            turn_rate_radps: 1.0,
-        };
+        let e = escape(0.0);
+        let reach = e.reach_m;
         let p = escape_point(here, 0.0, &m, &e, |_| true).unwrap();
-        assert!(p.y.abs() >= reach + 0.08 - 1e-9, "{p}");
-        assert!((p - here).norm() <= 0.8 + 1e-9);
+        assert!(!p.reverse);
+        assert!(p.to.y.abs() >= reach + 0.08 - 1e-9, "{p:?}");
+        assert!((p.to - here).norm() <= 0.8 + 1e-9);
         let walled = escape_point(here, 0.0, &m, &e, |q| q.y < 0.3).unwrap();
-        assert!(walled.y < -(reach + 0.08 - 1e-9), "{walled}");
+        assert!(walled.to.y < -(reach + 0.08 - 1e-9), "{walled:?}");
         assert_eq!(
             escape_point(here, 0.0, &m, &e, |q| q.coords.norm() < 0.2),
             None
@@ -454,5 +527,23 @@ mod tests {
         // Too slow to get out of the way of a fast one: stay (and be struck standing).
         let fast = [mover(0.6, 0.0, -1.0, 0.0)];
         assert_eq!(escape_point(here, 0.0, &fast, &e, |_| true), None);
+    }
+
+    /// A mover seen late, crossing 0.1 m ahead of the robot (heading east) at right angles:
+    /// there is no time to turn and leave its lane with room to spare, so the robot backs
+    /// straight out of it, where it came from; and a young track's direction may be 20° off,
+    /// so the way out is clear of those directions too.
+    #[test]
+    fn a_mover_seen_late_is_backed_away_from() {
+        let here = Point2::new(0.0, 0.0);
+        let mut m = mover(0.1, -0.5, 0.0, 0.15);
+        m.tracked_s = 0.5;
+        let p = escape_point(here, 0.0, &[m], &escape(0.15), |_| true).unwrap();
+        assert!(p.reverse, "{p:?}");
+        assert!(p.to.x < -0.2 && p.to.y.abs() < 1e-9, "{p:?}");
+        // Without backing out there is still a way: the one that keeps the most room, and it
+        // leaves the lane backwards too (away from where the mover walks).
+        let q = escape_point(here, 0.0, &[m], &escape(0.0), |_| true);
+        assert!(q.is_none_or(|q| q.to.x < 0.0), "{q:?}");
     }
 }

@@ -7,8 +7,8 @@
 //! the scans, and every error path stops the wheels.
 
 use crate::movers::{
-    Background, Beams, Escape, Mover, conflict, escape_point, heading_for, moving_returns,
-    swept_points, without_movers,
+    Background, Beams, Conflict, Escape, EscapeMove, Mover, YOUNG_TRACK_S, conflict, escape_point,
+    heading_for, moving_returns, swept_points, without_movers,
 };
 use odoless_planner::follower::{Follower, FollowerParams, SkidSteerLimits};
 use odoless_planner::movers::{Tracker, clusters};
@@ -325,9 +325,9 @@ pub struct MoverTrack {
     pub points: Vec<[f64; 3]>,
 }
 
-/// A mover is stepped away from only once it has been tracked this long, s (see
-/// [`heading_for`]).
-const MIN_TRACKED_TO_EVADE_S: f64 = 2.0;
+/// Room between the robot's circumscribed circle and a mover's body below which a way out of
+/// its path counts as touching it, m.
+const CONTACT_MARGIN_M: f64 = 0.02;
 
 /// The navigator: the SLAM, the occupancy matrix, the current path and the follower.
 pub struct Navigator {
@@ -342,7 +342,7 @@ pub struct Navigator {
     /// Stamp until which the path planned round the movers is followed without waiting.
     around_movers_until_s: f64,
     /// Where the robot is stepping to out of a mover's way, and until when it may try.
-    evading: Option<(Point2<f64>, f64)>,
+    evading: Option<(EscapeMove, f64)>,
     /// The confirmed tracks as the loop saw them (navigation frame), for pictures and reports.
     track_log: Vec<MoverTrack>,
     /// The matrix paths are checked against (safety zone = robot radius + margin).
@@ -643,28 +643,31 @@ impl Navigator {
             self.path = None;
         }
         let evade_s = self.cfg.nav.mover_evade_horizon_s;
+        let [length, width] = self.cfg.nav.footprint_m;
         let escape = Escape {
             horizon_s: evade_s,
             reach_m: reach,
+            contact_m: 0.5 * length.hypot(width) + CONTACT_MARGIN_M,
             max_m: self.cfg.nav.mover_evade_max_m,
             speed_mps: 0.5 * self.cfg.follower.max_speed_mps,
+            reverse_speed_mps: 0.5 * self.cfg.follower.max_speed_mps,
             turn_rate_radps: 0.7 * self.cfg.follower.max_turn_rate_radps,
         };
+        // Stepped away from: a mover walking straight at the robot (tracked long enough to
+        // tell), or one that will reach it where it stands within the path's horizon, which
+        // waiting there cannot let pass (a mover seen late, when the robot is already in its
+        // lane).
+        let here_conflict = matches!(found, Some(Conflict::Here { .. }));
         if self.evading.is_none()
             && evade_s > 0.0
-            && heading_for(
-                &movers,
-                pose.position(),
-                evade_s,
-                reach,
-                MIN_TRACKED_TO_EVADE_S,
-            )
+            && (here_conflict
+                || heading_for(&movers, pose.position(), evade_s, reach, YOUNG_TRACK_S))
             && let Some(to) = escape_point(pose.position(), pose.theta(), &movers, &escape, |p| {
                 self.occupancy.point_free(p)
             })
         {
             self.evading = Some((to, scan.stamp_s + evade_s));
-            self.path = Some(vec![pose.position(), to]);
+            self.path = Some(vec![pose.position(), to.to]);
             self.follower.reset_path();
             self.stats.evasions += 1;
             self.yield_run = 0;
@@ -713,9 +716,23 @@ impl Navigator {
         profiler.begin(Stage::Follow);
         let path = self.path.as_deref().unwrap_or_default();
         let clearance = self.map_clearance_m(&pose);
-        let step = self.follower.step(&pose, path, tolerance, clearance, dt_s);
+        let mut step = self.follower.step(&pose, path, tolerance, clearance, dt_s);
+        if let Some((m, _)) = self.evading.filter(|(m, _)| m.reverse) {
+            // Backing straight out of a mover's lane: the way the robot came, without the turn
+            // the follower would make first.
+            let (s, c) = pose.theta().sin_cos();
+            let left_m =
+                -(m.to - pose.position()).dot(&odoless_robot::nalgebra::Vector2::new(c, s));
+            let v = -self.cfg.follower.max_speed_mps * 0.5;
+            step.at_goal = left_m <= tolerance;
+            step.turning_in_place = false;
+            step.cmd = if step.at_goal {
+                WheelCmd::STOP
+            } else {
+                WheelCmd::new(v, v)
+            };
+        }
         let mut cmd = step.cmd;
-        let [length, width] = self.cfg.nav.footprint_m;
         let sweep_radius = 0.5 * length.hypot(width);
         let turn_room = sweep_radius + self.cfg.nav.turn_clearance_m;
         let turn_clearance = self.turn_clearance_m(clearance, &scan, robot.spec());
