@@ -21,6 +21,7 @@ pub mod replay;
 pub mod report;
 pub mod run;
 pub mod run_cmd;
+pub mod safety;
 pub mod scan_cmd;
 pub mod scenario;
 pub mod sim_cmd;

@@ -10,6 +10,7 @@ use crate::movers::{
     Background, Beams, Conflict, Escape, EscapeMove, Mover, YOUNG_TRACK_S, conflict, escape_point,
     heading_for, moving_returns, swept_points, without_movers,
 };
+use crate::safety::{self, Footprint, Twist, mover_seen_from};
 use odoless_planner::follower::{Follower, FollowerParams, SkidSteerLimits};
 use odoless_planner::movers::{Tracker, clusters};
 use odoless_planner::{Occupancy, PlanError, PlannerParams, plan};
@@ -50,9 +51,12 @@ pub struct NavParams {
     /// zone does not force a replan. Falls back to the nominal zone when a passage is too
     /// narrow for it. Default 0.03.
     pub plan_extra_margin_m: f64,
-    /// Reactive stop: when a return of the current scan lies ahead of the robot's front within
-    /// this distance (and within its width plus 1 cm) and inside the safety zone, forward motion
-    /// stops; turning in place is still allowed. Metres; 0 turns it off. Default 0.04.
+    /// Reactive safety layer ([`crate::safety`]): the footprint (plus 1 cm) is swept along the
+    /// commanded motion until its fastest point (the centre, or a corner in a turn) has moved
+    /// this far; when that brings it into a return of the current scan (the median of 5
+    /// neighbouring returns, nearer than the SLAM's minimum range too) or into a tracked
+    /// mover where the mover will be by then, only the turning part of the command is kept,
+    /// or, when that too is blocked, the robot stands. Metres; 0 turns it off. Default 0.04.
     pub stop_distance_m: f64,
     /// Scans the reactive stop may hold the robot before the path counts as blocked and is
     /// replanned. Default 20 (0.5 s).
@@ -67,7 +71,7 @@ pub struct NavParams {
     /// scan within this range go into the occupancy matrix directly before the replan, metres;
     /// 0 turns it off. Default 0.3.
     pub live_obstacle_range_m: f64,
-    /// The robot's footprint `[length, width]`, metres (for the reactive stop). Default
+    /// The robot's footprint `[length, width]`, metres (for the safety layer). Default
     /// `[0.20, 0.16]`; set from the scenario's robot.
     pub footprint_m: [f64; 2],
     /// With a log-odds map, the smallest log-odds a map cell needs to count as an obstacle in the
@@ -325,6 +329,51 @@ pub struct MoverTrack {
     pub points: Vec<[f64; 3]>,
 }
 
+/// Room the reactive safety layer keeps around the footprint, m (as the front box before it).
+const SAFETY_MARGIN_M: f64 = 0.01;
+
+/// What the reactive safety layer sees on one scan (see [`crate::safety`]).
+struct Guard {
+    footprint: Footprint,
+    stop_m: f64,
+    limits: SkidSteerLimits,
+    /// A return of the scan lies in the box ahead of the front (see `something_ahead`).
+    ahead: bool,
+    /// The scan's returns within reach of the sweep that the map does not explain.
+    unmapped: Vec<Point2<f64>>,
+    movers: Vec<Mover>,
+}
+
+impl Guard {
+    /// Whether driving `cmd` would bring the footprint into something before it could stop:
+    /// forward into a return in the box ahead of the front, or, along any motion, into what
+    /// the map does not hold or a mover.
+    fn blocks(&self, cmd: WheelCmd) -> bool {
+        (cmd.left_mps + cmd.right_mps > 0.0 && self.ahead) || self.blocks_turn(cmd)
+    }
+
+    /// Whether `cmd` sweeps the footprint into what the map does not hold or into a mover:
+    /// all that counts for a turn in place, which the map's clearance checks against what the
+    /// map holds (with the map's obstacles too, the noisy walls of narrow passages stopped
+    /// turns there, and 4 of 50 `noisy-sensor` runs failed, against 1 before).
+    fn blocks_turn(&self, cmd: WheelCmd) -> bool {
+        if self.stop_m <= 0.0 {
+            return false;
+        }
+        let twist = Twist {
+            v_mps: 0.5 * (cmd.left_mps + cmd.right_mps),
+            omega_radps: (cmd.right_mps - cmd.left_mps) / (self.limits.slip * self.limits.track_m),
+        };
+        safety::blocked(
+            &self.footprint,
+            twist,
+            self.stop_m,
+            &self.unmapped,
+            &self.movers,
+        )
+    }
+}
+
 /// Room between the robot's circumscribed circle and a mover's body below which a way out of
 /// its path counts as touching it, m.
 const CONTACT_MARGIN_M: f64 = 0.02;
@@ -387,6 +436,9 @@ fn near_surface_m(ranges: &[f64], min_range_m: f64) -> f64 {
 
 /// Consecutive returns whose median makes a near surface.
 const NEAR_RUN: usize = 9;
+
+/// Consecutive returns whose median the safety layer takes for the middle one's range.
+const GUARD_RUN: usize = 5;
 
 /// Why a navigator could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -736,16 +788,29 @@ impl Navigator {
         let sweep_radius = 0.5 * length.hypot(width);
         let turn_room = sweep_radius + self.cfg.nav.turn_clearance_m;
         let turn_clearance = self.turn_clearance_m(clearance, &scan, robot.spec());
-        if step.turning_in_place && turn_clearance < turn_room {
+        // The reactive safety layer: what this scan shows and the movers, against the
+        // footprint swept over the commanded motion (see `crate::safety`).
+        let guard = self.guard(&scan, robot.spec(), &pose, &estimate.pose, &movers);
+        if step.turning_in_place && (turn_clearance < turn_room || guard.blocks_turn(cmd)) {
             // Turning here would swing the footprint's corners into an obstacle: back out
             // straight along the way the robot came (driven, hence free) first.
             let v = -self.cfg.nav.back_out_speed_mps;
-            cmd = WheelCmd::new(v, v);
+            let back = WheelCmd::new(v, v);
+            cmd = if guard.blocks(back) {
+                WheelCmd::STOP
+            } else {
+                back
+            };
             self.stats.back_outs += 1;
-        } else if cmd.left_mps + cmd.right_mps > 0.0 && self.something_ahead(&scan, robot.spec()) {
-            // Keep only the turning part of the command.
+        } else if guard.blocks(cmd) {
+            // Keep only the turning part of the command when that is safe; stand otherwise.
             let turn = 0.5 * (cmd.right_mps - cmd.left_mps);
-            cmd = WheelCmd::new(-turn, turn);
+            let turn_only = WheelCmd::new(-turn, turn);
+            cmd = if guard.blocks_turn(turn_only) {
+                WheelCmd::STOP
+            } else {
+                turn_only
+            };
             self.stats.safety_stops += 1;
             self.stop_run += 1;
         } else {
@@ -1111,6 +1176,71 @@ impl Navigator {
         self.hold(robot, estimate)
     }
 
+    /// The safety layer's view of this scan: its returns near the robot and the movers, in the
+    /// robot's frame (`pose` in the navigation frame, `local_pose` the same in the SLAM's).
+    fn guard(
+        &self,
+        scan: &odoless_robot::Scan,
+        spec: &odoless_robot::LaserSpec,
+        pose: &Pose2,
+        local_pose: &Pose2,
+        movers: &[Mover],
+    ) -> Guard {
+        let [length_m, width_m] = self.cfg.nav.footprint_m;
+        let footprint = Footprint {
+            length_m,
+            width_m,
+            margin_m: SAFETY_MARGIN_M,
+        };
+        let stop_m = self.cfg.nav.stop_distance_m;
+        let reach = footprint.radius_m() + stop_m;
+        // Each return at the median range of the GUARD_RUN returns around it: a surface is
+        // seen through the range noise, and one noisy return of a wall outside the footprint's
+        // reach (25 mm on a noisy laser) does not stop the robot in every narrow passage.
+        let returns: Vec<(f64, f64)> = scan.returns(spec).map(|(_, a, r)| (a, r)).collect();
+        let mut window = [0.0; GUARD_RUN];
+        let points: Vec<Point2<f64>> = returns
+            .windows(GUARD_RUN)
+            .filter_map(|run| {
+                let (a, r) = run[GUARD_RUN / 2];
+                if r > reach + 0.05 {
+                    return None;
+                }
+                for (w, (_, r)) in window.iter_mut().zip(run) {
+                    *w = *r;
+                }
+                window.sort_by(f64::total_cmp);
+                let r = window[GUARD_RUN / 2];
+                let (s, c) = a.sin_cos();
+                (r <= reach).then(|| Point2::new(r * c, r * s))
+            })
+            .collect();
+        // What the map does not explain: no mapped obstacle's score kernel reaches it and it
+        // lies outside every mapped obstacle's safety zone (so that the noise of a wall's
+        // returns never counts, as for the movers): a mover, an object first seen up close, a
+        // wall the robot started against.
+        let grid = self.slam.score_grid();
+        let unmapped = points
+            .into_iter()
+            .filter(|p| {
+                grid.value(grid.geometry().cell_of(local_pose.transform_point(p))) == 0
+                    && self.occupancy.point_free(pose.transform_point(p))
+            })
+            .collect();
+        let movers = movers
+            .iter()
+            .map(|m| mover_seen_from(m, pose.position(), pose.theta()))
+            .collect();
+        Guard {
+            footprint,
+            stop_m,
+            limits: self.cfg.limits,
+            ahead: self.something_ahead(scan, spec),
+            unmapped,
+            movers,
+        }
+    }
+
     /// Whether a return of `scan` lies in front of the robot within the stop distance.
     fn something_ahead(&self, scan: &odoless_robot::Scan, spec: &odoless_robot::LaserSpec) -> bool {
         let d = self.cfg.nav.stop_distance_m;
@@ -1118,7 +1248,7 @@ impl Navigator {
             return false;
         }
         let [length, width] = self.cfg.nav.footprint_m;
-        let (front, half) = (0.5 * length, 0.5 * width + 0.01);
+        let (front, half) = (0.5 * length, 0.5 * width + SAFETY_MARGIN_M);
         // Only a return inside the safety zone counts: a planned path keeps mapped obstacles
         // outside it, so this catches what the map does not hold yet (a moving object, an
         // object first seen up close), and never deadlocks the robot on a valid path.
@@ -1129,7 +1259,7 @@ impl Navigator {
             }
             let (y, x) = a.sin_cos();
             let (x, y) = (x * r, y * r);
-            x > front && x <= front + d && y.abs() <= half && r < zone
+            x > front && x <= front + d && y.abs() <= half
         })
     }
 

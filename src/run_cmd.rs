@@ -143,7 +143,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
 /// The suite table.
 pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
     outln!(
-        "{:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>7} {:>8}",
+        "{:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>6} {:>6} {:>7} {:>8}",
         "scenario",
         "verdict",
         "outcome",
@@ -151,12 +151,14 @@ pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
         "ATE cm",
         "sim s",
         "coll",
+        "struck",
+        "movers",
         "replans",
         "RTF"
     )?;
     for r in reports {
         outln!(
-            "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>7} {:>8.0}",
+            "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>6} {:>6} {:>7} {:>8.0}",
             r.scenario,
             r.verdict(),
             r.outcome.as_str(),
@@ -164,10 +166,16 @@ pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
             r.ate_rmse_m * 100.0,
             r.sim_time_s,
             r.collisions,
+            r.struck_while_still,
+            r.movers_tracked,
             r.replans,
             r.realtime_factor
         )?;
     }
+    outln!(
+        "(coll: the robot moved into something; struck: a mover struck it standing still; \
+         movers: tracks the loop confirmed, drawn in each map.png)"
+    )?;
     for r in reports.iter().filter(|r| !r.passed) {
         out!("{}", r.summary())?;
     }

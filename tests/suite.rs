@@ -355,3 +355,51 @@ fn mover_settings_that_cannot_be_meant_are_refused() {
         assert!(err.to_string().contains(key), "{set}: {err}");
     }
 }
+
+/// The suite table and the JUnit report tell the movers apart: the table has columns for the
+/// robot moving into something, a mover striking it standing still and the tracks the loop
+/// confirmed; the JUnit test case carries the movers line and where the tracks are drawn.
+#[test]
+fn the_table_and_junit_list_the_movers() {
+    let out = std::env::temp_dir().join(format!("odoless-movers-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let junit = out.join("junit.xml");
+    std::fs::create_dir_all(&out).unwrap();
+    let o = odoless()
+        .args([
+            "run",
+            "scenarios/head-on-mover.toml",
+            "scenarios/unreachable.toml",
+            "--junit",
+        ])
+        .arg(&junit)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let header = text
+        .lines()
+        .find(|l| l.starts_with("scenario"))
+        .unwrap_or_else(|| panic!("no table: {text}"));
+    // Columns counted from the right: some headers ("ATE cm") are two words.
+    let columns: Vec<&str> = header.split_whitespace().rev().collect();
+    let col = |name: &str| columns.iter().position(|c| *c == name).unwrap();
+    let row = |scenario: &str| -> Vec<String> {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(scenario))
+            .unwrap_or_else(|| panic!("no row for {scenario}: {text}"));
+        line.split_whitespace().rev().map(str::to_owned).collect()
+    };
+    let head_on = row("head-on-mover");
+    let movers: u64 = head_on[col("movers")].parse().unwrap();
+    assert!(movers >= 1, "{text}");
+    assert_eq!(head_on[col("struck")], "0", "{text}");
+    assert_eq!(row("unreachable")[col("movers")], "0", "{text}");
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert!(xml.contains("movers tracked"), "{xml}");
+    assert!(xml.contains("tracks in map.png"), "{xml}");
+    let _ = std::fs::remove_dir_all(&out);
+}
