@@ -99,12 +99,12 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(a) => return crate::run_cmd::run(&a),
         Command::Drive(a) => return crate::drive_cmd::run(&a),
+        Command::Scan(a) => return crate::scan_cmd::run(&a),
         Command::Sweep(a) => crate::sweep::run(&a)?,
         Command::Sim(SimCommand::Scan(a)) => crate::sim_cmd::scan(&a)?,
         Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
         Command::Sim(SimCommand::Laser(a)) => crate::sim_laser::run(&a)?,
         Command::Sim(SimCommand::Robot(a)) => crate::sim_robot::run(&a)?,
-        Command::Scan(a) => crate::scan_cmd::run(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::bench::sim::run(&a)?,
         Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,

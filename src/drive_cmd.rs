@@ -10,12 +10,18 @@
 //! within its read timeout; meanwhile the driver's watchdog stops motors that received no
 //! command for `motors.watchdog_ms`). A second Ctrl-C exits at once; the controller's own serial
 //! timeout, set by the driver at open, then stops the motors.
+//!
+//! A lost laser (unplugged, stalled, restarting) stops the motors at once and is reopened with
+//! backoff for up to `--reconnect-s` (default 5 s): a line says when it is lost and one when it
+//! is back, and the loop drives on; longer, and the run ends with outcome `error`.
 
 use crate::nav::{NavConfig, NavParams, NavStats, Navigator, Outcome, Profiler, Stage};
 use crate::report::{StageTimes, draw_map, write_ros_map_of};
 use crate::scenario::ScenarioError;
 use anyhow::Context;
-use odoless_hw::{Endpoint, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial};
+use odoless_hw::{
+    Endpoint, Failure, Reconnect, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial,
+};
 use odoless_planner::PlannerParams;
 use odoless_planner::follower::{FollowerParams, SkidSteerLimits};
 use odoless_robot::nalgebra::Point2;
@@ -27,7 +33,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// A progress line once the robot may be moving: a failing stdout must not cut the run short
 /// before the motors stop and the outputs are written, so the line is dropped instead (a closed
@@ -40,6 +46,10 @@ macro_rules! say {
 
 /// Half the side of the default `nav.area_m`: a square of ±5 m around the start.
 pub const DEFAULT_AREA_HALF_M: f64 = 5.0;
+
+/// Default of `--reconnect-s`: short, because the robot stands still while its laser is away
+/// (a replugged USB sensor or a restarted stream is back well within it).
+pub const DEFAULT_RECONNECT_S: f64 = 5.0;
 
 /// Arguments of `odoless drive`.
 #[derive(clap::Args, Debug)]
@@ -71,6 +81,10 @@ pub struct DriveArgs {
     /// Seconds of sensor time between progress lines.
     #[arg(long, default_value_t = 1.0)]
     pub every: f64,
+    /// Keep reconnecting a lost laser for up to this many seconds (the motors stopped
+    /// meanwhile) before the run ends with an error; 0 ends it at the first failed read.
+    #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
+    pub reconnect_s: f64,
 }
 
 fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N], String> {
@@ -283,14 +297,65 @@ pub struct HwRobot<L, D> {
     pub motors: D,
     /// The laser.
     pub laser: L,
+    /// How long a lost laser is waited for.
+    pub reconnect: Reconnect,
+    /// Set by Ctrl-C: ends the wait for a lost laser.
+    pub interrupted: Arc<AtomicBool>,
 }
 
-impl<L: Laser, D> Laser for HwRobot<L, D> {
+impl<L: Laser, D: Drive> Laser for HwRobot<L, D> {
     fn spec(&self) -> &LaserSpec {
         self.laser.spec()
     }
+
+    /// The next scan; through an outage of the laser, the motors stopped at its start, until
+    /// the laser is back (then a line says so) or the outage outlasts the reconnect limit or
+    /// Ctrl-C comes (then the last error).
     fn next_scan(&mut self) -> Result<Scan, DeviceError> {
-        self.laser.next_scan()
+        loop {
+            let e = match self.laser.next_scan() {
+                Ok(scan) => {
+                    if let Some(back) = self.reconnect.succeeded(Instant::now()) {
+                        say!(
+                            "laser back after {:.1} s ({} failed attempts); driving on",
+                            back.lost_for.as_secs_f64(),
+                            back.failures
+                        );
+                    }
+                    return Ok(scan);
+                }
+                Err(e) => e,
+            };
+            let wait = match self.reconnect.failed(Instant::now()) {
+                Failure::Lost { retry_in } => {
+                    // Never drive blind: stop before waiting for the laser.
+                    let stopped = match self.motors.stop() {
+                        Ok(()) => "motors stopped".to_string(),
+                        Err(m) => format!("stopping the motors failed: {m}"),
+                    };
+                    say!(
+                        "laser lost: {e}; {stopped}; reconnecting for up to {} s",
+                        self.reconnect.give_up_after().as_secs_f64()
+                    );
+                    retry_in
+                }
+                Failure::StillLost { retry_in, .. } => retry_in,
+                Failure::GiveUp { lost_for, failures } => {
+                    say!(
+                        "laser lost for {:.1} s ({failures} failed attempts); giving up",
+                        lost_for.as_secs_f64()
+                    );
+                    return Err(e);
+                }
+            };
+            let end = Instant::now() + wait;
+            while Instant::now() < end {
+                if self.interrupted.load(Ordering::SeqCst) {
+                    return Err(e);
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
     }
 }
 
@@ -392,6 +457,10 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         args.every.is_finite() && args.every > 0.0,
         "--every must be positive"
     );
+    anyhow::ensure!(
+        args.reconnect_s.is_finite() && args.reconnect_s >= 0.0,
+        "--reconnect-s must be zero or positive"
+    );
     let cfg = match &args.config {
         Some(p) => DriveConfig::from_file(p)?,
         None => DriveConfig::default(),
@@ -437,7 +506,12 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         cfg.motors.address,
         cfg.motors.watchdog_ms
     )?;
-    let mut robot = HwRobot { motors, laser };
+    let mut robot = HwRobot {
+        motors,
+        laser,
+        reconnect: Reconnect::new(Duration::from_secs_f64(args.reconnect_s)),
+        interrupted: interrupted.clone(),
+    };
     let mut nav = Navigator::new(cfg.nav_config(&args.goals), robot.spec().clone())?;
     let start = cfg.robot.start;
     outln!(
@@ -458,7 +532,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     let mut first_stamp: Option<f64> = None;
     let mut last_print: Option<f64> = None;
     let mut reached = 0;
-    let mut was_interrupted = false;
+    let mut was_interrupted;
     let (outcome, message) = loop {
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
@@ -528,6 +602,8 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             }
         }
         if let Some(o) = info.finished {
+            // Ctrl-C while the laser was away ends the wait with the laser's error.
+            was_interrupted = o == Outcome::Error && interrupted.load(Ordering::SeqCst);
             break (o, info.message.unwrap_or_default());
         }
     };

@@ -1,11 +1,22 @@
 //! `odoless scan --laser DEV`: the real laser (or a virtual one) from the command line — device
 //! identity, then live statistics: scan rate, valid beams, nearest and farthest range.
 //! `--out FILE` records the scans (with the laser spec) to MCAP, see `record.rs`.
+//!
+//! The link may go away (unplugged, a stalled stream, a sensor that restarts): a line says so,
+//! the driver reopens it with backoff for up to `--reconnect-s`, and a line says when it is
+//! back. The summary (scans, corrupt frames, reopens) is printed on every exit: `--count`,
+//! Ctrl-C, a closed stdout, or giving up.
 
 use anyhow::Context;
-use odoless_hw::{Endpoint, UtmLaser, UtmParams};
+use odoless_hw::{Endpoint, Failure, Reconnect, UtmLaser, UtmParams};
 use odoless_robot::Laser;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+/// Default of `--reconnect-s`: an hour, so that an unattended recording survives an unplug.
+pub const DEFAULT_RECONNECT_S: f64 = 3600.0;
 
 /// Arguments of `odoless scan`.
 #[derive(clap::Args, Debug)]
@@ -26,10 +37,10 @@ pub struct ScanArgs {
     /// Record the scans (with the laser spec) to this MCAP file; `odoless replay` reads it.
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
-    /// Give up after this many consecutive failed reads (the driver reopens the device between
-    /// them).
-    #[arg(long, default_value_t = 10)]
-    pub max_errors: u32,
+    /// Keep reconnecting a lost laser for up to this many seconds (with backoff, at most 2 s
+    /// between attempts) before giving up; 0 gives up at the first failed read.
+    #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
+    pub reconnect_s: f64,
 }
 
 /// Statistics over a window of scans.
@@ -67,9 +78,40 @@ impl Window {
     }
 }
 
-/// Opens the laser, prints what it is, then statistics until `--count` scans.
-pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(args.every > 0.0, "--every must be positive");
+/// Sleeps `d` in short slices; returns early once `stop` is set.
+fn sleep_unless(stop: &AtomicBool, d: Duration) {
+    let end = Instant::now() + d;
+    while !stop.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        if now >= end {
+            break;
+        }
+        std::thread::sleep((end - now).min(Duration::from_millis(50)));
+    }
+}
+
+/// Opens the laser, prints what it is, then statistics until `--count` scans, Ctrl-C or a
+/// closed stdout. Exit code 0, 130 after Ctrl-C; an error (1) when the laser cannot be opened
+/// or stays lost longer than `--reconnect-s`, after the summary.
+pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        args.every.is_finite() && args.every > 0.0,
+        "--every must be positive"
+    );
+    anyhow::ensure!(
+        args.reconnect_s.is_finite() && args.reconnect_s >= 0.0,
+        "--reconnect-s must be zero or positive"
+    );
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        ctrlc::set_handler(move || {
+            if flag.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+        })
+        .context("cannot install the Ctrl-C handler")?;
+    }
     let endpoint = Endpoint::parse(&args.laser);
     let params = UtmParams {
         intensities: args.intensities,
@@ -108,29 +150,93 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
         None => None,
     };
     let start = Instant::now();
-    let mut window = Window::default();
     let mut total = Window::default();
+    let ended = stream(args, &mut laser, &spec, &mut recorder, &mut total, &interrupted);
+    // The summary on every exit, the recording closed properly.
+    let st = laser.stats();
+    outln!("total: {}", total.line(start.elapsed().as_secs_f64()))?;
+    if let (Some(r), Some(p)) = (recorder, &args.out) {
+        r.finish()?;
+        outln!("recorded {} scans to {}", total.scans, p.display())?;
+    }
+    outln!(
+        "frames skipped as corrupt: {}, reopens: {}, handshake retries: {}",
+        st.corrupt,
+        st.reopens,
+        st.handshake_retries
+    )?;
+    ended?;
+    Ok(if interrupted.load(Ordering::SeqCst) {
+        outln!("interrupted by Ctrl-C")?;
+        ExitCode::from(130)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// The scan loop: statistics each `--every` seconds, reconnecting through outages. Returns
+/// at `--count`, Ctrl-C or a closed stdout; an error when the laser stayed lost too long or the
+/// recording failed.
+fn stream<C: odoless_hw::Connect>(
+    args: &ScanArgs,
+    laser: &mut UtmLaser<C>,
+    spec: &odoless_robot::LaserSpec,
+    recorder: &mut Option<crate::record::Recorder>,
+    total: &mut Window,
+    interrupted: &AtomicBool,
+) -> anyhow::Result<()> {
+    let mut window = Window::default();
     let mut window_start = Instant::now();
-    let mut errors = 0;
     let every = Duration::from_secs_f64(args.every);
+    let mut reconnect = Reconnect::new(Duration::from_secs_f64(args.reconnect_s));
+    let mut last_error = String::new();
     while args.count.is_none_or(|n| total.scans < n) {
+        if interrupted.load(Ordering::SeqCst) {
+            break;
+        }
         match laser.next_scan() {
             Ok(scan) => {
-                errors = 0;
+                if let Some(back) = reconnect.succeeded(Instant::now()) {
+                    outln!(
+                        "laser back after {:.1} s ({} failed attempts, {} reopens so far)",
+                        back.lost_for.as_secs_f64(),
+                        back.failures,
+                        laser.stats().reopens
+                    )?;
+                    last_error.clear();
+                }
                 window.add(&scan.ranges_mm, spec.dmin_mm, spec.dmax_mm);
                 total.add(&scan.ranges_mm, spec.dmin_mm, spec.dmax_mm);
                 if let Some(r) = recorder.as_mut() {
-                    r.scan(&spec, &scan)?;
+                    r.scan(spec, &scan)?;
                 }
             }
             Err(e) => {
-                errors += 1;
-                errln!("error: {e}");
-                anyhow::ensure!(
-                    errors < args.max_errors,
-                    "{errors} failed reads in a row; giving up"
-                );
-                std::thread::sleep(Duration::from_millis(500));
+                let message = e.to_string();
+                let wait = match reconnect.failed(Instant::now()) {
+                    Failure::Lost { retry_in } => {
+                        outln!(
+                            "laser lost: {message}; reconnecting for up to {} s",
+                            reconnect.give_up_after().as_secs_f64()
+                        )?;
+                        retry_in
+                    }
+                    Failure::StillLost { retry_in, .. } => {
+                        // Each new reason once, not once per attempt.
+                        if message != last_error {
+                            errln!("error: {message}");
+                        }
+                        retry_in
+                    }
+                    Failure::GiveUp { lost_for, failures } => anyhow::bail!(
+                        "the laser was lost for {:.1} s ({failures} failed attempts, \
+                         --reconnect-s {}); giving up: {message}",
+                        lost_for.as_secs_f64(),
+                        args.reconnect_s
+                    ),
+                };
+                last_error = message;
+                sleep_unless(interrupted, wait);
             }
         }
         if window_start.elapsed() >= every {
@@ -144,17 +250,6 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
             }
         }
     }
-    let st = laser.stats();
-    outln!("total: {}", total.line(start.elapsed().as_secs_f64()))?;
-    if let (Some(r), Some(p)) = (recorder, &args.out) {
-        r.finish()?;
-        outln!("recorded {} scans to {}", total.scans, p.display())?;
-    }
-    outln!(
-        "frames skipped as corrupt: {}, reopens: {}",
-        st.corrupt,
-        st.reopens
-    )?;
     Ok(())
 }
 

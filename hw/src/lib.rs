@@ -6,6 +6,7 @@
 //! recorded bytes. Protocol reference: `shared/docs/scip2.md`.
 
 pub mod pty;
+pub mod reconnect;
 pub mod recording;
 pub mod roboclaw;
 pub mod scip;
@@ -16,6 +17,7 @@ pub mod virtual_roboclaw;
 pub mod virtual_utm;
 
 pub use pty::PtyDevice;
+pub use reconnect::{Failure, Reconnect, Recovered};
 pub use roboclaw::{Channel, RoboClaw, RoboClawParams, RoboClawStats};
 pub use serve::{ServeError, serve_pty, serve_tcp};
 pub use transport::{AnyLink, Connect, ConnectFn, Endpoint, Transport, open_serial};

@@ -28,6 +28,10 @@ pub struct UtmParams {
     /// `TM1` exchanges for the clock pairing at open; 0 skips it (then the first scan's arrival
     /// sets the offset). Default 8.
     pub tm_samples: u32,
+    /// Times the opening handshake (`QT`, `PP`, `VV`, `II`, clock pairing) is tried before the
+    /// open fails: one corrupt byte must not abort a start, and a sensor that keeps answering
+    /// garbage must not hold it forever. Default 3.
+    pub handshake_attempts: u32,
 }
 
 impl Default for UtmParams {
@@ -36,6 +40,7 @@ impl Default for UtmParams {
             timeout_ms: 1000,
             intensities: false,
             tm_samples: 8,
+            handshake_attempts: 3,
         }
     }
 }
@@ -48,6 +53,9 @@ impl UtmParams {
         }
         if self.tm_samples > 100 {
             return Err("utm.tm_samples must be at most 100".into());
+        }
+        if !(1..=20).contains(&self.handshake_attempts) {
+            return Err("utm.handshake_attempts must be within 1..=20".into());
         }
         Ok(())
     }
@@ -93,7 +101,17 @@ pub struct UtmStats {
     pub corrupt: u64,
     /// Successful opens after the first.
     pub reopens: u64,
+    /// Opening handshakes that failed (a corrupt or missing reply) and were tried again.
+    pub handshake_retries: u64,
 }
+
+/// Silence that ends the drain after a failed handshake, ms (a scan period is 25 ms; 100 ms
+/// without a byte means nothing more is in flight).
+const QUIET_MS: u64 = 100;
+
+/// Consecutive read timeouts after which a session counts as dead and is reopened: the first
+/// restarts the stream, a second means the sensor does not answer `QT` either.
+const TIMEOUTS_BEFORE_REOPEN: u32 = 2;
 
 /// The host clock as seconds since the UNIX epoch, read through a monotonic clock so that it
 /// never steps back while a driver runs.
@@ -131,6 +149,9 @@ pub struct UtmSession<T: Transport> {
     host: HostClock,
     sync: Option<ClockSync>,
     stream: Option<(Request, ScanKind, ScanRange)>,
+    /// The stream went quiet and may still be running on the sensor (stale blocks on their
+    /// way, or the sensor still measuring): stop it with `QT` before starting a new one.
+    stale_stream: bool,
     stats: UtmStats,
     last_host_stamp_s: Option<f64>,
     buf: Vec<u8>,
@@ -138,7 +159,9 @@ pub struct UtmSession<T: Transport> {
 
 impl<T: Transport> UtmSession<T> {
     /// Opens the sensor on `link`: `QT` probe, `PP`, `VV`, `II`, clock pairing. The stream
-    /// starts with the first [`Self::next_scan`].
+    /// starts with the first [`Self::next_scan`]. A handshake that fails on a corrupt or
+    /// missing reply is tried again after a `QT` and a drain, up to
+    /// [`UtmParams::handshake_attempts`] times; a lost link fails at once.
     pub fn open(link: T, name: &str, params: UtmParams) -> Result<Self, DeviceError> {
         params.validate().map_err(|reason| DeviceError::Protocol {
             device: name.to_string(),
@@ -156,22 +179,74 @@ impl<T: Transport> UtmSession<T> {
             host: HostClock::new(),
             sync: None,
             stream: None,
+            stale_stream: false,
             stats: UtmStats::default(),
             last_host_stamp_s: None,
             buf: vec![0; 8192],
         };
         let _ = s.link.discard_input();
-        s.probe()?;
-        let pp = s.expect_ok(&Request::new(Command::Parameters))?;
-        s.spec = laser_spec(&s.info_of(&pp, "PP")?).map_err(|e| s.protocol("PP", e))?;
-        let vv = s.expect_ok(&Request::new(Command::Version))?;
-        s.identity.version = s.info_of(&vv, "VV")?;
-        let ii = s.expect_ok(&Request::new(Command::Info))?;
-        s.identity.state = s.info_of(&ii, "II")?;
-        if s.params.tm_samples > 0 {
-            s.sync = Some(s.sync_clock(s.params.tm_samples)?);
+        let attempts = s.params.handshake_attempts.max(1);
+        let mut attempt = 1;
+        loop {
+            match s.handshake() {
+                Ok(()) => return Ok(s),
+                Err(e @ (DeviceError::Disconnected { .. } | DeviceError::Io { .. })) => {
+                    return Err(e);
+                }
+                Err(e) if attempt >= attempts => return Err(e),
+                Err(_) => {
+                    attempt += 1;
+                    s.stats.handshake_retries += 1;
+                    s.quit_and_drain()?;
+                }
+            }
         }
-        Ok(s)
+    }
+
+    /// One opening handshake: probe, parameters, identity, clock pairing.
+    fn handshake(&mut self) -> Result<(), DeviceError> {
+        self.probe()?;
+        let pp = self.expect_ok(&Request::new(Command::Parameters))?;
+        self.spec = laser_spec(&self.info_of(&pp, "PP")?).map_err(|e| self.protocol("PP", e))?;
+        let vv = self.expect_ok(&Request::new(Command::Version))?;
+        self.identity.version = self.info_of(&vv, "VV")?;
+        let ii = self.expect_ok(&Request::new(Command::Info))?;
+        self.identity.state = self.info_of(&ii, "II")?;
+        if self.params.tm_samples > 0 {
+            self.sync = Some(self.sync_clock(self.params.tm_samples)?);
+        }
+        Ok(())
+    }
+
+    /// Sends `QT` without awaiting its reply and drops everything that arrives until the link
+    /// has been quiet for a while (bounded by `timeout_ms`): what a failed handshake left in
+    /// flight — its late replies, the `QT` reply, scan blocks — so the next attempt starts
+    /// clean. Only a lost link is an error.
+    fn quit_and_drain(&mut self) -> Result<(), DeviceError> {
+        self.stream = None;
+        self.stale_stream = false;
+        self.send(&Request::new(Command::Quit))?;
+        let quiet = Duration::from_millis(QUIET_MS.min(self.params.timeout_ms));
+        let deadline = Instant::now() + Duration::from_millis(self.params.timeout_ms);
+        self.link
+            .set_timeout(quiet)
+            .map_err(|e| self.lost("QT", &e))?;
+        while Instant::now() < deadline {
+            match self.link.read(&mut self.buf) {
+                Ok(0) => {
+                    return Err(DeviceError::Disconnected {
+                        device: self.name.clone(),
+                        reason: "the link closed while draining after QT".into(),
+                    });
+                }
+                Ok(_) => {}
+                Err(e) if is_timeout(&e) => break,
+                Err(e) => return Err(self.lost("QT", &e)),
+            }
+        }
+        self.framer.clear();
+        let _ = self.link.discard_input();
+        Ok(())
     }
 
     /// The sensor's parameters (`PP`).
@@ -242,8 +317,14 @@ impl<T: Transport> UtmSession<T> {
         ClockSync::from_samples(&samples).ok_or_else(|| self.protocol_msg("TM1", "no samples"))
     }
 
-    /// Starts continuous scanning over all steps (`MD`/`ME`, count 0 = until `QT`).
+    /// Starts continuous scanning over all steps (`MD`/`ME`, count 0 = until `QT`). After a
+    /// stream went quiet, `QT` first: the old stream may still be running, and its blocks carry
+    /// the very echo the new `MD` will get (scip2.md §5.8).
     fn start_stream(&mut self) -> Result<(), DeviceError> {
+        if self.stale_stream {
+            self.expect_ok(&Request::new(Command::Quit))?;
+            self.stale_stream = false;
+        }
         let kind = if self.params.intensities {
             ScanKind::WithIntensity
         } else {
@@ -276,8 +357,10 @@ impl<T: Transport> UtmSession<T> {
             let reply = match self.read_reply(deadline, code) {
                 Ok(r) => r,
                 Err(e) => {
-                    // Silence may mean the sensor stopped streaming: restart on the next call.
+                    // Silence may mean the sensor stopped streaming, or that its blocks are
+                    // held up somewhere: stop and restart it on the next call.
                     self.stream = None;
+                    self.stale_stream = true;
                     return Err(e);
                 }
             };
@@ -328,11 +411,14 @@ impl<T: Transport> UtmSession<T> {
     /// Stops the stream and switches the laser off (`QT`).
     pub fn stop(&mut self) -> Result<(), DeviceError> {
         self.stream = None;
+        self.stale_stream = false;
         self.expect_ok(&Request::new(Command::Quit)).map(|_| ())
     }
 
     /// Sends `req` and returns the reply whose echo is its line, skipping anything else (scan
-    /// blocks still in flight, corrupt frames) until the deadline.
+    /// blocks still in flight, corrupt frames) until the deadline. A data block (`99`) is never
+    /// the reply to a command, even when its echo equals the command's: the blocks of an
+    /// endless `MD` carry the `MD` line unchanged (scip2.md §5.8).
     pub fn request(&mut self, req: &Request) -> Result<Reply, DeviceError> {
         let code = req.command.code();
         self.send(req)?;
@@ -340,8 +426,8 @@ impl<T: Transport> UtmSession<T> {
         let deadline = Instant::now() + Duration::from_millis(self.params.timeout_ms);
         loop {
             match self.read_reply(deadline, code)? {
-                Ok(r) if r.echo == echo => return Ok(r),
                 Ok(r) if self.is_stream_block(&r) => {}
+                Ok(r) if r.echo == echo => return Ok(r),
                 _ => self.stats.corrupt += 1,
             }
         }
@@ -464,6 +550,7 @@ pub struct UtmLaser<C: Connect> {
     spec: LaserSpec,
     stats: UtmStats,
     opened: u64,
+    timeouts_in_a_row: u32,
 }
 
 impl<C: Connect> UtmLaser<C> {
@@ -477,6 +564,7 @@ impl<C: Connect> UtmLaser<C> {
             session: Some(session),
             stats: UtmStats::default(),
             opened: 1,
+            timeouts_in_a_row: 0,
         })
     }
 
@@ -506,6 +594,7 @@ impl<C: Connect> UtmLaser<C> {
             scans: self.stats.scans + cur.scans,
             corrupt: self.stats.corrupt + cur.corrupt,
             reopens: self.opened.saturating_sub(1),
+            handshake_retries: self.stats.handshake_retries + cur.handshake_retries,
         }
     }
 
@@ -522,6 +611,7 @@ impl<C: Connect> UtmLaser<C> {
             let st = s.stats();
             self.stats.scans += st.scans;
             self.stats.corrupt += st.corrupt;
+            self.stats.handshake_retries += st.handshake_retries;
         }
     }
 }
@@ -533,7 +623,9 @@ impl<C: Connect> Laser for UtmLaser<C> {
 
     /// The next scan. After a disconnect the error is returned once, and later calls try to
     /// reopen the device (each attempt bounded by the timeouts), so a caller that keeps calling
-    /// gets scans again when the device is back.
+    /// gets scans again when the device is back. A session that stays silent through a stream
+    /// restart is closed and reopened too (a link that hangs without closing). How long to keep
+    /// calling is the caller's choice, see [`crate::Reconnect`].
     fn next_scan(&mut self) -> Result<Scan, DeviceError> {
         if self.session.is_none() {
             let s = Self::connect(&mut self.connector, &self.params)?;
@@ -545,8 +637,20 @@ impl<C: Connect> Laser for UtmLaser<C> {
             Some(s) => s.next_scan(),
             None => return Err(DeviceError::EndOfData),
         };
-        if let Err(DeviceError::Disconnected { .. } | DeviceError::Io { .. }) = &result {
-            self.drop_session();
+        match &result {
+            Ok(_) => self.timeouts_in_a_row = 0,
+            Err(DeviceError::Disconnected { .. } | DeviceError::Io { .. }) => {
+                self.timeouts_in_a_row = 0;
+                self.drop_session();
+            }
+            Err(DeviceError::Timeout { .. }) => {
+                self.timeouts_in_a_row += 1;
+                if self.timeouts_in_a_row >= TIMEOUTS_BEFORE_REOPEN {
+                    self.timeouts_in_a_row = 0;
+                    self.drop_session();
+                }
+            }
+            Err(_) => {}
         }
         result
     }
