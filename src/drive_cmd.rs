@@ -532,7 +532,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     let mut first_stamp: Option<f64> = None;
     let mut last_print: Option<f64> = None;
     let mut reached = 0;
-    let mut was_interrupted;
+    let was_interrupted;
     let (outcome, message) = loop {
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;

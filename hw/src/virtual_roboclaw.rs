@@ -211,6 +211,8 @@ pub struct VirtualRoboClawPty {
     path: PathBuf,
     log: Arc<Mutex<RoboClawLog>>,
     drop_acks: Arc<AtomicBool>,
+    /// Whether a host holds the pty open (set while it is served).
+    connected: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
 }
@@ -224,11 +226,15 @@ impl VirtualRoboClawPty {
         let (log, drop_acks) = (dev.log(), dev.drop_acks.clone());
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
+        let connected = Arc::new(AtomicBool::new(false));
+        let c = connected.clone();
         let handle = thread::Builder::new()
             .name("virtual-roboclaw".into())
             .spawn(move || {
                 while let Ok(Some(initial)) = pty.wait_for_client(&s) {
+                    c.store(true, Ordering::SeqCst);
                     dev.serve(pty.master(), &initial, &s);
+                    c.store(false, Ordering::SeqCst);
                     dev.tick(Instant::now());
                 }
             })?;
@@ -236,6 +242,7 @@ impl VirtualRoboClawPty {
             path,
             log,
             drop_acks,
+            connected,
             stop,
             handle: Some(handle),
         })
@@ -244,6 +251,12 @@ impl VirtualRoboClawPty {
     /// The path a host opens.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Whether a host holds the controller's pty open right now (what tells the end of a
+    /// session from a pause in it).
+    pub fn client_connected(&self) -> bool {
+        self.connected.load(Ordering::SeqCst)
     }
 
     /// A copy of the log so far.

@@ -1,5 +1,8 @@
 //! Shared by the root hw tests: `odoless sim laser` as a child process.
 
+#[allow(dead_code)]
+pub mod proxy;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 

@@ -107,7 +107,8 @@ impl Laser for Synthetic {
 }
 
 /// A link that answers each command line from a table and, after a stream command's reply,
-/// delivers a prepared byte stream in small chunks.
+/// delivers a prepared byte stream in small chunks. A line listed more than once gets its
+/// replies in order, the last one for good.
 pub struct Scripted {
     pub replies: Vec<(Vec<u8>, Vec<u8>)>,
     pub stream: Vec<u8>,
@@ -153,8 +154,11 @@ impl Write for Scripted {
         for &b in buf {
             if b == b'\n' {
                 let line = std::mem::take(&mut self.line);
-                if let Some((_, r)) = self.replies.iter().find(|(l, _)| *l == line) {
-                    self.out.extend(r.iter().copied());
+                if let Some(i) = self.replies.iter().position(|(l, _)| *l == line) {
+                    self.out.extend(self.replies[i].1.iter().copied());
+                    if self.replies[i + 1..].iter().any(|(l, _)| *l == line) {
+                        self.replies.remove(i);
+                    }
                 }
                 if line.starts_with(b"MD") || line.starts_with(b"ME") {
                     let s = std::mem::take(&mut self.stream);

@@ -4,6 +4,7 @@
 mod common;
 mod real_device;
 mod recorded;
+mod resilience;
 mod roboclaw;
 mod scip_fuzz;
 mod virtual_device;

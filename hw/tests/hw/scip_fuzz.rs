@@ -200,7 +200,9 @@ fn a_silent_stream_times_out_and_is_restarted() {
         .iter()
         .filter(|l| l.as_slice() == MD)
         .count();
-    // The first MD was acknowledged, then silence; the second call sent MD again (its ack
-    // never came: the script answers MD once).
+    // The first MD was acknowledged, then silence; the second call stopped the quiet stream
+    // with QT and sent MD again (its ack never came: the script answers MD once).
     assert_eq!(md, 2);
+    let w = written.lock().unwrap();
+    assert_eq!(&w[w.len() - 2..], [b"QT".to_vec(), MD.to_vec()]);
 }
