@@ -436,6 +436,9 @@ pub struct DriveReport {
     pub laser_corrupt_frames: u64,
     /// Times the laser was reopened.
     pub laser_reopens: u64,
+    /// Opening handshakes of the laser that failed on a corrupt or missing reply and were
+    /// tried again.
+    pub laser_handshake_retries: u64,
     /// Duty packets the controller acknowledged.
     pub motor_packets: u64,
     /// Times the driver's watchdog stopped the motors.
@@ -666,6 +669,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             stats,
             laser_corrupt_frames: laser_stats.corrupt,
             laser_reopens: laser_stats.reopens,
+            laser_handshake_retries: laser_stats.handshake_retries,
             motor_packets: motor_stats.packets,
             motor_watchdog_stops: motor_stats.watchdog_stops,
             motor_errors: motor_stats.errors,

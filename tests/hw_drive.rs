@@ -3,6 +3,10 @@
 //! UTM-30LX and as a RoboClaw at once and moves the simulated robot with the duties that arrive
 //! at its virtual controller. So the robot in the simulator is driven only by what came over
 //! the motor link, in real time. Timeouts are generous and nothing asserts timing.
+//!
+//! Issue 16: through a proxy that corrupts the laser's handshake and unplugs it for 10 s, the
+//! drive stops the motors, waits, and drives on; the simulated world moves on its own clock;
+//! the `session end:` line shows the motors at the end of the session.
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read};
@@ -11,6 +15,10 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::thread;
 use std::time::{Duration, Instant};
+
+#[allow(dead_code)]
+mod hw_common;
+use hw_common::proxy::FaultProxy;
 
 const BIN: &str = env!("CARGO_BIN_EXE_odoless");
 
@@ -156,8 +164,13 @@ struct Drive {
 
 impl Drive {
     fn start(robot: &SimRobot, args: &[&str]) -> Self {
+        Self::start_via(&robot.laser, robot, args)
+    }
+
+    /// With the laser reached at `laser` (a proxy in front of the robot's).
+    fn start_via(laser: &str, robot: &SimRobot, args: &[&str]) -> Self {
         let mut child = Command::new(BIN)
-            .args(["drive", "--laser", &robot.laser, "--motors"])
+            .args(["drive", "--laser", laser, "--motors"])
             .arg(&robot.motors)
             .args(args)
             .stdout(Stdio::piped())
@@ -389,4 +402,117 @@ fn a_drive_config_with_an_impossible_mover_horizon_is_an_error() {
         msg.contains("robot.toml") && msg.contains("nav.mover_evade_horizon_s"),
         "{msg}"
     );
+}
+
+/// Issue 16.2, 16.3 and 16.8 for `odoless drive`: a corrupt byte in the laser's first
+/// handshake costs a retry; a 10 s unplug mid-drive stops the motors at once, is reported, and
+/// the drive goes on to its goals when the laser is back. The `session end:` line of the
+/// laser session cut by the unplug shows the motors as the host left them after the laser went
+/// away: stopped.
+#[test]
+fn drive_stops_for_a_10_s_laser_unplug_and_drives_on() {
+    let dir = scratch("unplug");
+    let config = dir.join("robot.toml");
+    std::fs::write(&config, ARENA_CONFIG).unwrap();
+    let out = dir.join("out");
+    let robot = SimRobot::start("scenarios/paper-arena.toml", &dir);
+    let proxy = FaultProxy::tcp(robot.laser.strip_prefix("tcp://").unwrap());
+    proxy.corrupt_after(b"TM1\n00P\n", 0);
+    let mut drive = Drive::start_via(
+        &proxy.at,
+        &robot,
+        &[
+            "--goal",
+            "0.75,0.55",
+            "--goal",
+            "1.25,0.45",
+            "--start",
+            "1.0,0.2,90",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--reconnect-s",
+            "30",
+        ],
+    );
+    drive.wait_for_line("planned:");
+    thread::sleep(Duration::from_millis(1000));
+    proxy.unplug(Duration::from_secs(10));
+    let cut = robot.session_end();
+    let (status, stdout, stderr) = drive.finish();
+    let last = robot.session_end();
+    assert!(status.success(), "{status}\n{stdout}\n{stderr}");
+    assert_eq!(proxy.corrupted(), 1);
+    assert!(
+        stdout.contains("laser lost: ") && stdout.contains("motors stopped"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("laser back after "), "{stdout}");
+    assert!(stdout.contains("goal 2/2 reached"), "{stdout}");
+    // The session the unplug cut: the motors had been driven, and the host stopped them.
+    assert!(cut.get::<u64>("nonzero_duties") > 0, "{}", cut.1);
+    cut.assert_stopped_by_the_host();
+    last.assert_stopped_by_the_host();
+    let (x, y): (f64, f64) = (last.get("true_x_m"), last.get("true_y_m"));
+    let off = (x - 1.25).hypot(y - 0.45);
+    assert!(off < 0.05 + 0.03, "true end ({x}, {y}) is {off} m off the goal");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["laser_handshake_retries"], 1, "{report}");
+    assert_eq!(report["laser_reopens"], 1, "{report}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 16.7: the world moves while its motors run, with no laser client at all. Two short
+/// laser sessions frame a second of driving through the motor link alone; the `session end:`
+/// lines show the robot moved in between.
+#[test]
+fn the_simulated_world_moves_while_no_laser_client_streams() {
+    use odoless_hw::{Endpoint, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial};
+    use odoless_robot::{Drive as _, Laser as _, WheelCmd};
+    let dir = scratch("world-clock");
+    let robot = SimRobot::start("scenarios/paper-arena.toml", &dir);
+    let look = || {
+        let params = UtmParams {
+            tm_samples: 0,
+            ..UtmParams::default()
+        };
+        let mut laser = UtmLaser::open(Endpoint::parse(&robot.laser), params).unwrap();
+        laser.next_scan().unwrap();
+    };
+    look();
+    let before = robot.session_end();
+    let params = RoboClawParams::default();
+    let link = open_serial(&robot.motors, params.baud_rate).unwrap();
+    let mut motors = RoboClaw::open(link, "virtual", params).unwrap();
+    let until = Instant::now() + Duration::from_millis(1000);
+    while Instant::now() < until {
+        motors
+            .command(WheelCmd {
+                left_mps: 0.15,
+                right_mps: 0.15,
+            })
+            .unwrap();
+        thread::sleep(Duration::from_millis(50));
+    }
+    motors.stop().unwrap();
+    look();
+    let after = robot.session_end();
+    let moved = (after.get::<f64>("true_x_m") - before.get::<f64>("true_x_m"))
+        .hypot(after.get::<f64>("true_y_m") - before.get::<f64>("true_y_m"));
+    assert!(
+        moved > 0.05,
+        "the robot moved {moved} m:\n{}\n{}",
+        before.1,
+        after.1
+    );
+    assert!(
+        after.get::<f64>("sim_time_s") > before.get::<f64>("sim_time_s") + 0.5,
+        "{}\n{}",
+        before.1,
+        after.1
+    );
+    drop(motors);
+    let _ = std::fs::remove_dir_all(&dir);
 }
