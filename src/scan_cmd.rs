@@ -151,7 +151,14 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
     };
     let start = Instant::now();
     let mut total = Window::default();
-    let ended = stream(args, &mut laser, &spec, &mut recorder, &mut total, &interrupted);
+    let ended = stream(
+        args,
+        &mut laser,
+        &spec,
+        &mut recorder,
+        &mut total,
+        &interrupted,
+    );
     // The summary on every exit, the recording closed properly.
     let st = laser.stats();
     outln!("total: {}", total.line(start.elapsed().as_secs_f64()))?;

@@ -456,7 +456,10 @@ fn drive_stops_for_a_10_s_laser_unplug_and_drives_on() {
     last.assert_stopped_by_the_host();
     let (x, y): (f64, f64) = (last.get("true_x_m"), last.get("true_y_m"));
     let off = (x - 1.25).hypot(y - 0.45);
-    assert!(off < 0.05 + 0.03, "true end ({x}, {y}) is {off} m off the goal");
+    assert!(
+        off < 0.05 + 0.03,
+        "true end ({x}, {y}) is {off} m off the goal"
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["laser_handshake_retries"], 1, "{report}");

@@ -64,12 +64,16 @@ fn run_setup(cmd: &mut Command, what: &str) {
 
 /// What the client does, in order: the constructor (`PP`, `BM`; its time sync needs `%ST`,
 /// which a UTM-30LX lacks, so `tsync=False`), `VV`, `II`, one `GD`, five `MD` scans, `BM`
-/// again (a finite `MD` switches the laser off), five `ME` scans, `TM0`/`TM1`×3/`TM2`, `%ST`
-/// (→ `0E`), `GE` (→ `0E`), an endless `MD` for four scans, `QT`, `RS`.
+/// again (a finite `MD` switches the laser off), five `ME` scans, `TM0`/`TM1`×3/`TM2`, then
+/// the UST-series commands hokuyolx has and a UTM-30LX does not answer in any source
+/// (scip2.md §5.2, §5.7, §5.9; the recorded real session has none): `%ST` (`laser_state`),
+/// `GE` (`get_intens`), `RT` (`partial_reset`), `RB` (`reboot`), each refused with `0E` and
+/// the device unharmed: an endless `MD` for four scans, `QT`, `RS`. Last, a second client with
+/// `tsync=True`, whose constructor sends `%ST` and fails on the `0E`.
 const CLIENT: &str = r#"
 import json, sys, time
 from hokuyolx import HokuyoLX
-from hokuyolx.exceptions import HokuyoStatusException
+from hokuyolx.exceptions import HokuyoException, HokuyoStatusException
 
 laser = HokuyoLX(addr=("127.0.0.1", int(sys.argv[1])), tsync=False, convert_time=False)
 out = {"params": {k: getattr(laser, k) for k in
@@ -97,8 +101,12 @@ def status_of(f):
         return "accepted"
     except HokuyoStatusException as e:
         return e.code
+    except HokuyoException as e:
+        return "error: " + str(e)
 out["st"] = status_of(laser.laser_state)
 out["ge"] = status_of(laser.get_intens)
+out["rt"] = status_of(laser.partial_reset)
+out["rb"] = status_of(laser.reboot)
 n = 0
 for d, ts, pending in laser.iter_dist():
     scans.append(["MD0", int(ts), d.tolist(), None, int(pending)])
@@ -109,6 +117,7 @@ laser.standby()
 laser.reset()
 laser.close()
 out["scans"] = scans
+out["tsync"] = status_of(lambda: HokuyoLX(addr=("127.0.0.1", int(sys.argv[1])), tsync=True))
 print(json.dumps(out))
 "#;
 
@@ -155,6 +164,12 @@ fn hokuyolx_receives_the_simulator_scans() {
     // Commands a UTM-30LX lacks.
     assert_eq!(v["st"], "0E");
     assert_eq!(v["ge"], "0E");
+    assert_eq!(v["rt"], "0E");
+    // reboot() wants 01 to its first RB; a UTM-30LX has no RB.
+    let rb = v["rb"].as_str().unwrap_or_default();
+    assert!(rb.contains("first step") && rb.contains("0E"), "{rb}");
+    // tsync=True: the constructor's laser_state (%ST) is refused the same way.
+    assert_eq!(v["tsync"], "0E");
     // TM1 follows the host clock (the device clock runs in real time).
     let tm = v["tm"].as_array().unwrap();
     for w in tm.windows(2) {

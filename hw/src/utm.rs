@@ -420,9 +420,32 @@ impl<T: Transport> UtmSession<T> {
     /// the reply to a command, even when its echo equals the command's: the blocks of an
     /// endless `MD` carry the `MD` line unchanged (scip2.md §5.8).
     pub fn request(&mut self, req: &Request) -> Result<Reply, DeviceError> {
-        let code = req.command.code();
         self.send(req)?;
-        let echo = req.echo().into_bytes();
+        self.await_reply(req.command.code(), &req.echo().into_bytes())
+    }
+
+    /// Sends one raw command line (no terminator) and returns its reply, as [`Self::request`]
+    /// does: for probing what a device answers to commands this driver does not speak (the
+    /// UST-series `%ST`, `RB`, …). A line with a terminator or a non-ASCII byte is refused.
+    pub fn request_line(&mut self, line: &str) -> Result<Reply, DeviceError> {
+        if !line.is_ascii() || line.contains(['\n', '\r']) || line.len() < 2 {
+            return Err(self.protocol_msg(line, "not a single command line"));
+        }
+        let code = line.to_string();
+        let mut bytes = line.as_bytes().to_vec();
+        bytes.push(b'\n');
+        let _ = self
+            .link
+            .set_timeout(Duration::from_millis(self.params.timeout_ms));
+        self.link
+            .write_all(&bytes)
+            .and_then(|_| self.link.flush())
+            .map_err(|e| self.lost(&code, &e))?;
+        self.await_reply(&code, line.as_bytes())
+    }
+
+    /// The reply whose echo is `echo`, skipping stream blocks and corrupt frames.
+    fn await_reply(&mut self, code: &str, echo: &[u8]) -> Result<Reply, DeviceError> {
         let deadline = Instant::now() + Duration::from_millis(self.params.timeout_ms);
         loop {
             match self.read_reply(deadline, code)? {

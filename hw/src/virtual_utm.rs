@@ -4,7 +4,11 @@
 //! clock and laser state in `II`). `BM`, `QT`, `RS`, `TM0/1/2`, `GD`/`GS`, `MD`/`MS`/`ME` behave
 //! as §5 describes; `CR` answers `04` as the real one did; `SS` is accepted without effect, as
 //! over USB; `HS` is `03` (not on this model); anything else the UTM-30LX does not have — `%ST`,
-//! `GE`, `RT`, `ND`… — is `0E`. The device pulls one scan from its source every scan period
+//! `GE`, `RT`, `RB`, `ND`… — is `0E`. (`%ST`, `RB` and the others are UST/UTM-30LX-EW
+//! extensions that hokuyolx sends; no source shows the original UTM-30LX answering `GE` or `RT`,
+//! and the recorded real session has none of them, scip2.md §5.2, §5.7, §5.9. The ignored test
+//! `real_utm_30lx_answers_the_ust_extensions_as_the_virtual_one` checks this on hardware.)
+//! The device pulls one scan from its source every scan period
 //! while it measures for a client (and only then, so a client receives the source's scans in
 //! order); the first scan of a stream goes out one period after the acknowledgement; each reply
 //! is one write, and a scan and another reply are at least

@@ -45,8 +45,14 @@ fn set<T>(m: &Mutex<T>, v: T) {
 
 /// Where clients reach the proxy.
 enum Front {
-    Tcp { addr: String, listener: Option<TcpListener> },
-    Pty { path: PathBuf, device: Option<PtyDevice> },
+    Tcp {
+        addr: String,
+        listener: Option<TcpListener>,
+    },
+    Pty {
+        path: PathBuf,
+        device: Option<PtyDevice>,
+    },
 }
 
 /// The proxy, running in its own thread until dropped.

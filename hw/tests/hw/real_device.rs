@@ -3,7 +3,12 @@
 //! (default `/dev/ttyACM1`) name the devices. The motor test turns the wheels slowly for half a
 //! second: lift the robot first.
 
-use odoless_hw::{Endpoint, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial};
+use crate::common::Synthetic;
+use odoless_hw::scip::Reply;
+use odoless_hw::{
+    Connect, Endpoint, RoboClaw, RoboClawParams, UtmLaser, UtmParams, UtmSession, VirtualUtm,
+    open_serial,
+};
 use odoless_robot::{Drive, Laser, WheelCmd};
 use std::time::{Duration, Instant};
 
@@ -30,6 +35,33 @@ fn real_utm_30lx_streams_at_40_hz() {
     let hz = 80.0 / t.elapsed().as_secs_f64();
     assert!((35.0..45.0).contains(&hz), "{hz} Hz");
     assert_eq!(laser.stats().corrupt, 0);
+}
+
+/// What the virtual UTM-30LX refuses because the sources show no UTM-30LX answering it (the
+/// recorded real session has none of these; scip2.md §5.2, §5.7, §5.9): the real sensor must
+/// answer each with the same status. `GE` is sent with the laser on, `RB` once only (a UST
+/// reboots on the second), followed by `QT`. Settles issue 16.5 on hardware.
+#[test]
+#[ignore = "needs a UTM-30LX"]
+fn real_utm_30lx_answers_the_ust_extensions_as_the_virtual_one() {
+    let mut ep = Endpoint::parse(&env_or("ODOLESS_LASER", "/dev/ttyACM0"));
+    let params = UtmParams {
+        tm_samples: 0,
+        ..UtmParams::default()
+    };
+    let link = ep.connect().unwrap();
+    let mut real = UtmSession::open(link, &ep.name(), params).unwrap();
+    let mut virt = VirtualUtm::new(Synthetic::new(1));
+    let now = Instant::now();
+    for line in ["BM", "GE0000108000", "QT", "RT", "%ST", "RB", "QT"] {
+        let got = real.request_line(line).unwrap().status;
+        let reply = virt
+            .handle_line(line.as_bytes(), now)
+            .expect("the virtual device answers each of these at once");
+        let want = Reply::parse(&reply).unwrap().status;
+        eprintln!("{line}: real {got}, virtual {want}");
+        assert_eq!(got, want, "{line}");
+    }
 }
 
 #[test]

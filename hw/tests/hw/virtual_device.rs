@@ -227,6 +227,9 @@ fn device_state_machine() {
     assert_eq!(status(&mut d, "%ST"), Status::UNDEFINED);
     assert_eq!(status(&mut d, "GE0000108000"), Status::UNDEFINED);
     assert_eq!(status(&mut d, "RT"), Status::UNDEFINED);
+    // RB twice: a UST reboots (01, then 00); no source shows a UTM-30LX doing so.
+    assert_eq!(status(&mut d, "RB"), Status::UNDEFINED);
+    assert_eq!(status(&mut d, "RB"), Status::UNDEFINED);
     assert_eq!(status(&mut d, "HS1"), Status::num(3));
     assert_eq!(status(&mut d, "SS115200"), Status::OK);
     assert_eq!(status(&mut d, "SS115200"), Status::num(3));
