@@ -193,7 +193,7 @@ impl<T: Transport> UtmSession<T> {
                 Err(e @ (DeviceError::Disconnected { .. } | DeviceError::Io { .. })) => {
                     return Err(e);
                 }
-                Err(e) if attempt >= attempts => return Err(e),
+                Err(e) if attempt >= attempts => return Err(last_of(e, attempts)),
                 Err(_) => {
                     attempt += 1;
                     s.stats.handshake_retries += 1;
@@ -551,6 +551,36 @@ impl<T: Transport> UtmSession<T> {
             command: code.to_string(),
             reason: reason.to_string(),
         }
+    }
+}
+
+/// The error of the last of `n` failed handshakes, saying so (the earlier ones may have failed
+/// otherwise).
+fn last_of(e: DeviceError, n: u32) -> DeviceError {
+    if n < 2 {
+        return e;
+    }
+    let note = format!(" (the last of {n} handshake attempts)");
+    match e {
+        DeviceError::Protocol {
+            device,
+            command,
+            reason,
+        } => DeviceError::Protocol {
+            device,
+            command,
+            reason: reason + &note,
+        },
+        DeviceError::Timeout {
+            device,
+            what,
+            waited_ms,
+        } => DeviceError::Timeout {
+            device,
+            what: what + &note,
+            waited_ms,
+        },
+        other => other,
     }
 }
 

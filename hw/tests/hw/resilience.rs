@@ -143,6 +143,10 @@ fn a_handshake_that_stays_corrupt_fails_after_its_attempts() {
         panic!("a corrupt II every time must fail the open");
     };
     assert!(e.to_string().contains("checksum mismatch"), "{e}");
+    assert!(
+        e.to_string().contains("the last of 3 handshake attempts"),
+        "{e}"
+    );
     let ii = lines(&written).iter().filter(|l| *l == "II").count();
     assert_eq!(ii, UtmParams::default().handshake_attempts as usize);
 }
