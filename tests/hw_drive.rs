@@ -519,3 +519,42 @@ fn the_simulated_world_moves_while_no_laser_client_streams() {
     drop(motors);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 16.3 for `odoless drive`: a laser lost for longer than `--reconnect-s` ends the run
+/// (outcome `error`, exit 2) with the motors stopped by the host when the laser went away.
+#[test]
+fn drive_gives_up_on_a_laser_lost_longer_than_reconnect_s() {
+    let dir = scratch("giveup");
+    let config = dir.join("robot.toml");
+    std::fs::write(&config, ARENA_CONFIG).unwrap();
+    let robot = SimRobot::start("scenarios/paper-arena.toml", &dir);
+    let proxy = FaultProxy::tcp(robot.laser.strip_prefix("tcp://").unwrap());
+    // A goal across the arena: tens of seconds away.
+    let mut drive = Drive::start_via(
+        &proxy.at,
+        &robot,
+        &[
+            "--goal",
+            "1.0,1.75",
+            "--start",
+            "1.0,0.2,90",
+            "--config",
+            config.to_str().unwrap(),
+            "--reconnect-s",
+            "1",
+        ],
+    );
+    drive.wait_for_line("planned:");
+    thread::sleep(Duration::from_millis(1000));
+    proxy.unplug(Duration::from_secs(10));
+    let cut = robot.session_end();
+    let (status, stdout, stderr) = drive.finish();
+    assert_eq!(status.code(), Some(2), "{stdout}\n{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stdout.contains("laser lost: "), "{stdout}");
+    assert!(stdout.contains("giving up"), "{stdout}");
+    assert!(stdout.contains("outcome: error: laser: "), "{stdout}");
+    assert!(cut.get::<u64>("nonzero_duties") > 0, "{}", cut.1);
+    cut.assert_stopped_by_the_host();
+    let _ = std::fs::remove_dir_all(&dir);
+}
