@@ -357,6 +357,11 @@ impl Guard {
     /// map holds (with the map's obstacles too, the noisy walls of narrow passages stopped
     /// turns there, and 4 of 50 `noisy-sensor` runs failed, against 1 before).
     fn blocks_turn(&self, cmd: WheelCmd) -> bool {
+        self.blocks_among(cmd, &self.unmapped)
+    }
+
+    /// Whether `cmd` sweeps the footprint into one of `points` or a mover.
+    fn blocks_among(&self, cmd: WheelCmd, points: &[Point2<f64>]) -> bool {
         if self.stop_m <= 0.0 {
             return false;
         }
@@ -364,13 +369,7 @@ impl Guard {
             v_mps: 0.5 * (cmd.left_mps + cmd.right_mps),
             omega_radps: (cmd.right_mps - cmd.left_mps) / (self.limits.slip * self.limits.track_m),
         };
-        safety::blocked(
-            &self.footprint,
-            twist,
-            self.stop_m,
-            &self.unmapped,
-            &self.movers,
-        )
+        safety::blocked(&self.footprint, twist, self.stop_m, points, &self.movers)
     }
 }
 
@@ -570,9 +569,12 @@ impl Navigator {
         };
         self.stats.scans += 1;
         let t0 = *self.first_stamp_s.get_or_insert(scan.stamp_s);
-        let dt_s = self
-            .last_stamp_s
-            .map_or(robot.spec().period_s(), |t| (scan.stamp_s - t).max(0.0));
+        // The follower's acceleration limit works over this step: after a gap in the scans (a
+        // laser that was away while the motors stood), at most two periods, so that the first
+        // command after it is not a jump to full speed.
+        let dt_s = self.last_stamp_s.map_or(robot.spec().period_s(), |t| {
+            (scan.stamp_s - t).clamp(0.0, 2.0 * robot.spec().period_s())
+        });
         self.last_stamp_s = Some(scan.stamp_s);
 
         // 2. SLAM: filter, match, insert (paper Fig. 3), without the beams that hit a
