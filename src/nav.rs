@@ -53,9 +53,9 @@ pub struct NavParams {
     pub plan_extra_margin_m: f64,
     /// Reactive safety layer ([`crate::safety`]): the footprint (plus 1 cm) is swept along the
     /// commanded motion until its fastest point (the centre, or a corner in a turn) has moved
-    /// this far; when that brings it into a return of the current scan (the median of 5
-    /// neighbouring returns, nearer than the SLAM's minimum range too) or into a tracked
-    /// mover where the mover will be by then, only the turning part of the command is kept,
+    /// this far; when that brings it into a return the map does not hold (the median of 5
+    /// neighbouring returns) or into a tracked mover where the mover will be by then, or a
+    /// return lies this far ahead of the front, only the turning part of the command is kept,
     /// or, when that too is blocked, the robot stands. Metres; 0 turns it off. Default 0.04.
     pub stop_distance_m: f64,
     /// Scans the reactive stop may hold the robot before the path counts as blocked and is
@@ -703,8 +703,8 @@ impl Navigator {
             reach_m: reach,
             contact_m: 0.5 * length.hypot(width) + CONTACT_MARGIN_M,
             max_m: self.cfg.nav.mover_evade_max_m,
-            speed_mps: 0.5 * self.cfg.follower.max_speed_mps,
-            reverse_speed_mps: 0.5 * self.cfg.follower.max_speed_mps,
+            speed_mps: self.evade_speed_mps(),
+            reverse_speed_mps: self.evade_speed_mps(),
             turn_rate_radps: 0.7 * self.cfg.follower.max_turn_rate_radps,
         };
         // Stepped away from: a mover walking straight at the robot (tracked long enough to
@@ -777,7 +777,7 @@ impl Navigator {
             let (s, c) = pose.theta().sin_cos();
             let left_m =
                 -(m.to - pose.position()).dot(&odoless_robot::nalgebra::Vector2::new(c, s));
-            let v = -self.cfg.follower.max_speed_mps * 0.5;
+            let v = -self.evade_speed_mps();
             step.at_goal = left_m <= tolerance;
             step.turning_in_place = false;
             step.cmd = if step.at_goal {
@@ -1176,6 +1176,12 @@ impl Navigator {
             }
         }
         self.hold(robot, estimate)
+    }
+
+    /// The speed of a step out of a mover's way, m/s: what the escape's checks assume, and what
+    /// backing out drives.
+    fn evade_speed_mps(&self) -> f64 {
+        0.5 * self.cfg.follower.max_speed_mps
     }
 
     /// The safety layer's view of this scan: its returns near the robot and the movers, in the

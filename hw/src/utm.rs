@@ -431,17 +431,10 @@ impl<T: Transport> UtmSession<T> {
         if !line.is_ascii() || line.contains(['\n', '\r']) || line.len() < 2 {
             return Err(self.protocol_msg(line, "not a single command line"));
         }
-        let code = line.to_string();
         let mut bytes = line.as_bytes().to_vec();
         bytes.push(b'\n');
-        let _ = self
-            .link
-            .set_timeout(Duration::from_millis(self.params.timeout_ms));
-        self.link
-            .write_all(&bytes)
-            .and_then(|_| self.link.flush())
-            .map_err(|e| self.lost(&code, &e))?;
-        self.await_reply(&code, line.as_bytes())
+        self.write(line, &bytes)?;
+        self.await_reply(line, line.as_bytes())
     }
 
     /// The reply whose echo is `echo`, skipping stream blocks and corrupt frames.
@@ -472,14 +465,18 @@ impl<T: Transport> UtmSession<T> {
     }
 
     fn send(&mut self, req: &Request) -> Result<(), DeviceError> {
-        let bytes = req.encode();
+        self.write(req.command.code(), &req.encode())
+    }
+
+    /// Writes one encoded command (`code` names it in a lost link's error).
+    fn write(&mut self, code: &str, bytes: &[u8]) -> Result<(), DeviceError> {
         let _ = self
             .link
             .set_timeout(Duration::from_millis(self.params.timeout_ms));
         self.link
-            .write_all(&bytes)
+            .write_all(bytes)
             .and_then(|_| self.link.flush())
-            .map_err(|e| self.lost(req.command.code(), &e))
+            .map_err(|e| self.lost(code, &e))
     }
 
     /// The next framed reply before `deadline`. The outer error is the link's (timeout,
