@@ -337,7 +337,8 @@ struct Guard {
     footprint: Footprint,
     stop_m: f64,
     limits: SkidSteerLimits,
-    /// A return of the scan lies in the box ahead of the front (see `something_ahead`).
+    /// A return of the scan (at its median range) lies in the box ahead of the front (see
+    /// [`FrontBox`]).
     ahead: bool,
     /// The scan's returns within reach of the sweep that the map does not explain.
     unmapped: Vec<Point2<f64>>,
@@ -433,11 +434,78 @@ fn near_surface_m(ranges: &[f64], min_range_m: f64) -> f64 {
     best
 }
 
+/// The returns (`(angle, range)`, laser frame) within `radius_m`, each at the median range of
+/// the [`GUARD_RUN`] returns around it.
+fn denoised_points(returns: &[(f64, f64)], radius_m: f64) -> Vec<Point2<f64>> {
+    let mut window = [0.0; GUARD_RUN];
+    returns
+        .windows(GUARD_RUN)
+        .filter_map(|run| {
+            let (a, r) = run[GUARD_RUN / 2];
+            if r > radius_m + 0.05 {
+                return None;
+            }
+            for (w, (_, r)) in window.iter_mut().zip(run) {
+                *w = *r;
+            }
+            window.sort_by(f64::total_cmp);
+            let r = window[GUARD_RUN / 2];
+            let (s, c) = a.sin_cos();
+            (r <= radius_m).then(|| Point2::new(r * c, r * s))
+        })
+        .collect()
+}
+
+/// The centres of `map`'s occupied cells but the specks: those below `speck_log_odds` with
+/// no occupied neighbour.
+fn without_specks(map: &odoless_slam::Map, speck_log_odds: f32) -> Vec<Point2<f64>> {
+    map.occupied_cells()
+        .filter(|&c| map.value(c) >= speck_log_odds || occupied_neighbour(map, c))
+        .map(|c| map.geometry().center_of(c))
+        .collect()
+}
+
+/// Whether one of the 8 cells around `cell` is occupied.
+fn occupied_neighbour(map: &odoless_slam::Map, cell: Cell) -> bool {
+    (-1..=1).any(|dy| {
+        (-1..=1)
+            .any(|dx| (dx, dy) != (0, 0) && map.is_occupied(Cell::new(cell.ix + dx, cell.iy + dy)))
+    })
+}
+
 /// Consecutive returns whose median makes a near surface.
 const NEAR_RUN: usize = 9;
 
 /// Consecutive returns whose median the safety layer takes for the middle one's range.
 const GUARD_RUN: usize = 5;
+
+/// The box ahead of the front that the reactive stop watches, in the laser's frame: a point
+/// in it counts only inside the safety zone (a planned path keeps mapped obstacles outside
+/// it, so this catches what the map does not hold yet, a moving object or an object first
+/// seen up close, and never deadlocks the robot on a valid path).
+#[derive(Clone, Copy, Debug)]
+struct FrontBox {
+    front_m: f64,
+    depth_m: f64,
+    half_width_m: f64,
+    zone_m: f64,
+}
+
+impl FrontBox {
+    fn holds(&self, p: &Point2<f64>) -> bool {
+        p.coords.norm() < self.zone_m
+            && p.x > self.front_m
+            && p.x <= self.front_m + self.depth_m
+            && p.y.abs() <= self.half_width_m
+    }
+
+    /// The farthest a point in the box can be.
+    fn radius_m(&self) -> f64 {
+        (self.front_m + self.depth_m)
+            .hypot(self.half_width_m)
+            .min(self.zone_m)
+    }
+}
 
 /// Why a navigator could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -1016,6 +1084,12 @@ impl Navigator {
                 .filter(|c| map.value(*c) >= min)
                 .map(|c| map.geometry().center_of(c))
                 .collect(),
+            // A speck: one cell hit about once, with no occupied neighbour. A real surface
+            // makes a chain of cells at 1 cm or is hit again by the next scan written; a lone
+            // return in free space is a mixed pixel the filter let through (hidden-obstacle
+            // seed 17: one such cell 4 cm from the goal made it unreachable). The reactive
+            // layer still sees what the matrix leaves out.
+            None if fading => without_specks(map, 1.5 * self.cfg.slam.log_odds_hit),
             _ => map.obstacle_points_m(),
         }
     }
@@ -1053,11 +1127,21 @@ impl Navigator {
         if range <= 0.0 {
             return;
         }
+        // The returns nearer than the SLAM's minimum range too, which its filter drops for the
+        // map (the paper's 15 cm): the box ahead that held the robot reaches nearer than that,
+        // and a replan that does not see what held it plans the same path again.
+        let min_range = self.cfg.slam.min_range_m.min(range);
+        let near = scan
+            .returns(spec)
+            .filter(|&(_, _, r)| r < min_range)
+            .map(|(_, a, r)| Point2::new(r * a.cos(), r * a.sin()));
         let points: Vec<Point2<f64>> = odoless_slam::filter_scan(scan, spec, &self.cfg.slam)
             .points
             .iter()
             .filter(|p| p.range_m <= range)
-            .map(|p| pose.transform_point(&p.local))
+            .map(|p| p.local)
+            .chain(near)
+            .map(|p| pose.transform_point(&p))
             .collect();
         self.occupancy.add_points(&points);
         self.plan_occupancy.add_points(&points);
@@ -1202,27 +1286,16 @@ impl Navigator {
         };
         let stop_m = self.cfg.nav.stop_distance_m;
         let reach = footprint.radius_m() + stop_m;
+        let front_box = self.front_box();
         // Each return at the median range of the GUARD_RUN returns around it: a surface is
         // seen through the range noise, and one noisy return of a wall outside the footprint's
-        // reach (25 mm on a noisy laser) does not stop the robot in every narrow passage.
+        // reach (25 mm on a noisy laser) does not stop the robot in every narrow passage (nor
+        // one 2.5 cm short of a wall at the safety zone's edge in the box ahead: noisy-sensor
+        // seed 26 stood there for 22 s).
         let returns: Vec<(f64, f64)> = scan.returns(spec).map(|(_, a, r)| (a, r)).collect();
-        let mut window = [0.0; GUARD_RUN];
-        let points: Vec<Point2<f64>> = returns
-            .windows(GUARD_RUN)
-            .filter_map(|run| {
-                let (a, r) = run[GUARD_RUN / 2];
-                if r > reach + 0.05 {
-                    return None;
-                }
-                for (w, (_, r)) in window.iter_mut().zip(run) {
-                    *w = *r;
-                }
-                window.sort_by(f64::total_cmp);
-                let r = window[GUARD_RUN / 2];
-                let (s, c) = a.sin_cos();
-                (r <= reach).then(|| Point2::new(r * c, r * s))
-            })
-            .collect();
+        let radius = front_box.map_or(reach, |b| reach.max(b.radius_m()));
+        let points = denoised_points(&returns, radius);
+        let ahead = front_box.is_some_and(|b| points.iter().any(|p| b.holds(p)));
         // What the map does not explain: no mapped obstacle's score kernel reaches it and it
         // lies outside every mapped obstacle's safety zone (so that the noise of a wall's
         // returns never counts, as for the movers): a mover, an object first seen up close, a
@@ -1231,7 +1304,8 @@ impl Navigator {
         let unmapped = points
             .into_iter()
             .filter(|p| {
-                grid.value(grid.geometry().cell_of(local_pose.transform_point(p))) == 0
+                p.coords.norm() <= reach
+                    && grid.value(grid.geometry().cell_of(local_pose.transform_point(p))) == 0
                     && self.occupancy.point_free(pose.transform_point(p))
             })
             .collect();
@@ -1243,31 +1317,25 @@ impl Navigator {
             footprint,
             stop_m,
             limits: self.cfg.limits,
-            ahead: self.something_ahead(scan, spec),
+            ahead,
             unmapped,
             movers,
         }
     }
 
-    /// Whether a return of `scan` lies in front of the robot within the stop distance.
-    fn something_ahead(&self, scan: &odoless_robot::Scan, spec: &odoless_robot::LaserSpec) -> bool {
+    /// The box in front of the robot within the stop distance (`None` with no stop
+    /// distance).
+    fn front_box(&self) -> Option<FrontBox> {
         let d = self.cfg.nav.stop_distance_m;
         if d <= 0.0 {
-            return false;
+            return None;
         }
         let [length, width] = self.cfg.nav.footprint_m;
-        let (front, half) = (0.5 * length, 0.5 * width + SAFETY_MARGIN_M);
-        // Only a return inside the safety zone counts: a planned path keeps mapped obstacles
-        // outside it, so this catches what the map does not hold yet (a moving object, an
-        // object first seen up close), and never deadlocks the robot on a valid path.
-        let zone = self.cfg.planner.inflation_m();
-        scan.returns(spec).any(|(_, a, r)| {
-            if r >= zone {
-                return false;
-            }
-            let (y, x) = a.sin_cos();
-            let (x, y) = (x * r, y * r);
-            x > front && x <= front + d && y.abs() <= half
+        Some(FrontBox {
+            front_m: 0.5 * length,
+            depth_m: d,
+            half_width_m: 0.5 * width + SAFETY_MARGIN_M,
+            zone_m: self.cfg.planner.inflation_m(),
         })
     }
 
@@ -1405,6 +1473,64 @@ fn empty_estimate(pose: Pose2) -> Estimate {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The box ahead reads the returns through their noise: a wall 17 cm ahead, at the safety
+    /// zone's edge, whose returns dip 3 cm short on one beam in four, is not in the box
+    /// (noisy-sensor seed 26 stood before one for 22 s); a surface 12 cm ahead is.
+    #[test]
+    fn the_box_ahead_sees_surfaces_not_noise() {
+        let front_box = FrontBox {
+            front_m: 0.1,
+            depth_m: 0.04,
+            half_width_m: 0.09,
+            zone_m: 0.16,
+        };
+        let wall = |x: f64| -> Vec<(f64, f64)> {
+            (0..200)
+                .map(|i| {
+                    let a = (f64::from(i) - 100.0).to_radians() * 0.25;
+                    let r = x / a.cos() + if i % 4 == 0 { -0.03 } else { 0.005 };
+                    (a, r)
+                })
+                .collect()
+        };
+        let far = wall(0.17);
+        assert!(far.iter().any(|&(a, r)| {
+            let p = Point2::new(r * a.cos(), r * a.sin());
+            front_box.holds(&p)
+        }));
+        let seen = |returns: &[(f64, f64)]| {
+            denoised_points(returns, front_box.radius_m())
+                .iter()
+                .any(|p| front_box.holds(p))
+        };
+        assert!(!seen(&far));
+        assert!(seen(&wall(0.12)));
+    }
+
+    /// A lone cell hit once is a speck and stays out of the matrix; a wall's cells, or the same
+    /// cell hit by a second scan, go in.
+    #[test]
+    fn a_speck_stays_out_of_the_matrix() {
+        let params = odoless_slam::SlamParams::default();
+        let mut map = odoless_slam::Map::new(&params);
+        let wall: Vec<Point2<f64>> = (-20..=20)
+            .map(|i| Point2::new(1.005, f64::from(i) * 0.01 + 0.005))
+            .collect();
+        let speck = Point2::new(0.505, 0.505);
+        let mut points = wall.clone();
+        points.push(speck);
+        map.insert_scan(&Pose2::identity(), &points, &[]);
+        let at =
+            |cells: &[Point2<f64>], p: Point2<f64>| cells.iter().any(|c| (c - p).norm() < 0.01);
+        let threshold = 1.5 * params.log_odds_hit;
+        let kept = without_specks(&map, threshold);
+        assert!(!at(&kept, speck), "{kept:?}");
+        assert!(wall.iter().all(|p| at(&kept, *p)), "{kept:?}");
+        assert_eq!(kept.len(), map.occupied_cells().count() - 1);
+        map.insert_scan(&Pose2::identity(), &[speck], &[]);
+        assert!(at(&without_specks(&map, threshold), speck));
+    }
 
     /// A wall 11 cm away is a near surface through the noise; a wall 17 cm away whose noisy
     /// returns dip under 15 cm on one beam in four is not, nor is a lone mixed return.

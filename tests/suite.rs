@@ -48,7 +48,9 @@ scenario_test!(building_30m, "building-30m");
 /// regressions: a speculative physics contact counted as a collision with 1.4–1.7 cm of
 /// clearance (paper-arena seeds 7 and 20, noisy-sensor seed 12), and in the corridor a jump
 /// of 0.31 m back to the wide window's best pose along the walls (seed 21), after which the
-/// SLAM never caught up.
+/// SLAM never caught up. Over 50 seeds: noisy-sensor seeds 20 and 26 stood for the rest of
+/// the run before a safety zone's edge whose noisy returns dipped into the box ahead of the
+/// front, and hidden-obstacle seed 17 found its goal blocked by one stray cell (a speck).
 #[test]
 fn runs_that_once_failed_in_a_sweep_pass() {
     for (name, seed) in [
@@ -56,6 +58,9 @@ fn runs_that_once_failed_in_a_sweep_pass() {
         ("paper-arena", 20),
         ("noisy-sensor", 12),
         ("corridor", 21),
+        ("noisy-sensor", 20),
+        ("noisy-sensor", 26),
+        ("hidden-obstacle", 17),
     ] {
         let file = format!("scenarios/{name}.toml");
         let s = load_with_overrides(Path::new(&file), &[format!("seed={seed}")]).unwrap();

@@ -530,11 +530,30 @@ impl LoopCloser {
             let g_max = u32::from(submap.grid.max_value());
             let min_fit = p.min_fit.max(p.min_fit_ratio * kf.fit.min(1.0));
             let min_score = (min_fit * (kf.sparse.len() as f64) * f64::from(g_max)).ceil();
-            // The scan rotated and the roots bounded once, for the search and for the test of
-            // a second optimum elsewhere.
-            let prepared = Prepared::new(&submap.grid, &kf.sparse, &guess, &window, None);
+            let res = submap.grid.geometry().resolution_m;
+            let chain = (k - submap.first).max(1) as f64;
+            let allowed_m = p.max_correction_sigmas * p.sequential_sigma_m * chain.sqrt();
+            // A closure may move the keyframe at most `allowed_m`, so the search for it need
+            // only cover that (and two cells beyond, which are too far whatever they score):
+            // on a short chain, a fraction of the window. Whether a better place lies in the
+            // rest of the window is the test of a second optimum elsewhere, over the whole
+            // window, done for the matches that passed the others: the same closures as a
+            // search of the whole window, which would have turned such a place away as too far
+            // or on the border.
+            let narrowed = p.max_correction_sigmas > 0.0
+                && p.ambiguity_ratio < 1.0
+                && p.ambiguity_elsewhere_m > 0.0;
+            let near = if narrowed {
+                let cells = (allowed_m / res).ceil() as i32 + 2;
+                SearchWindow {
+                    linear_cells: window.linear_cells.min(cells),
+                    ..window
+                }
+            } else {
+                window
+            };
             let no_prior = Penalty::default();
-            let at_least = |min_score: u32, exclude: Option<Exclusion>| {
+            let at_least = |prepared: &Prepared, min_score: u32, exclude: Option<Exclusion>| {
                 prepared.search(
                     &no_prior,
                     Only {
@@ -543,7 +562,10 @@ impl LoopCloser {
                     },
                 )
             };
-            let Some(opt) = at_least(min_score as u32, None) else {
+            // The scan rotated and the roots bounded once, for the search and (when the search
+            // covered the whole window) for the test of a second optimum elsewhere.
+            let prepared = Prepared::new(&submap.grid, &kf.sparse, &guess, &near, None);
+            let Some(opt) = at_least(&prepared, min_score as u32, None) else {
                 continue;
             };
             // An optimum on the window's border may be the edge of a ridge that goes on
@@ -551,10 +573,7 @@ impl LoopCloser {
             if window.on_border(opt.z) {
                 continue;
             }
-            let res = submap.grid.geometry().resolution_m;
             let mut pose = window.pose_of(&guess, opt.z, res);
-            let chain = (k - submap.first).max(1) as f64;
-            let allowed_m = p.max_correction_sigmas * p.sequential_sigma_m * chain.sqrt();
             let (cx, cy) = (f64::from(opt.z.dx) * res, f64::from(opt.z.dy) * res);
             if p.max_correction_sigmas > 0.0 && (cx.abs() > allowed_m || cy.abs() > allowed_m) {
                 self.stats.too_far += 1;
@@ -575,6 +594,11 @@ impl LoopCloser {
             if p.ambiguity_ratio < 1.0
                 && p.ambiguity_elsewhere_m > 0.0
                 && at_least(
+                    &if near == window {
+                        prepared
+                    } else {
+                        Prepared::new(&submap.grid, &kf.sparse, &guess, &window, None)
+                    },
                     (p.ambiguity_ratio * f64::from(opt.score)).ceil() as u32,
                     Some(Exclusion {
                         dx: opt.z.dx,
