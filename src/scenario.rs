@@ -325,11 +325,13 @@ impl Scenario {
                         center_m: p,
                         size_m: [2.0 * r, 2.0 * r],
                         angle_deg: rng.random_range(0.0..90.0),
+                        reflectivity: 1.0,
                     }
                 } else {
                     ObjectConfig::Cylinder {
                         center_m: p,
                         radius_m: r,
+                        reflectivity: 1.0,
                     }
                 });
                 break;
@@ -345,8 +347,10 @@ fn bounding_circle(o: &ObjectConfig) -> ([f64; 2], f64) {
         ObjectConfig::Box {
             center_m, size_m, ..
         } => (*center_m, 0.5 * size_m[0].hypot(size_m[1])),
-        ObjectConfig::Cylinder { center_m, radius_m } => (*center_m, *radius_m),
-        ObjectConfig::Polygon { points_m } => {
+        ObjectConfig::Cylinder {
+            center_m, radius_m, ..
+        } => (*center_m, *radius_m),
+        ObjectConfig::Polygon { points_m, .. } => {
             let n = points_m.len().max(1) as f64;
             let c = [
                 points_m.iter().map(|p| p[0]).sum::<f64>() / n,

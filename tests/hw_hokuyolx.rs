@@ -196,6 +196,21 @@ fn hokuyolx_receives_the_simulator_scans() {
             assert_eq!(Some(intens), want.intensities, "scan {i}: intensities");
         }
     }
+    // Issue 16 item 6: the intensities hokuyolx reads from ME are the model's, so they change
+    // from scan to scan (noise) and from beam to beam (range, incidence, surface).
+    let me: Vec<Vec<u32>> = scans
+        .iter()
+        .filter(|s| s[0] == "ME")
+        .map(|s| serde_json::from_value(s[3].clone()).unwrap())
+        .collect();
+    assert!(me.len() >= 2, "{} ME scans", me.len());
+    assert!(me.windows(2).all(|w| w[0] != w[1]), "ME intensities repeat");
+    let distinct: std::collections::BTreeSet<u32> = me[0].iter().copied().collect();
+    assert!(
+        distinct.len() > 100,
+        "{} distinct intensities",
+        distinct.len()
+    );
     // Remaining counts of the finite streams, and live timestamps.
     let pending: Vec<i64> = scans[1..6].iter().map(|s| s[4].as_i64().unwrap()).collect();
     assert_eq!(pending, [4, 3, 2, 1, 0]);

@@ -41,6 +41,32 @@ fn missing_arena_is_an_error() {
 }
 
 #[test]
+fn a_malformed_reflectivity_names_file_line_and_key() {
+    // Issue 16 item 6: out of range or of the wrong type, on an object, the walls or a mover.
+    let object = |v: &str| {
+        format!(
+            "name = \"x\"\n[world.arena]\n[[world.objects]]\nshape = \"cylinder\"\n\
+             center_m = [1.0, 1.0]\nradius_m = 0.1\nreflectivity = {v}\n"
+        )
+    };
+    for v in ["-1.0", "0.0", "1e9", "nan", "\"shiny\""] {
+        let err = parse(&object(v)).unwrap_err().to_string();
+        assert!(err.starts_with("bad.toml:"), "{v}: {err}");
+        assert!(err.contains("reflectivity"), "{v}: {err}");
+    }
+    let err = parse(&object("-1.0")).unwrap_err().to_string();
+    assert!(err.contains("got -1"), "{err}");
+    let walls = "name = \"x\"\n[world.arena]\nwidth_m = 2.0\nreflectivity = -2\n";
+    let err = parse(walls).unwrap_err().to_string();
+    assert!(err.starts_with("bad.toml:4:"), "{err}");
+    assert!(err.contains("reflectivity"), "{err}");
+    // A good value is read and the default is 1.
+    let s = parse(&object("0.4")).unwrap();
+    assert_eq!(s.world.objects[0].reflectivity(), 0.4);
+    assert_eq!(s.world.arena.reflectivity, 1.0);
+}
+
+#[test]
 fn impossible_values_name_the_key() {
     let text = "name = \"x\"\n[world.arena]\n[robot]\nslip = 0.5\n";
     let err = parse(text).unwrap_err().to_string();
@@ -124,16 +150,16 @@ fn paper_arena_hides_one_object_from_the_start_pose() {
     let mut hidden = 0;
     for o in &s.world.objects {
         let near = |p: &Point2<f64>| match o {
-            odoless_sim::ObjectConfig::Cylinder { center_m, radius_m } => {
-                ((p.x - center_m[0]).hypot(p.y - center_m[1]) - radius_m).abs() < 0.01
-            }
+            odoless_sim::ObjectConfig::Cylinder {
+                center_m, radius_m, ..
+            } => ((p.x - center_m[0]).hypot(p.y - center_m[1]) - radius_m).abs() < 0.01,
             odoless_sim::ObjectConfig::Box {
                 center_m, size_m, ..
             } => {
                 (p.x - center_m[0]).hypot(p.y - center_m[1])
                     < 0.5 * size_m[0].hypot(size_m[1]) + 0.01
             }
-            odoless_sim::ObjectConfig::Polygon { points_m } => points_m
+            odoless_sim::ObjectConfig::Polygon { points_m, .. } => points_m
                 .iter()
                 .any(|v| (p.x - v[0]).hypot(p.y - v[1]) < 0.35),
         };

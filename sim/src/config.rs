@@ -49,6 +49,10 @@ pub struct MoverConfig {
     /// When it leaves the world for good, seconds. Default: never.
     #[serde(default)]
     pub disappear_s: Option<f64>,
+    /// How strongly it returns the laser, relative to a painted wall (at most
+    /// [`MAX_REFLECTIVITY`]). Default 1.
+    #[serde(default = "one", deserialize_with = "reflectivity")]
+    pub reflectivity: f64,
 }
 
 impl MoverConfig {
@@ -130,6 +134,10 @@ pub struct ArenaConfig {
     pub height_m: f64,
     /// Wall thickness, metres, outside the inner rectangle. Default 0.05.
     pub wall_thickness_m: f64,
+    /// How strongly the walls return the laser, relative to a painted wall (at most
+    /// [`MAX_REFLECTIVITY`]). Default 1.
+    #[serde(deserialize_with = "reflectivity")]
+    pub reflectivity: f64,
 }
 
 impl Default for ArenaConfig {
@@ -138,8 +146,55 @@ impl Default for ArenaConfig {
             width_m: 2.0,
             height_m: 2.0,
             wall_thickness_m: 0.05,
+            reflectivity: 1.0,
         }
     }
+}
+
+/// The largest reflectivity a scenario may give: a retro-reflector returns about five times
+/// what a painted wall does at the UTM-30LX (the recorded real scan's brightest return, 16219,
+/// beside its walls' ≈ 3000), so 20 leaves room without admitting nonsense.
+pub const MAX_REFLECTIVITY: f64 = 20.0;
+
+/// Reads a `reflectivity` key: how strongly a surface returns the laser relative to the
+/// surfaces of the recorded real UTM-30LX scan (painted walls and furniture: 1). The
+/// intensity is proportional to it. It must lie in (0, [`MAX_REFLECTIVITY`]]; anything else
+/// is an error at the key's line.
+fn reflectivity<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    /// Names the key in a type error too: inside an object (an internally tagged enum) the
+    /// error's position is the object's table, so the message has to say which key.
+    struct Visitor;
+    impl serde::de::Visitor<'_> for Visitor {
+        type Value = f64;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            write!(f, "a reflectivity: a number in (0, {MAX_REFLECTIVITY}]")
+        }
+        fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<f64, E> {
+            check_reflectivity(v).map_err(E::custom)?;
+            Ok(v)
+        }
+        fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<f64, E> {
+            self.visit_f64(v as f64)
+        }
+        fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<f64, E> {
+            self.visit_f64(v as f64)
+        }
+    }
+    d.deserialize_f64(Visitor)
+}
+
+fn check_reflectivity(v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 && v <= MAX_REFLECTIVITY {
+        Ok(())
+    } else {
+        Err(format!(
+            "reflectivity must lie in (0, {MAX_REFLECTIVITY}] (1 = a painted wall), got {v}"
+        ))
+    }
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A static object.
@@ -155,6 +210,10 @@ pub enum ObjectConfig {
         /// Rotation, degrees counter-clockwise. Default 0.
         #[serde(default)]
         angle_deg: f64,
+        /// How strongly it returns the laser, relative to a painted wall (at most
+        /// [`MAX_REFLECTIVITY`]). Default 1.
+        #[serde(default = "one", deserialize_with = "reflectivity")]
+        reflectivity: f64,
     },
     /// A circle (an upright cylinder seen from above).
     Cylinder {
@@ -162,13 +221,32 @@ pub enum ObjectConfig {
         center_m: [f64; 2],
         /// Radius, metres.
         radius_m: f64,
+        /// How strongly it returns the laser, relative to a painted wall (at most
+        /// [`MAX_REFLECTIVITY`]). Default 1.
+        #[serde(default = "one", deserialize_with = "reflectivity")]
+        reflectivity: f64,
     },
     /// A polygon, convex or not (an L-shaped wall, a U of shelves), its vertices in order
     /// round the outline; an outline that crosses itself is an error.
     Polygon {
         /// Vertices, metres.
         points_m: Vec<[f64; 2]>,
+        /// How strongly it returns the laser, relative to a painted wall (at most
+        /// [`MAX_REFLECTIVITY`]). Default 1.
+        #[serde(default = "one", deserialize_with = "reflectivity")]
+        reflectivity: f64,
     },
+}
+
+impl ObjectConfig {
+    /// How strongly the object returns the laser (1 = a painted wall).
+    pub fn reflectivity(&self) -> f64 {
+        match self {
+            ObjectConfig::Box { reflectivity, .. }
+            | ObjectConfig::Cylinder { reflectivity, .. }
+            | ObjectConfig::Polygon { reflectivity, .. } => *reflectivity,
+        }
+    }
 }
 
 /// The skid-steer robot (Mandow et al. 2007).
@@ -238,6 +316,16 @@ pub struct LaserConfig {
     pub mixed_pixel_min_jump_m: f64,
     /// Probability that a beam returns nothing at random (code 3, a dropout). Default 0.002.
     pub dropout_rate: f64,
+    /// Intensity (`ME`) of a reflectivity-1 surface at 1 m and normal incidence. Default 3200
+    /// (fitted to the recorded real UTM-30LX scan; see the README's intensity section).
+    pub intensity_at_1m: f64,
+    /// The intensity falls as range^−p: this is p. Default 0.32 (fitted).
+    pub intensity_range_exponent: f64,
+    /// The intensity falls as cos(incidence)^q: this is q. Default 0.23 (fitted).
+    pub intensity_incidence_exponent: f64,
+    /// Relative σ of the intensity noise, drawn from its own seeded stream (so intensities never
+    /// change the ranges). Default 0.0073 (fitted).
+    pub intensity_noise: f64,
     /// Turns all noise, mixed pixels and dropouts off (ranges still quantised to mm).
     /// Default false.
     pub noise_free: bool,
@@ -258,6 +346,10 @@ impl Default for LaserConfig {
             mixed_pixel_rate: 0.7,
             mixed_pixel_min_jump_m: 0.05,
             dropout_rate: 0.002,
+            intensity_at_1m: 3200.0,
+            intensity_range_exponent: 0.32,
+            intensity_incidence_exponent: 0.23,
+            intensity_noise: 0.0073,
             noise_free: false,
         }
     }
@@ -311,6 +403,24 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), String> {
         let a = &self.world.arena;
         positive("world.arena.width_m", a.width_m)?;
+        let reflectivities = std::iter::once(("world.arena".to_string(), a.reflectivity))
+            .chain(
+                self.world
+                    .objects
+                    .iter()
+                    .enumerate()
+                    .map(|(i, o)| (format!("world.objects[{i}]"), o.reflectivity())),
+            )
+            .chain(
+                self.world
+                    .movers
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| (format!("world.movers[{i}]"), m.reflectivity)),
+            );
+        for (key, v) in reflectivities {
+            check_reflectivity(v).map_err(|e| format!("{key}.{e}"))?;
+        }
         positive("world.arena.height_m", a.height_m)?;
         positive("world.arena.wall_thickness_m", a.wall_thickness_m)?;
         for (i, o) in self.world.objects.iter().enumerate() {
@@ -322,7 +432,7 @@ impl SimConfig {
                 ObjectConfig::Cylinder { radius_m, .. } => {
                     positive(&format!("world.objects[{i}].radius_m"), *radius_m)?;
                 }
-                ObjectConfig::Polygon { points_m } => {
+                ObjectConfig::Polygon { points_m, .. } => {
                     crate::polygon::check_simple(points_m)
                         .map_err(|why| format!("world.objects[{i}].points_m: the polygon {why}"))?;
                 }
@@ -394,6 +504,19 @@ impl SimConfig {
         probability("laser.mixed_pixel_rate", l.mixed_pixel_rate)?;
         probability("laser.dropout_rate", l.dropout_rate)?;
         positive("laser.mixed_pixel_min_jump_m", l.mixed_pixel_min_jump_m)?;
+        positive("laser.intensity_at_1m", l.intensity_at_1m)?;
+        let intensity_shape = [
+            l.intensity_range_exponent,
+            l.intensity_incidence_exponent,
+            l.intensity_noise,
+        ];
+        if !intensity_shape.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return Err(
+                "laser.intensity_range_exponent, intensity_incidence_exponent and \
+                        intensity_noise must be finite and not negative"
+                    .into(),
+            );
+        }
         if l.beam_divergence_mrad < 0.0 {
             return Err("laser.beam_divergence_mrad must not be negative".into());
         }

@@ -1,4 +1,4 @@
-//! The simulated Hokuyo UTM-30LX: ray casts, range noise, mixed pixels, dropouts.
+//! The simulated Hokuyo UTM-30LX: ray casts, range noise, mixed pixels, dropouts, intensities.
 //!
 //! What it knows: the geometry of the world (through rapier's query pipeline) and the robot's
 //! pose at each beam's time. What it produces: exactly what the real device reports — ranges in
@@ -91,22 +91,29 @@ pub(crate) fn interpolate(a: &Pose2, b: &Pose2, u: f64) -> Pose2 {
     )
 }
 
-/// The laser model with its own seeded random stream and scratch buffers.
+/// The laser model with its own seeded random streams and scratch buffers.
 pub struct SimLaser {
     cfg: LaserConfig,
     rng: ChaCha8Rng,
+    /// The intensity noise: stream 1 of the range noise's seed, so that intensities never
+    /// shift the range noise (which the SLAM's results depend on).
+    intensity_rng: ChaCha8Rng,
     origins: Vec<Vector>,
     angles: Vec<f32>,
     hits: Vec<Option<Hit>>,
 }
 
 impl SimLaser {
-    /// A laser with the given model, drawing its noise from `rng`.
+    /// A laser with the given model, drawing its range noise from `rng` and its intensity
+    /// noise from another stream of the same seed.
     pub fn new(cfg: &LaserConfig, rng: ChaCha8Rng) -> Self {
         let n = cfg.spec.step_count();
+        let mut intensity_rng = rng.clone();
+        intensity_rng.set_stream(rng.get_stream().wrapping_add(1));
         Self {
             cfg: cfg.clone(),
             rng,
+            intensity_rng,
             origins: Vec::with_capacity(n),
             angles: Vec::with_capacity(n),
             hits: Vec::with_capacity(n),
@@ -227,7 +234,7 @@ impl SimLaser {
                 (range_mm, label)
             };
             intensities.push(if range_mm >= spec.dmin_mm {
-                intensity(r_m, f64::from(hit.cos_incidence))
+                self.intensity(&hit)
             } else {
                 0
             });
@@ -250,6 +257,28 @@ impl SimLaser {
             .sigma_min_mm
             .max(c.sigma_per_m_mm * r_m + c.sigma_offset_mm);
         base * (1.0 + c.incidence_gain * (1.0 / cos_incidence.max(1e-3) - 1.0))
+    }
+
+    /// The intensity of a return from `hit` (that of the beam's centre line, mixed pixels
+    /// included): `I₁ · ρ · r^−p · cos^q θ · (1 + σ_I·z)`, with r in metres (below 0.1 m taken
+    /// as 0.1 m: the near field is not modelled), rounded and clamped to what 3 ME characters
+    /// hold. The constants were fitted to the recorded real UTM-30LX scan (README).
+    fn intensity(&mut self, hit: &Hit) -> u32 {
+        let c = &self.cfg;
+        let r_m = f64::from(hit.range_m).max(0.1);
+        let cos = f64::from(hit.cos_incidence).clamp(0.0, 1.0);
+        let mean = c.intensity_at_1m
+            * f64::from(hit.reflectivity)
+            * r_m.powf(-c.intensity_range_exponent)
+            * cos.powf(c.intensity_incidence_exponent);
+        let z: f64 = if c.noise_free {
+            0.0
+        } else {
+            self.intensity_rng.sample(StandardNormal)
+        };
+        (mean * (1.0 + c.intensity_noise * z))
+            .round()
+            .clamp(1.0, f64::from(MAX_INTENSITY)) as u32
     }
 
     /// A mixed range for beam `i`, when its footprint straddles a depth discontinuity and the
@@ -288,10 +317,8 @@ fn is_code(label: BeamLabel) -> bool {
     matches!(label, BeamLabel::NoReturn | BeamLabel::Dropout)
 }
 
-/// A plausible return intensity: strongest at short range and normal incidence.
-fn intensity(r_m: f64, cos_incidence: f64) -> u32 {
-    (500.0 + 9000.0 * cos_incidence / (1.0 + 0.05 * r_m * r_m)).round() as u32
-}
+/// The largest intensity `ME`'s 3-character encoding carries (18 bits).
+const MAX_INTENSITY: u32 = (1 << 18) - 1;
 
 #[cfg(test)]
 mod tests {

@@ -18,6 +18,8 @@ struct Item {
     handle: ColliderHandle,
     /// The collider is an axis-aligned cuboid equal to this box.
     exact_box: bool,
+    /// Its surface's reflectivity (scenario key `reflectivity`).
+    reflectivity: f32,
 }
 
 /// The first surface a ray meets.
@@ -27,6 +29,8 @@ pub struct RayHit {
     pub range_m: f32,
     /// |cos| of the angle between the ray and the surface normal.
     pub cos_incidence: f32,
+    /// The reflectivity of the surface hit (1 = a painted wall).
+    pub reflectivity: f32,
 }
 
 /// A snapshot of the colliders' boxes for one sweep.
@@ -50,6 +54,7 @@ impl<'a> SweepScene<'a> {
                     maxs: [b.maxs.x, b.maxs.y],
                     handle,
                     exact_box,
+                    reflectivity: crate::world::reflectivity_of(c),
                 }
             })
             .collect();
@@ -86,17 +91,18 @@ impl<'a> SweepScene<'a> {
                 best = Some(RayHit {
                     range_m: enter,
                     cos_incidence: if x_face { dir.x.abs() } else { dir.y.abs() }.min(1.0),
+                    reflectivity: it.reflectivity,
                 });
                 continue;
             }
-            self.cast_one(it.handle, &ray, &mut best, &mut best_t);
+            self.cast_one(it, &ray, &mut best, &mut best_t);
         }
         best
     }
 
     /// parry2d's exact ray cast on one collider; keeps the hit when it is the nearest so far.
-    fn cast_one(&self, h: ColliderHandle, ray: &Ray, best: &mut Option<RayHit>, best_t: &mut f32) {
-        let c = &self.colliders[h];
+    fn cast_one(&self, it: &Item, ray: &Ray, best: &mut Option<RayHit>, best_t: &mut f32) {
+        let c = &self.colliders[it.handle];
         if let Some(hit) = c
             .shape()
             .cast_ray_and_get_normal(c.position(), ray, *best_t, true)
@@ -106,6 +112,7 @@ impl<'a> SweepScene<'a> {
             *best = Some(RayHit {
                 range_m: hit.time_of_impact,
                 cos_incidence: ray.dir.dot(hit.normal).abs().min(1.0),
+                reflectivity: it.reflectivity,
             });
         }
     }
@@ -116,7 +123,7 @@ impl<'a> SweepScene<'a> {
         let mut best: Option<RayHit> = None;
         let mut best_t = max_m;
         for it in &self.items {
-            self.cast_one(it.handle, &ray, &mut best, &mut best_t);
+            self.cast_one(it, &ray, &mut best, &mut best_t);
         }
         best
     }

@@ -10,6 +10,18 @@ pub(crate) fn vec2(p: [f64; 2]) -> Vector {
     Vector::new(p[0] as f32, p[1] as f32)
 }
 
+/// A collider's `user_data` holds its surface's reflectivity (f32 bits), which the laser's
+/// intensity model reads back through [`reflectivity_of`].
+pub(crate) fn with_reflectivity(col: ColliderBuilder, reflectivity: f64) -> ColliderBuilder {
+    col.user_data(u128::from((reflectivity as f32).to_bits()))
+}
+
+/// The reflectivity [`with_reflectivity`] stored in a collider (the robot's own collider,
+/// which stores none, reads 0, and the laser never sees it).
+pub(crate) fn reflectivity_of(c: &Collider) -> f32 {
+    f32::from_bits(c.user_data as u32)
+}
+
 /// Inserts the arena walls and the objects of `cfg` into `physics` as fixed colliders.
 /// Returns their handles, walls first.
 pub fn build_static_world(
@@ -28,6 +40,7 @@ pub fn build_static_world(
     let mut handles = Vec::new();
     for (c, he) in walls {
         let col = ColliderBuilder::cuboid(he[0] as f32, he[1] as f32).translation(vec2(c));
+        let col = with_reflectivity(col, a.reflectivity);
         handles.push(physics.insert_collider(col, None));
     }
     for (i, o) in cfg.objects.iter().enumerate() {
@@ -36,17 +49,20 @@ pub fn build_static_world(
                 center_m,
                 size_m,
                 angle_deg,
+                ..
             } => ColliderBuilder::cuboid(0.5 * size_m[0] as f32, 0.5 * size_m[1] as f32)
                 .translation(vec2(*center_m))
                 .rotation(angle_deg.to_radians() as f32),
-            ObjectConfig::Cylinder { center_m, radius_m } => {
-                ColliderBuilder::ball(*radius_m as f32).translation(vec2(*center_m))
+            ObjectConfig::Cylinder {
+                center_m, radius_m, ..
+            } => ColliderBuilder::ball(*radius_m as f32).translation(vec2(*center_m)),
+            ObjectConfig::Polygon { points_m, .. } => {
+                polygon_collider(points_m).map_err(|why| {
+                    SimError::Config(format!("world.objects[{i}].points_m: the polygon {why}"))
+                })?
             }
-            ObjectConfig::Polygon { points_m } => polygon_collider(points_m).map_err(|why| {
-                SimError::Config(format!("world.objects[{i}].points_m: the polygon {why}"))
-            })?,
         };
-        handles.push(physics.insert_collider(col, None));
+        handles.push(physics.insert_collider(with_reflectivity(col, o.reflectivity()), None));
     }
     Ok(handles)
 }
@@ -81,7 +97,10 @@ pub fn build_movers(physics: &mut PhysicsWorld, cfg: &WorldConfig) -> Vec<RigidB
             let body =
                 RigidBodyBuilder::kinematic_position_based().translation(vec2(m.place_at(i, 0.0)));
             physics
-                .insert(body, ColliderBuilder::ball(m.radius_m as f32))
+                .insert(
+                    body,
+                    with_reflectivity(ColliderBuilder::ball(m.radius_m as f32), m.reflectivity),
+                )
                 .0
         })
         .collect()

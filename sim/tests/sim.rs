@@ -60,6 +60,7 @@ fn noise_free_ranges_equal_the_analytic_distance() {
             center_m: [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])],
             size_m: [b[0] - a[0], b[1] - a[1]],
             angle_deg: 0.0,
+            reflectivity: 1.0,
         })
         .collect();
     for start in [[1.0, 1.0, 0.0], [0.8, 0.6, 37.0], [1.2, 1.4, -120.0]] {
@@ -135,11 +136,13 @@ fn mixed_pixels_only_at_depth_jumps_and_labels_agree_with_ranges() {
         ObjectConfig::Cylinder {
             center_m: [0.7, 1.2],
             radius_m: 0.08,
+            reflectivity: 1.0,
         },
         ObjectConfig::Box {
             center_m: [1.4, 1.1],
             size_m: [0.2, 0.3],
             angle_deg: 20.0,
+            reflectivity: 1.0,
         },
     ];
     let mut cfg = config(objects, [1.0, 0.4, 90.0], false);
@@ -197,6 +200,7 @@ fn scans(seed: u64, n: usize) -> Vec<Vec<u32>> {
         vec![ObjectConfig::Cylinder {
             center_m: [0.6, 1.2],
             radius_m: 0.1,
+            reflectivity: 1.0,
         }],
         [1.0, 0.5, 90.0],
         false,
@@ -297,6 +301,7 @@ fn turn_beside_a_post(gap_m: f64, seconds: f64) -> (u64, f64) {
         vec![ObjectConfig::Cylinder {
             center_m: [1.0 + reach + gap_m + 0.08, 1.0],
             radius_m: 0.08,
+            reflectivity: 1.0,
         }],
         [1.0, 1.0, 0.0],
         true,
@@ -337,6 +342,7 @@ fn start_inside_an_obstacle_is_an_error() {
         vec![ObjectConfig::Cylinder {
             center_m: [1.0, 1.0],
             radius_m: 0.2,
+            reflectivity: 1.0,
         }],
         [1.0, 1.0, 0.0],
         true,
@@ -353,15 +359,18 @@ fn the_sweep_scene_finds_the_same_first_hit_as_every_collider() {
     let objects = vec![
         ObjectConfig::Polygon {
             points_m: vec![[1.45, 0.45], [1.75, 0.45], [1.6, 0.75]],
+            reflectivity: 1.0,
         },
         ObjectConfig::Box {
             center_m: [0.4, 1.45],
             size_m: [0.3, 0.12],
             angle_deg: 30.0,
+            reflectivity: 1.0,
         },
         ObjectConfig::Cylinder {
             center_m: [1.0, 1.3],
             radius_m: 0.06,
+            reflectivity: 1.0,
         },
     ];
     let sim = Sim::new(&config(objects, [1.0, 0.3, 90.0], true), 1).unwrap();
@@ -406,6 +415,7 @@ fn a_moving_obstacle_follows_its_path_and_the_laser_sees_it() {
         waits_s: vec![],
         appear_s: 0.0,
         disappear_s: None,
+        reflectivity: 1.0,
     });
     let mut sim = Sim::new(&cfg, 1).unwrap();
     let mut ahead = Vec::new();
@@ -439,6 +449,7 @@ fn a_mover_appears_waits_at_a_waypoint_and_disappears() {
         waits_s: vec![0.0, 2.0, 0.0],
         appear_s: 1.0,
         disappear_s: Some(5.0),
+        reflectivity: 1.0,
     });
     let m = cfg.world.movers[0].clone();
     // 0.6 m at 0.5 m/s: at the doorway at 1.2 s, there until 3.2 s, at the end at 4.4 s.
@@ -491,7 +502,10 @@ fn a_concave_polygon_keeps_its_notch_and_a_crossed_one_is_an_error() {
         [0.5, 1.6],
     ];
     let cfg = config(
-        vec![ObjectConfig::Polygon { points_m: l }],
+        vec![ObjectConfig::Polygon {
+            points_m: l,
+            reflectivity: 1.0,
+        }],
         [1.8, 1.4, 180.0],
         true,
     );
@@ -503,6 +517,7 @@ fn a_concave_polygon_keeps_its_notch_and_a_crossed_one_is_an_error() {
     let crossed = config(
         vec![ObjectConfig::Polygon {
             points_m: vec![[0.2, 0.2], [0.8, 0.4], [0.8, 0.2], [0.2, 0.6]],
+            reflectivity: 1.0,
         }],
         [1.5, 1.5, 0.0],
         true,
@@ -514,4 +529,133 @@ fn a_concave_polygon_keeps_its_notch_and_a_crossed_one_is_an_error() {
         err.to_string().contains("world.objects[0].points_m") && err.to_string().contains("cross"),
         "{err}"
     );
+}
+
+/// Issue 16 item 6: twenty scans standing before a dark box, a bright cylinder and the walls.
+fn intensity_scans(cfg: &SimConfig, seed: u64) -> Vec<odoless_robot::Scan> {
+    let mut sim = Sim::new(cfg, seed).unwrap();
+    (0..20).map(|_| sim.next_scan().unwrap()).collect()
+}
+
+fn intensity_room(intensity_noise: f64) -> SimConfig {
+    let mut cfg = config(
+        vec![
+            // Straight ahead (step 540), 0.5 m away, reflecting half as much as a wall.
+            ObjectConfig::Box {
+                center_m: [1.0, 0.9],
+                size_m: [0.3, 0.2],
+                angle_deg: 0.0,
+                reflectivity: 0.5,
+            },
+            // To the right, twice as bright.
+            ObjectConfig::Cylinder {
+                center_m: [1.6, 0.3],
+                radius_m: 0.1,
+                reflectivity: 2.0,
+            },
+        ],
+        [1.0, 0.3, 90.0],
+        false,
+    );
+    cfg.laser.intensity_noise = intensity_noise;
+    cfg
+}
+
+#[test]
+fn intensities_fall_with_range_and_incidence_differ_by_surface_and_are_noisy() {
+    let cfg = intensity_room(LaserConfig::default().intensity_noise);
+    let scans = intensity_scans(&cfg, 3);
+    let mean = |i: usize| {
+        let v: Vec<f64> = scans
+            .iter()
+            .map(|s| f64::from(s.intensities.as_ref().unwrap()[i]))
+            .collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
+        (m, sd)
+    };
+    // Noisy: σ > 0 over 20 scans on every beam that returned, about the model's 0.73 %.
+    let valid: Vec<usize> = (0..1081)
+        .filter(|i| scans.iter().all(|s| s.ranges_mm[*i] >= 23))
+        .collect();
+    assert!(
+        valid.len() > 900,
+        "{} beams returned in every scan",
+        valid.len()
+    );
+    let rel: Vec<f64> = valid
+        .iter()
+        .map(|i| {
+            let (m, sd) = mean(*i);
+            sd / m
+        })
+        .collect();
+    assert!(
+        rel.iter().all(|r| *r > 0.0),
+        "a beam's intensity never changed"
+    );
+    let mean_rel = rel.iter().sum::<f64>() / rel.len() as f64;
+    assert!((0.004..0.012).contains(&mean_rel), "relative σ {mean_rel}");
+    // The back wall behind the sides of the box (1.7 m, normal incidence) against the bottom
+    // wall far to the right (grazing): falls with range and incidence as the model says.
+    let model = |r_m: f64, cos: f64, refl: f64| {
+        let l = LaserConfig::default();
+        l.intensity_at_1m
+            * refl
+            * r_m.powf(-l.intensity_range_exponent)
+            * cos.powf(l.intensity_incidence_exponent)
+    };
+    let range = |i: usize| f64::from(scans[0].ranges_mm[i]) / 1000.0;
+    let (box_i, _) = mean(540);
+    assert!((range(540) - 0.5).abs() < 0.05, "{}", range(540));
+    let want = model(0.5, 1.0, 0.5);
+    assert!(
+        (box_i / want - 1.0).abs() < 0.02,
+        "box {box_i} vs model {want}"
+    );
+    // The back wall at 1.7 m, seen past the box's left side 25° off the normal (step 640).
+    let angle = (640f64 - 540.0) * 0.25f64.to_radians();
+    assert!(
+        (range(640) - 1.7 / angle.cos()).abs() < 0.05,
+        "{}",
+        range(640)
+    );
+    let (wall_i, _) = mean(640);
+    let want = model(range(640), angle.cos(), 1.0);
+    assert!(
+        (wall_i / want - 1.0).abs() < 0.02,
+        "wall {wall_i} vs model {want}"
+    );
+    assert!(
+        wall_i > box_i,
+        "a wall three times as far, twice as bright, reads brighter"
+    );
+    // Along the left wall (x = 0, 1 m away at step 900), farther and more oblique: dimmer.
+    let along: Vec<f64> = [900, 840, 800, 770].iter().map(|i| mean(*i).0).collect();
+    assert!(along.windows(2).all(|w| w[1] < w[0]), "{along:?}");
+    // The bright cylinder to the right (0.5 m at step 180): twice a wall's at that range.
+    assert!((range(180) - 0.5).abs() < 0.02, "{}", range(180));
+    let (cyl_i, _) = mean(180);
+    let want = model(0.5, 1.0, 2.0);
+    assert!(
+        (cyl_i / want - 1.0).abs() < 0.02,
+        "cylinder {cyl_i} vs model {want}"
+    );
+}
+
+#[test]
+fn intensity_noise_has_its_own_stream_and_replays() {
+    let cfg = intensity_room(0.0073);
+    let a = intensity_scans(&cfg, 5);
+    assert_eq!(
+        a,
+        intensity_scans(&cfg, 5),
+        "same scenario and seed, other scans"
+    );
+    // The ranges never depend on the intensity model.
+    let quiet = intensity_scans(&intensity_room(0.0), 5);
+    for (x, y) in a.iter().zip(&quiet) {
+        assert_eq!(x.ranges_mm, y.ranges_mm);
+        assert_ne!(x.intensities, y.intensities);
+    }
 }
