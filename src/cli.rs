@@ -54,6 +54,9 @@ pub enum SimCommand {
     /// Serve the whole simulated robot: the laser as a UTM-30LX (--tcp ADDR or --pty PATH) and
     /// the motors as a RoboClaw (--motors-pty PATH), for `odoless drive` without hardware.
     Robot(crate::sim_robot::SimRobotArgs),
+    /// Compare the simulated laser's errors (wall spread, mixed pixels, dropouts, intensity)
+    /// with the real recordings in ../shared/data, measured the same way on both.
+    Calibrate(crate::calibrate::CalibrateArgs),
 }
 
 /// `odoless bench …`
@@ -105,6 +108,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
         Command::Sim(SimCommand::Laser(a)) => crate::sim_laser::run(&a)?,
         Command::Sim(SimCommand::Robot(a)) => crate::sim_robot::run(&a)?,
+        Command::Sim(SimCommand::Calibrate(a)) => crate::calibrate::run(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::bench::sim::run(&a)?,
         Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,

@@ -6,6 +6,7 @@
 #[macro_use]
 pub mod stdout;
 pub mod bench;
+pub mod calibrate;
 pub mod cli;
 pub mod consistency;
 pub mod drive_cmd;

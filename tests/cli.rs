@@ -171,3 +171,63 @@ fn a_closed_stdout_is_not_a_panic() {
     assert_eq!(report["absolute"]["poses_used"], 50);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 16 item 9: `odoless sim calibrate` measures the real recordings and the simulated
+/// UTM-30LX the same way and prints them side by side; the simulator's spread along walls
+/// lies within what the real scanners show, and its intensity fit gives back the model's
+/// constants, which were fitted to the real `ME` scan.
+#[test]
+fn sim_calibrate_prints_real_and_simulated_figures_side_by_side() {
+    let o = odoless()
+        .args(["sim", "calibrate", "--scans", "8"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    for want in [
+        "UTM-30LX (real, 1 ME scan)",
+        "URG-04LX house",
+        "SICK Intel lab",
+        "sim UTM-30LX (8 scans)",
+        "| wall σ, mm, 1–2 m |",
+        "| mixed pixels per depth jump, % |",
+        "| dropouts on surfaces, ‰ of beams |",
+        "| range exponent p (I ∝ r^−p) |",
+    ] {
+        assert!(text.contains(want), "no {want:?} in\n{text}");
+    }
+    let o = odoless()
+        .args(["sim", "calibrate", "--scans", "8", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let real = c["real"].as_array().unwrap();
+    assert_eq!(real.len(), 6);
+    let sigma = |s: &serde_json::Value, bin: usize| s["walls"][bin]["median_sigma_mm"].as_f64();
+    for bin in [0, 1] {
+        let values: Vec<f64> = real.iter().filter_map(|s| sigma(s, bin)).collect();
+        let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = values.iter().copied().fold(0.0, f64::max);
+        let sim = sigma(&c["sim"], bin).unwrap();
+        assert!(
+            (lo..=hi).contains(&sim),
+            "bin {bin}: sim {sim} mm, real {values:?}"
+        );
+    }
+    let fit = |s: &serde_json::Value, key: &str| s["intensity"][key].as_f64().unwrap();
+    let (utm, sim) = (&real[0], &c["sim"]);
+    for (key, tol) in [
+        ("range_exponent", 0.03),
+        ("incidence_exponent", 0.03),
+        ("noise", 0.001),
+    ] {
+        let (a, b) = (fit(utm, key), fit(sim, key));
+        assert!((a - b).abs() < tol, "{key}: real {a}, sim {b}");
+    }
+    assert!((fit(utm, "at_1m") / fit(sim, "at_1m") - 1.0).abs() < 0.03);
+    assert!(
+        real[1]["intensity"].is_null(),
+        "the URG-04LX log has no intensities"
+    );
+}
