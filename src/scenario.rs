@@ -15,6 +15,8 @@
 //! center_m = [0.5, 1.0]
 //! size_m = [0.3, 0.2]
 //! angle_deg = 0.0
+//! reflectivity = 1.0               # any object, mover or [world.arena]: how strongly it returns
+//!                                  # the laser (1 = a painted wall; in (0, 20]), default 1
 //!                                  # "polygon": points_m = [[x, y], …] round the outline,
 //!                                  # convex or not (an outline that crosses itself is an error)
 //! [[world.movers]]                 # a cylinder on a path: radius_m, waypoints_m, speed_mps,
