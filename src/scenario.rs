@@ -15,6 +15,8 @@
 //! center_m = [0.5, 1.0]
 //! size_m = [0.3, 0.2]
 //! angle_deg = 0.0
+//! reflectivity = 1.0               # any object, mover or [world.arena]: how strongly it returns
+//!                                  # the laser (1 = a painted wall; in (0, 20]), default 1
 //!                                  # "polygon": points_m = [[x, y], …] round the outline,
 //!                                  # convex or not (an outline that crosses itself is an error)
 //! [[world.movers]]                 # a cylinder on a path: radius_m, waypoints_m, speed_mps,
@@ -325,11 +327,13 @@ impl Scenario {
                         center_m: p,
                         size_m: [2.0 * r, 2.0 * r],
                         angle_deg: rng.random_range(0.0..90.0),
+                        reflectivity: 1.0,
                     }
                 } else {
                     ObjectConfig::Cylinder {
                         center_m: p,
                         radius_m: r,
+                        reflectivity: 1.0,
                     }
                 });
                 break;
@@ -345,8 +349,10 @@ fn bounding_circle(o: &ObjectConfig) -> ([f64; 2], f64) {
         ObjectConfig::Box {
             center_m, size_m, ..
         } => (*center_m, 0.5 * size_m[0].hypot(size_m[1])),
-        ObjectConfig::Cylinder { center_m, radius_m } => (*center_m, *radius_m),
-        ObjectConfig::Polygon { points_m } => {
+        ObjectConfig::Cylinder {
+            center_m, radius_m, ..
+        } => (*center_m, *radius_m),
+        ObjectConfig::Polygon { points_m, .. } => {
             let n = points_m.len().max(1) as f64;
             let c = [
                 points_m.iter().map(|p| p[0]).sum::<f64>() / n,
