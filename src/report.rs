@@ -329,16 +329,46 @@ pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> std::io::Result<()
     std::fs::write(dir.join("map.yaml"), yaml)
 }
 
+/// One test case of a suite: a run, or a scenario file that could not be run (unreadable,
+/// malformed, impossible values, refused by the simulator).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SuiteCase {
+    /// The scenario ran; its report.
+    Ran(RunReport),
+    /// The scenario could not run.
+    Errored {
+        /// The file's stem (its `name` is unknown when the file cannot be read).
+        name: String,
+        /// The file.
+        file: String,
+        /// Why, naming the file, the line and the key.
+        message: String,
+    },
+}
+
+impl SuiteCase {
+    /// The run's report, when there was a run.
+    pub fn report(&self) -> Option<&RunReport> {
+        match self {
+            SuiteCase::Ran(r) => Some(r),
+            SuiteCase::Errored { .. } => None,
+        }
+    }
+}
+
 /// JUnit XML for a suite: one test case per scenario; known failures are reported as skipped
-/// with their reason, failures with the failed expectations.
-pub fn junit_xml(reports: &[RunReport]) -> String {
+/// with their reason, failures with the failed expectations, files that could not run as
+/// errors with the reason.
+pub fn junit_xml(cases: &[SuiteCase]) -> String {
     let esc = |s: &str| {
         s.replace('&', "&amp;")
             .replace('<', "&lt;")
             .replace('>', "&gt;")
             .replace('"', "&quot;")
     };
+    let reports: Vec<&RunReport> = cases.iter().filter_map(SuiteCase::report).collect();
     let failures = reports.iter().filter(|r| r.fails_suite()).count();
+    let errors = cases.len() - reports.len();
     let skipped = reports
         .iter()
         .filter(|r| !r.passed && r.known_failure.is_some())
@@ -347,10 +377,27 @@ pub fn junit_xml(reports: &[RunReport]) -> String {
     let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         x,
-        "<testsuite name=\"odoless scenarios\" tests=\"{}\" failures=\"{failures}\" skipped=\"{skipped}\" time=\"{time:.3}\">",
-        reports.len()
+        "<testsuite name=\"odoless scenarios\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" skipped=\"{skipped}\" time=\"{time:.3}\">",
+        cases.len()
     );
-    for r in reports {
+    for case in cases {
+        let r = match case {
+            SuiteCase::Ran(r) => r,
+            SuiteCase::Errored {
+                name,
+                file,
+                message,
+            } => {
+                let _ = writeln!(
+                    x,
+                    "  <testcase classname=\"scenarios\" name=\"{}\" file=\"{}\" time=\"0.000\"><error message=\"{}\"/></testcase>",
+                    esc(name),
+                    esc(file),
+                    esc(message)
+                );
+                continue;
+            }
+        };
         let _ = write!(
             x,
             "  <testcase classname=\"scenarios\" name=\"{}\" time=\"{:.3}\">",

@@ -1,7 +1,8 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
-use crate::report::{RunReport, junit_xml, write_run};
+use crate::report::{RunReport, SuiteCase, junit_xml, write_run};
 use crate::run::load_with_overrides;
+use crate::scenario::{Scenario, ScenarioError};
 use anyhow::Context;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -51,15 +52,14 @@ pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Runs one scenario file with overrides, writing its outputs into `out`.
+/// Runs one scenario (read from `file`), writing its outputs into `out`.
 pub fn run_one(
     file: &Path,
-    sets: &[String],
+    scenario: &Scenario,
     out: &Path,
     show_progress: bool,
     record: Option<&Path>,
 ) -> anyhow::Result<RunReport> {
-    let scenario = load_with_overrides(file, sets)?;
     let bar = if show_progress {
         let b = indicatif::ProgressBar::new((scenario.time_limit_s * 10.0) as u64);
         b.set_style(
@@ -83,20 +83,22 @@ pub fn run_one(
         None => None,
     };
     let (report, art) =
-        crate::run::run_scenario_recorded(&scenario, file, &mut tick, recorder.as_mut())?;
+        crate::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
     if let Some(r) = recorder {
         r.finish()?;
     }
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    write_run(out, &scenario, &report, &art)
+    write_run(out, scenario, &report, &art)
         .with_context(|| format!("cannot write the outputs into {}", out.display()))?;
     Ok(report)
 }
 
-/// Runs the scenarios; prints a summary (or a table for several); exits non-zero when an
-/// expectation fails that is not a known failure.
+/// Runs the scenarios; prints a summary (or a table for several). Every file is read and
+/// checked before the first run: in a suite, a file that cannot run is an errored case in the
+/// table and the JUnit report, and the others run. Exit code 0 when every expectation held (or
+/// failed as a known failure), 1 when one failed, 2 when a scenario could not run.
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let files = scenario_files(&args.scenarios)?;
     if files.is_empty() {
@@ -107,41 +109,99 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     if several && args.record.is_some() {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
     }
-    let mut reports = Vec::new();
-    for file in &files {
+    let checked: Vec<(&PathBuf, Result<Scenario, ScenarioError>)> =
+        if !several && args.junit.is_none() {
+            // One file: its error is the command's.
+            vec![(&files[0], Ok(load_with_overrides(&files[0], &args.sets)?))]
+        } else {
+            files
+                .iter()
+                .map(|f| (f, load_with_overrides(f, &args.sets)))
+                .collect()
+        };
+    let bad: Vec<&ScenarioError> = checked
+        .iter()
+        .filter_map(|(_, s)| s.as_ref().err())
+        .collect();
+    if !bad.is_empty() {
+        for e in &bad {
+            errln!("error: {e}");
+        }
+        errln!(
+            "{} of {} scenario files cannot run; running the others",
+            bad.len(),
+            files.len()
+        );
+    }
+    let mut cases = Vec::new();
+    for (file, scenario) in checked {
         let stem = file
             .file_stem()
             .map_or("run".into(), |s| s.to_string_lossy().to_string());
+        let errored = |message: String| SuiteCase::Errored {
+            name: stem.clone(),
+            file: file.display().to_string(),
+            message,
+        };
+        let scenario = match scenario {
+            Ok(s) => s,
+            Err(e) => {
+                cases.push(errored(e.to_string()));
+                continue;
+            }
+        };
         let out = match (&args.out, several) {
             (Some(d), true) => d.join(&stem),
             (Some(d), false) => d.clone(),
             (None, _) => PathBuf::from("out").join(&stem),
         };
-        let report = run_one(file, &args.sets, &out, progress, args.record.as_deref())?;
+        let report = match run_one(file, &scenario, &out, progress, args.record.as_deref()) {
+            Ok(r) => r,
+            Err(e) if several || args.junit.is_some() => {
+                let message = crate::cli::error_message(&e);
+                errln!("error: {message}");
+                cases.push(errored(message));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         if args.json {
             outln!("{}", serde_json::to_string(&report)?)?;
         } else if !several {
             out!("{}", report.summary())?;
             outln!("  wrote {}", out.display())?;
         }
-        reports.push(report);
+        cases.push(SuiteCase::Ran(report));
     }
-    if several && !args.json {
-        print_table(&reports)?;
+    if args.json {
+        for case in &cases {
+            if let SuiteCase::Errored { file, message, .. } = case {
+                outln!("{}", serde_json::json!({ "file": file, "error": message }))?;
+            }
+        }
+    } else if several {
+        print_table(&cases)?;
     }
     if let Some(j) = &args.junit {
-        std::fs::write(j, junit_xml(&reports))
+        std::fs::write(j, junit_xml(&cases))
             .with_context(|| format!("cannot write {}", j.display()))?;
     }
-    Ok(if reports.iter().any(RunReport::fails_suite) {
+    let errored = cases.iter().any(|c| c.report().is_none());
+    let failed = cases
+        .iter()
+        .filter_map(SuiteCase::report)
+        .any(RunReport::fails_suite);
+    Ok(if errored {
+        ExitCode::from(2)
+    } else if failed {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS
     })
 }
 
-/// The suite table.
-pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
+/// The suite table: a row per case, the files that could not run marked ERROR.
+pub fn print_table(cases: &[SuiteCase]) -> std::io::Result<()> {
     outln!(
         "{:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>6} {:>6} {:>7} {:>8}",
         "scenario",
@@ -156,7 +216,26 @@ pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
         "replans",
         "RTF"
     )?;
-    for r in reports {
+    for case in cases {
+        let r = match case {
+            SuiteCase::Ran(r) => r,
+            SuiteCase::Errored { name, .. } => {
+                outln!(
+                    "{name:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>6} {:>6} {:>7} {:>8}",
+                    "ERROR",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-"
+                )?;
+                continue;
+            }
+        };
         outln!(
             "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>6} {:>6} {:>7} {:>8.0}",
             r.scenario,
@@ -176,8 +255,12 @@ pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
         "(coll: the robot moved into something; struck: a mover struck it standing still; \
          movers: tracks the loop confirmed, drawn in each map.png)"
     )?;
-    for r in reports.iter().filter(|r| !r.passed) {
-        out!("{}", r.summary())?;
+    for case in cases {
+        match case {
+            SuiteCase::Ran(r) if !r.passed => out!("{}", r.summary())?,
+            SuiteCase::Errored { name, message, .. } => outln!("{name}: ERROR — {message}")?,
+            SuiteCase::Ran(_) => {}
+        }
     }
     Ok(())
 }

@@ -181,6 +181,37 @@ impl Default for ClutterConfig {
     }
 }
 
+impl ClutterConfig {
+    /// Rejects sizes and gaps that cannot be meant, naming the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let [lo, hi] = self.size_m;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+            return Err(format!(
+                "clutter.size_m must be [smallest, largest] with 0 < smallest <= largest, got [{lo}, {hi}]"
+            ));
+        }
+        if self.count > MAX_CLUTTER {
+            return Err(format!(
+                "clutter.count must be at most {MAX_CLUTTER}, got {}",
+                self.count
+            ));
+        }
+        for (key, v) in [
+            ("clutter.min_gap_m", self.min_gap_m),
+            ("clutter.keep_clear_m", self.keep_clear_m),
+            ("clutter.wall_gap_m", self.wall_gap_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{key} must be zero or positive, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The most clutter objects a scenario may ask for (each is placed by up to 2000 tries).
+pub const MAX_CLUTTER: usize = 10_000;
+
 fn default_time_limit_s() -> f64 {
     120.0
 }
@@ -239,6 +270,10 @@ impl Scenario {
 
     /// Rejects impossible values, naming the key.
     pub fn validate(&self) -> Result<(), String> {
+        // Before the clutter is placed by `sim_config`.
+        if let Some(c) = &self.clutter {
+            c.validate()?;
+        }
         self.sim_config().validate()?;
         self.slam.validate().map_err(|e| format!("slam: {e}"))?;
         self.planner
@@ -379,13 +414,28 @@ pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(
             .span()
             .map(|s| line_column(text, s.start))
             .unwrap_or((1, 1));
+        let mut message = e.message().trim().to_string();
+        // A value of the wrong type: the message names the type, not the key; the line does.
+        if let Some(key) = text.lines().nth(line - 1).and_then(key_of_line)
+            && !message.contains(key)
+        {
+            message = format!("{key}: {message}");
+        }
         ScenarioError::Parse {
             path: path.to_path_buf(),
             line,
             column,
-            message: e.message().trim().to_string(),
+            message,
         }
     })
+}
+
+/// The key a `key = value` line sets.
+fn key_of_line(line: &str) -> Option<&str> {
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim();
+    let plain = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+    (!key.is_empty() && key.chars().all(plain)).then_some(key)
 }
 
 /// 1-based line and column of byte offset `at` in `text`.
@@ -407,5 +457,18 @@ mod tests {
     fn line_column_counts_from_one() {
         assert_eq!(line_column("ab\ncd", 0), (1, 1));
         assert_eq!(line_column("ab\ncd", 4), (2, 2));
+    }
+
+    #[test]
+    fn a_type_error_names_its_key() {
+        let e = Scenario::from_toml(
+            "name = \"x\"\n[world.arena]\nwidth_m = \"two\"\n",
+            Path::new("s.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("s.toml:3:11: width_m: invalid type"), "{e}");
+        assert_eq!(key_of_line("  a.b = [1, 2]"), Some("a.b"));
+        assert_eq!(key_of_line("[table]"), None);
     }
 }
