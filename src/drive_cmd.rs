@@ -172,10 +172,12 @@ impl RobotParams {
 /// world, plus the devices'. Every section and key is optional.
 ///
 /// `nav.area_m` (the extent of the occupancy matrix) defaults to a square of ±5 m around the
-/// start; `nav.time_limit_s` (default 120) bounds the run in sensor time.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// start; `time_limit_s` (default 120, as in a scenario) bounds the run in sensor time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DriveConfig {
+    /// Sensor time after which the run ends `timeout`, seconds. Default 120.
+    pub time_limit_s: f64,
     /// The robot's kinematics and start pose.
     pub robot: RobotParams,
     /// SLAM parameters.
@@ -190,6 +192,21 @@ pub struct DriveConfig {
     pub motors: RoboClawParams,
     /// The UTM-30LX driver: timeouts, intensities, clock pairing.
     pub utm: UtmParams,
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            time_limit_s: 120.0,
+            robot: RobotParams::default(),
+            slam: SlamParams::default(),
+            planner: PlannerParams::default(),
+            follower: FollowerParams::default(),
+            nav: NavParams::default(),
+            motors: RoboClawParams::default(),
+            utm: UtmParams::default(),
+        }
+    }
 }
 
 impl DriveConfig {
@@ -219,10 +236,10 @@ impl DriveConfig {
         self.motors.validate()?;
         self.utm.validate()?;
         self.nav.validate()?;
-        if !(self.nav.time_limit_s.is_finite() && self.nav.time_limit_s > 0.0) {
+        if !(self.time_limit_s.is_finite() && self.time_limit_s > 0.0) {
             return Err(format!(
-                "nav.time_limit_s must be positive, got {}",
-                self.nav.time_limit_s
+                "time_limit_s must be positive, got {}",
+                self.time_limit_s
             ));
         }
         if let Some(a) = self.nav.area_m
@@ -236,7 +253,7 @@ impl DriveConfig {
     }
 
     /// The effective configuration: `start` applied, `nav.area_m` set (±5 m around the start
-    /// by default), `nav.footprint_m` from the robot. Goals must lie inside the area.
+    /// by default). Goals must lie inside the area.
     pub fn resolve(mut self, start: Option<[f64; 3]>, goals: &[[f64; 2]]) -> Result<Self, String> {
         if let Some(s) = start {
             self.robot.start = s;
@@ -244,7 +261,6 @@ impl DriveConfig {
         let [x, y, _] = self.robot.start;
         let h = DEFAULT_AREA_HALF_M;
         let area = *self.nav.area_m.get_or_insert([x - h, y - h, x + h, y + h]);
-        self.nav.footprint_m = self.robot.footprint_m;
         self.validate()?;
         let inside = |p: [f64; 2]| {
             (area[0]..=area[2]).contains(&p[0]) && (area[1]..=area[3]).contains(&p[1])
@@ -281,6 +297,8 @@ impl DriveConfig {
                 max_wheel_speed_mps: r.max_wheel_speed_mps,
                 max_wheel_accel_mps2: r.max_wheel_accel_mps2,
             },
+            footprint_m: r.footprint_m,
+            time_limit_s: self.time_limit_s,
             start: Pose2::new(r.start[0], r.start[1], r.start[2].to_radians()),
             goals: goals
                 .iter()

@@ -43,9 +43,6 @@ pub struct NavParams {
     /// slows down near obstacles; beyond its `slow_clearance_m` the distance no longer matters).
     /// Default 0.22.
     pub clearance_search_m: f64,
-    /// Simulated or real time after which the run is a `timeout`, seconds. Set from the
-    /// scenario's `time_limit_s`. Default 120.
-    pub time_limit_s: f64,
     /// Extra safety zone used when planning (not when checking the path), metres: paths keep
     /// this much more room than the check needs, so one new noisy map point at the edge of the
     /// zone does not force a replan. Falls back to the nominal zone when a passage is too
@@ -71,9 +68,6 @@ pub struct NavParams {
     /// scan within this range go into the occupancy matrix directly before the replan, metres;
     /// 0 turns it off. Default 0.3.
     pub live_obstacle_range_m: f64,
-    /// The robot's footprint `[length, width]`, metres (for the safety layer). Default
-    /// `[0.20, 0.16]`; set from the scenario's robot.
-    pub footprint_m: [f64; 2],
     /// With a log-odds map, the smallest log-odds a map cell needs to count as an obstacle in the
     /// occupancy matrix (one hit adds `slam.log_odds_hit`). Default: the map's own occupied
     /// threshold. A noisy sensor wants more evidence before a cell blocks a path.
@@ -138,7 +132,6 @@ impl Default for NavParams {
             max_plan_failures: 40,
             area_m: None,
             clearance_search_m: 0.22,
-            time_limit_s: 120.0,
             plan_extra_margin_m: 0.03,
             stop_distance_m: 0.04,
             stop_replan_scans: 20,
@@ -146,7 +139,6 @@ impl Default for NavParams {
             back_out_speed_mps: 0.05,
             live_obstacle_range_m: 0.3,
             obstacle_min_log_odds: None,
-            footprint_m: [0.20, 0.16],
             rebuild_every_inserts: 20,
             mover_horizon_s: 2.0,
             mover_clearance_m: 0.1,
@@ -261,6 +253,12 @@ pub struct NavConfig {
     pub follower: FollowerParams,
     /// The robot's kinematics.
     pub limits: SkidSteerLimits,
+    /// The robot's footprint `[length along heading, width]`, metres (the safety layer, the
+    /// escape from movers): the scenario's or the drive configuration's `robot.footprint_m`.
+    pub footprint_m: [f64; 2],
+    /// Sensor time after which the run is a `timeout`, seconds: the scenario's or the drive
+    /// configuration's top-level `time_limit_s`.
+    pub time_limit_s: f64,
     /// The robot's start pose: the map frame's origin pose for the first scan.
     pub start: Pose2,
     /// The goals, visited in order, each with its tolerance in metres.
@@ -600,8 +598,8 @@ impl Navigator {
         }
         profiler.end(Stage::Occupancy);
 
-        if scan.stamp_s - t0 > self.cfg.nav.time_limit_s {
-            let msg = format!("time limit of {} s passed", self.cfg.nav.time_limit_s);
+        if scan.stamp_s - t0 > self.cfg.time_limit_s {
+            let msg = format!("time limit of {} s passed", self.cfg.time_limit_s);
             return self.fail(robot, Outcome::Timeout, msg, Some(estimate));
         }
 
@@ -697,7 +695,7 @@ impl Navigator {
             self.path = None;
         }
         let evade_s = self.cfg.nav.mover_evade_horizon_s;
-        let [length, width] = self.cfg.nav.footprint_m;
+        let [length, width] = self.cfg.footprint_m;
         let escape = Escape {
             horizon_s: evade_s,
             reach_m: reach,
@@ -1194,7 +1192,7 @@ impl Navigator {
         local_pose: &Pose2,
         movers: &[Mover],
     ) -> Guard {
-        let [length_m, width_m] = self.cfg.nav.footprint_m;
+        let [length_m, width_m] = self.cfg.footprint_m;
         let footprint = Footprint {
             length_m,
             width_m,
@@ -1255,7 +1253,7 @@ impl Navigator {
         if d <= 0.0 {
             return false;
         }
-        let [length, width] = self.cfg.nav.footprint_m;
+        let [length, width] = self.cfg.footprint_m;
         let (front, half) = (0.5 * length, 0.5 * width + SAFETY_MARGIN_M);
         // Only a return inside the safety zone counts: a planned path keeps mapped obstacles
         // outside it, so this catches what the map does not hold yet (a moving object, an

@@ -153,8 +153,6 @@ pub struct RunArtifacts {
 /// Builds the loop's configuration from a scenario.
 pub fn nav_config(s: &Scenario) -> NavConfig {
     let mut nav = s.nav.clone();
-    nav.time_limit_s = s.time_limit_s;
-    nav.footprint_m = s.robot.footprint_m;
     if nav.area_m.is_none() {
         nav.area_m = Some([0.0, 0.0, s.world.arena.width_m, s.world.arena.height_m]);
     }
@@ -171,6 +169,8 @@ pub fn nav_config(s: &Scenario) -> NavConfig {
             max_wheel_speed_mps: s.robot.max_wheel_speed_mps,
             max_wheel_accel_mps2: s.robot.max_wheel_accel_mps2,
         },
+        footprint_m: s.robot.footprint_m,
+        time_limit_s: s.time_limit_s,
         start: Pose2::new(
             s.robot.start[0],
             s.robot.start[1],

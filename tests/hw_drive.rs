@@ -24,6 +24,8 @@ const BIN: &str = env!("CARGO_BIN_EXE_odoless");
 
 /// The loop's parameters for the paper's arena (as in the scenario files), the area the arena.
 const ARENA_CONFIG: &str = r#"
+time_limit_s = 40.0
+
 [planner]
 planner = "rrt_connect"
 max_iterations = 5000
@@ -32,7 +34,6 @@ safety_margin_m = 0.03
 
 [nav]
 area_m = [0.0, 0.0, 2.0, 2.0]
-time_limit_s = 40.0
 "#;
 
 fn scratch(tag: &str) -> PathBuf {

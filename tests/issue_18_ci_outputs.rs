@@ -83,3 +83,259 @@ fn defect_1_a_bad_scenario_is_an_errored_case_and_the_rest_runs() {
     assert_eq!(xml.matches("<error message=").count(), 2, "{xml}");
     assert!(xml.contains("b-typo.toml:2:"), "{xml}");
 }
+
+/// One step of a path into a TOML document.
+#[derive(Clone, Debug)]
+enum Step {
+    Key(String),
+    Index(usize),
+}
+
+fn path_name(path: &[Step]) -> String {
+    let mut s = String::new();
+    for step in path {
+        match step {
+            Step::Key(k) if s.is_empty() => s.push_str(k),
+            Step::Key(k) => {
+                s.push('.');
+                s.push_str(k);
+            }
+            Step::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+/// Every leaf (a number, a boolean or a string) of `v`, with its path.
+fn leaves(v: &toml::Value, path: &mut Vec<Step>, out: &mut Vec<(Vec<Step>, toml::Value)>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                path.push(Step::Key(k.clone()));
+                leaves(x, path, out);
+                path.pop();
+            }
+        }
+        toml::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                path.push(Step::Index(i));
+                leaves(x, path, out);
+                path.pop();
+            }
+        }
+        leaf => out.push((path.clone(), leaf.clone())),
+    }
+}
+
+fn set_at(v: &mut toml::Value, path: &[Step], leaf: toml::Value) {
+    match path.split_first() {
+        None => *v = leaf,
+        Some((Step::Key(k), rest)) => set_at(v.get_mut(k.as_str()).unwrap(), rest, leaf),
+        Some((Step::Index(i), rest)) => set_at(v.get_mut(*i).unwrap(), rest, leaf),
+    }
+}
+
+/// Values other than `v` to try in its place: for strings, every enum variant name the schema
+/// uses (the key's own among them).
+fn other_values(v: &toml::Value) -> Vec<toml::Value> {
+    use toml::Value as V;
+    match v {
+        V::Float(f) => vec![
+            V::Float(f * 1.1 + 0.01),
+            V::Float(f * 0.9),
+            V::Float(f + 1.0),
+        ],
+        V::Integer(i) => vec![V::Integer(i + 1), V::Integer(i + 2), V::Integer(i - 1)],
+        V::Boolean(b) => vec![V::Boolean(!b)],
+        V::String(s) => [
+            "other",
+            "box",
+            "cylinder",
+            "polygon",
+            "hits",
+            "log_odds",
+            "binary",
+            "dilated",
+            "likelihood",
+            "brute_force",
+            "fast",
+            "rrt",
+            "rrt_connect",
+            "rrt_star",
+            "reached",
+            "unreachable",
+            "timeout",
+            "collision",
+            "lost",
+        ]
+        .iter()
+        .filter(|x| **x != s.as_str())
+        .map(|x| V::String((*x).into()))
+        .collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// For each leaf of `base`, each other value either is rejected by `consumed` (None) or changes
+/// what it returns. Returns the keys that were accepted with a changed value and changed nothing.
+fn ignored_keys(
+    base: &toml::Value,
+    allowed: &[&str],
+    consumed: impl Fn(&str) -> Option<String>,
+) -> (Vec<String>, usize) {
+    let text = |v: &toml::Value| toml::to_string(v).unwrap();
+    let reference = consumed(&text(base)).expect("the base document loads");
+    let mut all = Vec::new();
+    leaves(base, &mut Vec::new(), &mut all);
+    let mut ignored = Vec::new();
+    for (path, leaf) in &all {
+        let name = path_name(path);
+        if allowed.contains(&name.as_str()) {
+            continue;
+        }
+        for other in other_values(leaf).into_iter().filter(|o| o != leaf) {
+            let mut doc = base.clone();
+            set_at(&mut doc, path, other.clone());
+            if consumed(&text(&doc)).is_some_and(|c| c == reference) {
+                ignored.push(format!("{name} = {other}"));
+            }
+        }
+    }
+    (ignored, all.len())
+}
+
+/// A scenario that sets every optional key too: one object of each shape, a mover, clutter,
+/// a goal with its tolerance, every expectation.
+const EVERY_KEY_SCENARIO: &str = r#"
+name = "every-key"
+description = "sets every key"
+seed = 3
+time_limit_s = 50.0
+
+[world.arena]
+width_m = 3.0
+height_m = 3.0
+
+[[world.objects]]
+shape = "box"
+center_m = [0.5, 2.5]
+size_m = [0.2, 0.2]
+angle_deg = 10.0
+
+[[world.objects]]
+shape = "cylinder"
+center_m = [2.5, 2.5]
+radius_m = 0.1
+
+[[world.objects]]
+shape = "polygon"
+points_m = [[2.0, 0.5], [2.4, 0.5], [2.2, 0.9]]
+
+[[world.movers]]
+radius_m = 0.1
+waypoints_m = [[0.5, 1.5], [2.5, 1.5]]
+speed_mps = 0.3
+start_delay_s = 1.0
+back_and_forth = true
+waits_s = [1.0, 2.0]
+appear_s = 0.5
+disappear_s = 30.0
+
+[robot]
+start = [1.0, 0.3, 90.0]
+
+# Enough clutter that the gaps turn placements down.
+[clutter]
+count = 12
+
+[planner]
+step_m = 0.1
+budget_ms = 100.0
+sampling_region_m = [0.0, 0.0, 3.0, 3.0]
+
+[nav]
+area_m = [0.0, 0.0, 3.0, 3.0]
+obstacle_min_log_odds = 2.0
+
+[[goals]]
+position_m = [1.5, 2.5]
+tolerance_m = 0.1
+
+[expect]
+outcome = "reached"
+goals_reached = 1
+max_collisions = 1
+max_ate_rmse_m = 0.05
+max_heading_rmse_deg = 2.0
+min_clearance_m = 0.01
+min_replans = 1
+max_sim_time_s = 40.0
+known_failure = "a reason"
+"#;
+
+/// Defect 2: every key of the scenario schema reaches what a run is given (the simulator's
+/// configuration, the loop's, the expectations, the name and the seed) or is rejected.
+/// `nav.time_limit_s` and `nav.footprint_m` were accepted and overwritten from the scenario.
+#[test]
+fn defect_2_every_scenario_key_changes_the_run_or_is_rejected() {
+    use odoless::scenario::Scenario;
+    let path = Path::new("every-key.toml");
+    let scenario = Scenario::from_toml(EVERY_KEY_SCENARIO, path).unwrap();
+    // Every key, the defaults included, as config.toml writes them.
+    let base = toml::Value::try_from(&scenario).unwrap();
+    let consumed = |text: &str| {
+        let s = Scenario::from_toml(text, path).ok()?;
+        Some(format!(
+            "{:?}",
+            (
+                odoless::run::nav_config(&s),
+                s.sim_config(),
+                &s.expect,
+                &s.name,
+                s.seed
+            )
+        ))
+    };
+    // The description is for people, like a comment.
+    let (ignored, keys) = ignored_keys(&base, &["description"], consumed);
+    assert!(keys > 150, "only {keys} keys");
+    assert!(ignored.is_empty(), "accepted and ignored: {ignored:#?}");
+    for key in ["nav.time_limit_s", "nav.footprint_m"] {
+        let e = Scenario::from_toml(
+            &format!("name = \"x\"\n[world.arena]\n[nav]\n{} = 1.0\n", &key[4..]),
+            path,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains(&key[4..]) && e.contains("every-key.toml:4:"),
+            "{e}"
+        );
+    }
+}
+
+/// Defect 2, `odoless drive`'s configuration: every key reaches the loop or the devices, or is
+/// rejected (`nav.footprint_m` was overwritten from `robot.footprint_m`).
+#[test]
+fn defect_2_every_drive_key_changes_the_run_or_is_rejected() {
+    use odoless::drive_cmd::DriveConfig;
+    let path = Path::new("robot.toml");
+    let goals = [[1.0, 1.0]];
+    let mut cfg = DriveConfig::default();
+    cfg.nav.area_m = Some([-2.0, -2.0, 3.0, 3.0]);
+    cfg.nav.obstacle_min_log_odds = Some(2.0);
+    cfg.planner.step_m = Some(0.1);
+    cfg.planner.budget_ms = Some(100.0);
+    cfg.planner.sampling_region_m = Some([-2.0, -2.0, 3.0, 3.0]);
+    let base = toml::Value::try_from(&cfg).unwrap();
+    let consumed = |text: &str| {
+        let c = DriveConfig::from_toml(text, path)
+            .ok()?
+            .resolve(None, &goals)
+            .ok()?;
+        Some(format!("{:?}", (c.nav_config(&goals), &c.motors, &c.utm)))
+    };
+    let (ignored, keys) = ignored_keys(&base, &[], consumed);
+    assert!(keys > 100, "only {keys} keys");
+    assert!(ignored.is_empty(), "accepted and ignored: {ignored:#?}");
+}
