@@ -34,8 +34,9 @@ pub enum Command {
     /// The closed loop on the real robot: the UTM-30LX (/dev/ttyACM0 or tcp://HOST:PORT) and
     /// a RoboClaw; Ctrl-C stops the motors.
     Drive(crate::drive_cmd::DriveArgs),
-    /// Run the SLAM offline on a recorded log (CARMEN .log[.gz], BreezySLAM .dat): map.png,
-    /// map.pgm + map.yaml, trajectory.tum, report.json.
+    /// Run the SLAM offline on a recorded log (odoless or ROS 2 .mcap, CARMEN .log[.gz],
+    /// BreezySLAM .dat): map.png, map.pgm + map.yaml, trajectory.tum, report.json, config.toml,
+    /// and truth.tum for a recording of a simulated run.
     Replay(crate::replay::ReplayArgs),
     /// Score a TUM trajectory: the relative-pose metric of Kümmerle et al. 2009 on a relations
     /// file, or against a reference trajectory (plus ATE).

@@ -545,7 +545,14 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     )?;
 
     let mut recorder = match &args.record {
-        Some(p) => Some(crate::record::Recorder::create(p)?),
+        Some(p) => {
+            let mut rec = crate::record::Recorder::create(p)?;
+            rec.setup(&crate::record::Setup {
+                start: cfg.robot.start,
+                slam: cfg.slam.clone(),
+            })?;
+            Some(rec)
+        }
         None => None,
     };
     let wall = Instant::now();

@@ -668,6 +668,13 @@ pub fn read_tum_in_file_order(path: &Path) -> Result<Vec<StampedPose>, EvalError
         .collect()
 }
 
+/// Writes a TUM trajectory file ([`write_tum`]).
+pub fn write_tum_file(path: &Path, traj: &[StampedPose]) -> std::io::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write_tum(&mut f, traj)?;
+    f.flush()
+}
+
 /// Writes a TUM trajectory: `timestamp x y z qx qy qz qw`, z = 0, rotation about z.
 pub fn write_tum(out: &mut impl Write, traj: &[StampedPose]) -> std::io::Result<()> {
     writeln!(out, "# timestamp x y z qx qy qz qw")?;

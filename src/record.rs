@@ -15,7 +15,7 @@
 //! reads back the lossless scans and ignores every other topic.
 
 use odoless_robot::{LaserSpec, Pose2, Scan, WheelCmd};
-use odoless_slam::Map;
+use odoless_slam::{Map, SlamParams};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -30,6 +30,9 @@ pub const SPEC_TOPIC: &str = "/odoless/laser_spec";
 pub const POSE_ESTIMATE_TOPIC: &str = "/odoless/pose_estimate";
 /// The topic of the simulator's true poses (`foxglove.PoseInFrame`).
 pub const POSE_TRUE_TOPIC: &str = "/odoless/pose_true";
+/// The topic of the run's setup (`odoless.Setup`, once, before the first scan): the SLAM's
+/// start pose and parameters, so that a replay starts where the run did.
+pub const SETUP_TOPIC: &str = "/odoless/setup";
 /// The topic of the frame transforms (`foxglove.FrameTransform`).
 pub const TF_TOPIC: &str = "/tf";
 /// The topic of the SLAM's map (`foxglove.Grid`).
@@ -75,6 +78,29 @@ pub enum RecordError {
     },
 }
 
+/// What a run was set up with, recorded on [`SETUP_TOPIC`]: a replay of the recording starts
+/// from it unless told otherwise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Setup {
+    /// The SLAM's pose for the first scan, `[x_m, y_m, heading_deg]` in the map frame.
+    pub start: [f64; 3],
+    /// The SLAM's parameters.
+    pub slam: SlamParams,
+}
+
+/// What [`read_scans`] reads back from a recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recorded {
+    /// The laser.
+    pub spec: LaserSpec,
+    /// The lossless scans, in order.
+    pub scans: Vec<Scan>,
+    /// The run's setup, when the recording holds one.
+    pub setup: Option<Setup>,
+    /// The simulator's true poses, `(stamp_s, pose)` (empty for a recording on the robot).
+    pub truth: Vec<(f64, Pose2)>,
+}
+
 /// The lossless scan message.
 #[derive(Serialize, Deserialize)]
 struct ScanMsg {
@@ -104,6 +130,7 @@ const ODOLESS_SCAN_SCHEMA: &str = r#"{"title":"odoless.Scan","type":"object","pr
 const ODOLESS_SPEC_SCHEMA: &str = r#"{"title":"odoless.LaserSpec","type":"object"}"#;
 const FRAME_TRANSFORM_SCHEMA: &str = r#"{"title":"foxglove.FrameTransform","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"rotation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}"#;
 const GRID_SCHEMA: &str = r#"{"title":"foxglove.Grid","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}},"column_count":{"type":"integer"},"cell_size":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}},"row_stride":{"type":"integer"},"cell_stride":{"type":"integer"},"fields":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"offset":{"type":"integer"},"type":{"type":"integer"}}}},"data":{"type":"string","contentEncoding":"base64"}}}"#;
+const SETUP_SCHEMA: &str = r#"{"title":"odoless.Setup","type":"object","properties":{"start":{"type":"array","items":{"type":"number"},"description":"[x_m, y_m, heading_deg] of the first scan, map frame"},"slam":{"type":"object"}}}"#;
 const WHEEL_SCHEMA: &str = r#"{"title":"odoless.WheelCmd","type":"object","properties":{"stamp_s":{"type":"number"},"left_mps":{"type":"number"},"right_mps":{"type":"number"}}}"#;
 
 fn nanos(t_s: f64) -> u64 {
@@ -226,6 +253,12 @@ impl Recorder {
         self.writer
             .write_to_known_channel(&header, &data)
             .map_err(|e| self.err(e))
+    }
+
+    /// Records the run's setup: call it before the first scan.
+    pub fn setup(&mut self, setup: &Setup) -> Result<(), RecordError> {
+        let v = serde_json::to_value(setup).map_err(|e| self.err(e))?;
+        self.write(SETUP_TOPIC, ("odoless.Setup", SETUP_SCHEMA), 0.0, &v)
     }
 
     /// Records a scan (lossless and as `foxglove.LaserScan`); the spec is written with the
@@ -386,14 +419,17 @@ impl Recorder {
     }
 }
 
-/// Reads the laser spec and the lossless scans of a recording, in order.
-pub fn read_scans(path: &Path) -> Result<(LaserSpec, Vec<Scan>), RecordError> {
+/// Reads the laser spec, the lossless scans, the setup and the true poses of a recording, in
+/// order.
+pub fn read_scans(path: &Path) -> Result<Recorded, RecordError> {
     let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
         path: path.to_path_buf(),
         source,
     })?;
     let mut spec = None;
     let mut scans = Vec::new();
+    let mut setup = None;
+    let mut truth = Vec::new();
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -409,6 +445,13 @@ pub fn read_scans(path: &Path) -> Result<(LaserSpec, Vec<Scan>), RecordError> {
         };
         match m.channel.topic.as_str() {
             SPEC_TOPIC => spec = Some(serde_json::from_slice::<LaserSpec>(&m.data).map_err(bad)?),
+            SETUP_TOPIC => setup = Some(serde_json::from_slice::<Setup>(&m.data).map_err(bad)?),
+            POSE_TRUE_TOPIC => {
+                let p: PoseMsg = serde_json::from_slice(&m.data).map_err(bad)?;
+                let (q, t) = (&p.pose.orientation, &p.pose.position);
+                let stamp_s = p.timestamp.sec as f64 + p.timestamp.nsec as f64 * 1e-9;
+                truth.push((stamp_s, Pose2::new(t.x, t.y, 2.0 * q.z.atan2(q.w))));
+            }
             SCAN_TOPIC => {
                 let s: ScanMsg = serde_json::from_slice(&m.data).map_err(bad)?;
                 scans.push(Scan {
@@ -425,7 +468,43 @@ pub fn read_scans(path: &Path) -> Result<(LaserSpec, Vec<Scan>), RecordError> {
         path: path.to_path_buf(),
         message: format!("no {SPEC_TOPIC} message: not an odoless recording"),
     })?;
-    Ok((spec, scans))
+    Ok(Recorded {
+        spec,
+        scans,
+        setup,
+        truth,
+    })
+}
+
+/// `foxglove.PoseInFrame` as [`Recorder::pose`] writes it, the parts read back.
+#[derive(Deserialize)]
+struct PoseMsg {
+    timestamp: StampMsg,
+    pose: PoseBody,
+}
+
+#[derive(Deserialize)]
+struct StampMsg {
+    sec: u64,
+    nsec: u64,
+}
+
+#[derive(Deserialize)]
+struct PoseBody {
+    position: Xyz,
+    orientation: Quaternion,
+}
+
+#[derive(Deserialize)]
+struct Xyz {
+    x: f64,
+    y: f64,
+}
+
+#[derive(Deserialize)]
+struct Quaternion {
+    z: f64,
+    w: f64,
 }
 
 /// A laser + drive that records every scan and wheel command passing through it: the same
@@ -527,7 +606,12 @@ mod tests {
             r.wheels(s.stamp_s, &WheelCmd::new(0.1, 0.2)).unwrap();
         }
         r.finish().unwrap();
-        let (spec2, scans2) = read_scans(&path).unwrap();
+        let back = read_scans(&path).unwrap();
+        let (spec2, scans2) = (back.spec, back.scans);
+        assert_eq!(back.truth.len(), scans.len());
+        assert!((back.truth[1].0 - scans[1].stamp_s).abs() < 1e-9);
+        assert!((back.truth[1].1.theta() - 0.4).abs() < 1e-12);
+        assert_eq!(back.setup, None);
         assert_eq!(spec2, spec);
         assert_eq!(scans2.len(), scans.len());
         for (a, b) in scans2.iter().zip(&scans) {

@@ -1,13 +1,14 @@
 //! `odoless replay FILE`: the SLAM run offline on a recorded log (CARMEN, BreezySLAM), and
 //! what it leaves behind: `map.png`, `map.pgm` + `map.yaml` (ROS map_server), the trajectory in
-//! TUM format, `report.json` and the effective `config.toml`.
+//! TUM format, `report.json` and the effective `config.toml`; for an odoless recording of a
+//! simulated run, the simulator's truth as `truth.tum`.
 //!
 //! Only the ranges and their stamps reach the SLAM. The poses and odometry a log carries are
 //! written beside the result (`reference.tum`, `odometry.tum`) for `odoless eval`, never fed
 //! to the SLAM. Tracking counts as lost over a run of `lost_after_uncertain_scans` or more
 //! consecutive uncertain estimates; the report lists every such run.
 
-use crate::eval::{StampedPose, write_tum};
+use crate::eval::{StampedPose, write_tum_file};
 use crate::logs::{Log, LogFormat, Odometry, ReadOptions, SkippedLine, read_log};
 use crate::picture::{Canvas, colour};
 use odoless_robot::nalgebra::Point2;
@@ -15,7 +16,6 @@ use odoless_robot::{LaserSpec, Pose2};
 use odoless_slam::loop_closure::LoopClosureParams;
 use odoless_slam::{Slam, SlamParams};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -29,8 +29,10 @@ pub struct ReplayArgs {
     /// Output folder. Default `out/replay/<file stem>`.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Override a configuration key by its dotted path, e.g. `--set slam.resolution_m=0.03`
-    /// or `--set reader.no_return_m=80` (see `config.toml` in the output for every key).
+    /// Override a configuration key by its dotted path, e.g. `--set slam.resolution_m=0.03`,
+    /// `--set reader.no_return_m=80` or `--set start=[1.0,0.2,90]` (the first scan's pose: x m,
+    /// y m, heading in degrees; default an odoless recording's own start, else the origin).
+    /// See `config.toml` in the output for every key.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Reject the log at its first malformed line instead of skipping the line.
@@ -79,9 +81,10 @@ pub struct ReplayConfig {
     /// motion model, not odometry: nothing of the log but ranges reaches the SLAM.
     /// 0 or unset: the log's stamps. Default unset.
     pub uniform_period_s: Option<f64>,
-    /// The sensor pose given to the first scan, `[x_m, y_m, theta_rad]` (the map frame; to
-    /// replay a simulator recording in the scenario's frame, its start). Default the origin.
-    pub start_pose: [f64; 3],
+    /// The sensor pose given to the first scan, `[x_m, y_m, heading_deg]` in the map frame.
+    /// Default: an odoless recording's own start (the scenario's `robot.start`, the drive's
+    /// `--start`), else the origin. `config.toml` holds the one used.
+    pub start: Option<[f64; 3]>,
 }
 
 impl Default for ReplayConfig {
@@ -91,7 +94,7 @@ impl Default for ReplayConfig {
             reader: ReaderConfig::default(),
             lost_after_uncertain_scans: 10,
             uniform_period_s: None,
-            start_pose: [0.0; 3],
+            start: None,
         }
     }
 }
@@ -189,9 +192,28 @@ impl ReplayConfig {
         }
     }
 
+    /// The defaults for a log: its format's, or for an odoless recording, the SLAM
+    /// parameters and start pose of the run it recorded.
+    pub fn for_log(log: &Log) -> Self {
+        let base = Self::for_format(log.format);
+        match &log.setup {
+            Some(setup) => Self {
+                slam: setup.slam.clone(),
+                start: Some(setup.start),
+                ..base
+            },
+            None => base,
+        }
+    }
+
     /// The defaults for `format` with the `key=value` overrides applied in order.
     pub fn with_overrides(format: LogFormat, sets: &[String]) -> Result<Self, String> {
-        let base = Self::for_format(format);
+        Self::for_format(format).overridden(sets)
+    }
+
+    /// This configuration with the `key=value` overrides applied in order.
+    pub fn overridden(self, sets: &[String]) -> Result<Self, String> {
+        let base = self;
         if sets.is_empty() {
             return Ok(base);
         }
@@ -205,6 +227,12 @@ impl ReplayConfig {
             .slam
             .validate()
             .map_err(|e| format!("--set: slam.{e}"))?;
+        if config
+            .start
+            .is_some_and(|p| p.iter().any(|v| !v.is_finite()))
+        {
+            return Err("--set: start must be [x_m, y_m, heading_deg], finite".into());
+        }
         Ok(config)
     }
 }
@@ -347,8 +375,11 @@ pub fn load_log(path: &Path, sets: &[String], strict: bool) -> anyhow::Result<(L
         ros2_topic: probe.reader.ros2_topic.clone(),
     };
     let log = read_log(path, &options)?;
-    let config =
-        ReplayConfig::with_overrides(log.format, sets).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut config = ReplayConfig::for_log(&log)
+        .overridden(sets)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    // The start used, so that config.toml holds it.
+    config.start.get_or_insert([0.0; 3]);
     Ok((log, config))
 }
 
@@ -360,11 +391,11 @@ pub fn replay_log(
     mut progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<(Replay, ReplayConfig)> {
     let (log, config) = load_log(path, sets, strict)?;
-    let [x, y, theta] = config.start_pose;
+    let [x, y, heading_deg] = config.start.unwrap_or_default();
     let mut slam = Slam::new(
         config.slam.clone(),
         log.spec.clone(),
-        Pose2::new(x, y, theta),
+        Pose2::new(x, y, heading_deg.to_radians()),
     )?;
     let n = log.records.len();
     let mut times_ms = Vec::with_capacity(n);
@@ -513,6 +544,14 @@ pub fn logged_poses(log: &Log) -> Vec<StampedPose> {
         .collect()
 }
 
+/// The simulator's true poses an odoless recording of a simulated run holds.
+pub fn truth(log: &Log) -> Vec<StampedPose> {
+    log.truth
+        .iter()
+        .map(|&(stamp_s, pose)| StampedPose { stamp_s, pose })
+        .collect()
+}
+
 /// The odometry poses the log gives, for comparison.
 pub fn logged_odometry(log: &Log) -> Vec<StampedPose> {
     log.records
@@ -573,12 +612,6 @@ pub fn map_picture(slam: &Slam) -> Canvas {
     c
 }
 
-fn write_tum_file(path: &Path, traj: &[StampedPose]) -> std::io::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write_tum(&mut f, traj)?;
-    f.flush()
-}
-
 /// Writes everything a replay leaves behind into `dir`.
 pub fn write_outputs(dir: &Path, replay: &Replay, config: &ReplayConfig) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
@@ -594,6 +627,9 @@ pub fn write_outputs(dir: &Path, replay: &Replay, config: &ReplayConfig) -> anyh
     let reference = logged_poses(&replay.log);
     if !reference.is_empty() {
         write_tum_file(&dir.join("reference.tum"), &reference)?;
+    }
+    if !replay.log.truth.is_empty() {
+        write_tum_file(&dir.join("truth.tum"), &truth(&replay.log))?;
     }
     let odometry = logged_odometry(&replay.log);
     if !odometry.is_empty() {

@@ -1,6 +1,7 @@
-//! What a run writes: `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`, and the
-//! JUnit XML of a suite.
+//! What a run writes: `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`,
+//! `trajectory.tum` + `truth.tum`, and the JUnit XML of a suite.
 
+use crate::eval::{StampedPose, write_tum_file};
 use crate::nav::{Navigator, Outcome};
 use crate::picture::{Canvas, colour};
 use crate::run::RunArtifacts;
@@ -201,7 +202,8 @@ impl RunReport {
     }
 }
 
-/// Writes `report.json`, `config.toml`, `map.png`, `map.pgm` and `map.yaml` into `dir`.
+/// Writes `report.json`, `config.toml`, `map.png`, `map.pgm`, `map.yaml`, `trajectory.tum`
+/// (the SLAM's estimate) and `truth.tum` (the simulator's true pose of each scan) into `dir`.
 pub fn write_run(
     dir: &Path,
     scenario: &Scenario,
@@ -217,7 +219,14 @@ pub fn write_run(
         .save(&dir.join("map.png"))
         .map_err(std::io::Error::other)?;
     write_ros_map(dir, art)?;
-    Ok(())
+    // The estimate and the simulator's truth, pose by pose, for `odoless eval` and evo.
+    let stamped = |t: &[(f64, Pose2)]| -> Vec<StampedPose> {
+        t.iter()
+            .map(|&(stamp_s, pose)| StampedPose { stamp_s, pose })
+            .collect()
+    };
+    write_tum_file(&dir.join("trajectory.tum"), &stamped(&art.estimate))?;
+    write_tum_file(&dir.join("truth.tum"), &stamped(&art.truth))
 }
 
 /// The paper's Figs. 14–16 in one picture: the safety zone (gray), the map points (black), the

@@ -216,6 +216,16 @@ pub fn run_scenario_recorded(
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
+    if let Some(rec) = recorder.as_deref_mut() {
+        rec.setup(&crate::record::Setup {
+            start: scenario.robot.start,
+            slam: scenario.slam.clone(),
+        })
+        .map_err(|e| RunError::Output {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    }
     let mut profiler = WallProfiler::default();
     let mut truth = Vec::new();
     let mut estimate = Vec::new();

@@ -14,11 +14,14 @@ pub struct RunArgs {
     /// Scenario files or folders of them (every `*.toml` inside, in name order).
     #[arg(required = true)]
     pub scenarios: Vec<PathBuf>,
-    /// Output folder: report.json, config.toml, map.png, map.pgm/.yaml (one sub-folder per
-    /// scenario when several run). Default out/<scenario name>.
+    /// Output folder: report.json, config.toml (the configuration used), map.png,
+    /// map.pgm + map.yaml, trajectory.tum (the SLAM's estimate) and truth.tum (the simulator's
+    /// true poses). With several scenarios, one sub-folder each, named by the file's stem.
+    /// Default out/<file stem>.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Override a scenario key by its dotted path, e.g. `--set slam.window_linear_m=0.08`.
+    /// Override a scenario key by its dotted path, e.g. `--set slam.window_linear_m=0.08` or
+    /// `--set robot.start=[1.0,0.2,90]` (x m, y m, heading in degrees).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Also write a JUnit XML report (one test case per scenario) to this file.

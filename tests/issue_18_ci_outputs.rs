@@ -339,3 +339,93 @@ fn defect_2_every_drive_key_changes_the_run_or_is_rejected() {
     assert!(keys > 100, "only {keys} keys");
     assert!(ignored.is_empty(), "accepted and ignored: {ignored:#?}");
 }
+
+/// The poses of a TUM file, `[t, x, y, qz, qw]` per line.
+fn tum_rows(path: &Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            vec![v[0], v[1], v[2], v[6], v[7]]
+        })
+        .collect()
+}
+
+/// Defect 3: `odoless run --record` writes trajectory.tum and truth.tum, and its recording
+/// replays with no option to the same trajectory (the recording holds the start pose and the
+/// SLAM parameters; the replay started at the origin), with the truth beside it. The start is
+/// given in degrees, and `config.toml` holds the one used.
+#[test]
+fn defect_3_a_recording_replays_to_the_run_with_its_truth_beside_it() {
+    let dir = scratch("replay");
+    let rec = dir.join("arena.mcap");
+    let run = dir.join("run");
+    let o = odoless()
+        .args(["run", "scenarios/paper-arena.toml", "--record"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let replay = dir.join("replay");
+    let o = odoless()
+        .arg("replay")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&replay)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    for file in ["trajectory.tum", "truth.tum"] {
+        let (a, b) = (tum_rows(&run.join(file)), tum_rows(&replay.join(file)));
+        assert!(a.len() > 100, "{file}: {} poses", a.len());
+        assert_eq!(a.len(), b.len(), "{file}");
+        for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+            let d = p
+                .iter()
+                .zip(q)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            assert!(d < 2e-9, "{file} line {i}: {p:?} vs {q:?}");
+        }
+    }
+    // The truth starts at the scenario's start pose, heading 90°.
+    let truth = tum_rows(&run.join("truth.tum"));
+    assert!((truth[0][1] - 1.0).abs() < 1e-6 && (truth[0][2] - 0.2).abs() < 1e-6);
+    assert!((2.0 * truth[0][3].atan2(truth[0][4]) - std::f64::consts::FRAC_PI_2).abs() < 1e-6);
+    let config: toml::Table =
+        toml::from_str(&std::fs::read_to_string(replay.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(
+        config["start"],
+        toml::Value::try_from([1.0, 0.2, 90.0]).unwrap()
+    );
+    // The start in degrees by hand; the old radian key is refused by name.
+    let o = odoless()
+        .arg("replay")
+        .arg(&rec)
+        .args(["--set", "start=[1.0, 0.2, 90.0]", "--out"])
+        .arg(dir.join("by-hand"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("by-hand/trajectory.tum")).unwrap(),
+        std::fs::read_to_string(replay.join("trajectory.tum")).unwrap()
+    );
+    let o = odoless()
+        .arg("replay")
+        .arg(&rec)
+        .args(["--set", "start_pose=[1.0, 0.2, 1.57]", "--out"])
+        .arg(dir.join("old-key"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("start_pose"),
+        "{}",
+        text(&o)
+    );
+}

@@ -130,7 +130,8 @@ fn a_recorded_run_replays_to_the_identical_trajectory() {
         run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
     rec.finish().unwrap();
 
-    let (spec, scans) = read_scans(&mcap).unwrap();
+    let recorded = read_scans(&mcap).unwrap();
+    let (spec, scans) = (recorded.spec, recorded.scans);
     assert_eq!(spec, odoless_robot::LaserSpec::default());
     assert_eq!(scans.len() as u64, report.scans);
     // Bit for bit: the scans the run's SLAM saw are the recorded ones.

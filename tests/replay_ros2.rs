@@ -91,7 +91,7 @@ fn a_ros2_bag_of_laser_scans_reads_and_replays() {
             "--set",
             "slam.resolution_m=0.01",
             "--set",
-            "start_pose=[1.0, 0.2, 1.5707963267948966]",
+            "start=[1.0, 0.2, 90.0]",
             "--out",
         ])
         .arg(&out)

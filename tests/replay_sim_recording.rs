@@ -1,5 +1,6 @@
-//! A closed-loop run in the simulator recorded with `odoless run --record` replays, with the
-//! scenario's SLAM parameters and start pose, to the trajectory the run estimated.
+//! A closed-loop run in the simulator recorded with `odoless run --record` replays to the
+//! trajectory the run estimated: the recording holds the scenario's SLAM parameters and start
+//! pose, and the replay starts from them.
 
 use odoless::replay::replay_log;
 use std::path::Path;
@@ -43,24 +44,8 @@ fn a_sim_recording_replays_to_the_identical_trajectory() {
         .output()
         .unwrap();
     assert!(rec.exists(), "{}", String::from_utf8_lossy(&o.stderr));
-    // The run's effective SLAM parameters and start pose, as `--set` overrides.
-    let cfg: toml::Table =
-        toml::from_str(&std::fs::read_to_string(dir.join("run/config.toml")).unwrap()).unwrap();
-    let mut sets: Vec<String> = cfg["slam"]
-        .as_table()
-        .unwrap()
-        .iter()
-        .map(|(k, v)| format!("slam.{k}={v}"))
-        .collect();
-    let start = cfg["robot"]["start"].as_array().unwrap();
-    let f = |i: usize| start[i].as_float().unwrap();
-    sets.push(format!(
-        "start_pose=[{}, {}, {}]",
-        f(0),
-        f(1),
-        f(2).to_radians()
-    ));
-    let (replay, _) = replay_log(&rec, &sets, false, |_, _| {}).unwrap();
+    // The recording holds the run's SLAM parameters and start pose: no override needed.
+    let (replay, _) = replay_log(&rec, &[], false, |_, _| {}).unwrap();
     let recorded = estimated_poses(&rec);
     let replayed = replay.slam.trajectory();
     assert!(recorded.len() > 100, "{} poses", recorded.len());

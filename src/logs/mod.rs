@@ -116,6 +116,10 @@ pub struct Log {
     pub records: Vec<LogRecord>,
     /// Malformed lines skipped (empty in strict mode).
     pub skipped: Vec<SkippedLine>,
+    /// An odoless recording: the run's start pose and SLAM parameters.
+    pub setup: Option<crate::record::Setup>,
+    /// An odoless recording of a simulated run: the true poses, `(stamp_s, pose)`.
+    pub truth: Vec<(f64, Pose2)>,
 }
 
 /// How to read a log.
@@ -178,7 +182,12 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
 
 /// An odoless recording: its lossless scans and laser spec, nothing else.
 fn read_mcap(path: &Path) -> Result<Log, LogError> {
-    let (spec, scans) = crate::record::read_scans(path)?;
+    let crate::record::Recorded {
+        spec,
+        scans,
+        setup,
+        truth,
+    } = crate::record::read_scans(path)?;
     if scans.is_empty() {
         return Err(LogError::Empty {
             path: path.to_path_buf(),
@@ -199,6 +208,8 @@ fn read_mcap(path: &Path) -> Result<Log, LogError> {
         spec,
         records,
         skipped: Vec::new(),
+        setup,
+        truth,
     })
 }
 
@@ -304,6 +315,8 @@ fn read_with(
             spec,
             records,
             skipped,
+            setup: None,
+            truth: Vec::new(),
         }),
         _ => Err(LogError::Empty {
             path: path.to_path_buf(),

@@ -221,6 +221,8 @@ pub fn read_ros2_bag(
         spec,
         records,
         skipped,
+        setup: None,
+        truth: Vec::new(),
     })
 }
 
