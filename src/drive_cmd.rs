@@ -493,6 +493,14 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             None => anyhow::anyhow!("{m}"),
         })?;
 
+    // Before the devices open: the outputs can be written, and none of an earlier drive stays.
+    if let Some(dir) = &args.out {
+        crate::output::prepare_dir(dir, &DRIVE_FILES)?;
+    }
+    if let Some(file) = &args.record {
+        crate::output::check_file(file)?;
+    }
+
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();
@@ -699,8 +707,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             motor_watchdog_stops: motor_stats.watchdog_stops,
             motor_errors: motor_stats.errors,
         };
-        write_outputs(dir, &cfg, &report, &nav, &trajectory)
-            .with_context(|| format!("cannot write the outputs into {}", dir.display()))?;
+        write_outputs(dir, &cfg, &report, &nav, &trajectory)?;
         say!("wrote {}", dir.display());
     }
     stopped.context("the motors may still be running")?;
@@ -713,6 +720,15 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// What `odoless drive --out` writes.
+const DRIVE_FILES: [&str; 5] = [
+    "report.json",
+    "config.toml",
+    "map.png",
+    "map.pgm",
+    "map.yaml",
+];
+
 /// `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`.
 fn write_outputs(
     dir: &Path,
@@ -720,21 +736,21 @@ fn write_outputs(
     report: &DriveReport,
     nav: &Navigator,
     trajectory: &[(f64, Pose2)],
-) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("report.json"), json + "\n")?;
-    let config = toml::to_string(cfg).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("config.toml"), config)?;
+) -> Result<(), crate::output::OutputError> {
+    use crate::output;
+    std::fs::create_dir_all(dir).map_err(output::at(dir))?;
+    output::write_json(&dir.join("report.json"), report)?;
+    output::write_toml(&dir.join("config.toml"), cfg)?;
     let goals: Vec<Point2<f64>> = report
         .goals
         .iter()
         .map(|g| Point2::new(g[0], g[1]))
         .collect();
     // No ground truth on the robot: only the estimated trajectory is drawn.
-    draw_map(nav, &[], trajectory, &goals)
-        .save(&dir.join("map.png"))
-        .map_err(std::io::Error::other)?;
+    output::save_picture(
+        &draw_map(nav, &[], trajectory, &goals),
+        &dir.join("map.png"),
+    )?;
     write_ros_map_of(dir, nav)
 }
 

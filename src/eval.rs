@@ -669,10 +669,12 @@ pub fn read_tum_in_file_order(path: &Path) -> Result<Vec<StampedPose>, EvalError
 }
 
 /// Writes a TUM trajectory file ([`write_tum`]).
-pub fn write_tum_file(path: &Path, traj: &[StampedPose]) -> std::io::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write_tum(&mut f, traj)?;
-    f.flush()
+pub fn write_tum_file(path: &Path, traj: &[StampedPose]) -> Result<(), crate::output::OutputError> {
+    let mut f =
+        std::io::BufWriter::new(std::fs::File::create(path).map_err(crate::output::at(path))?);
+    write_tum(&mut f, traj)
+        .and_then(|()| f.flush())
+        .map_err(crate::output::at(path))
 }
 
 /// Writes a TUM trajectory: `timestamp x y z qx qy qz qw`, z = 0, rotation about z.
@@ -1045,9 +1047,11 @@ fn score_reference(
             .iter()
             .flat_map(|&k| relations_k_apart(&reference, k))
             .collect();
-        let mut f = std::io::BufWriter::new(std::fs::File::create(out)?);
-        write_relations(&mut f, &all)?;
-        f.flush()?;
+        let mut f =
+            std::io::BufWriter::new(std::fs::File::create(out).map_err(crate::output::at(out))?);
+        write_relations(&mut f, &all)
+            .and_then(|()| f.flush())
+            .map_err(crate::output::at(out))?;
         if !StampFaults::of(&reference, args.tolerance_s).is_empty() {
             errln!(
                 "warning: the stamps of {} cannot pair poses by time, so the relations written to {} cannot be scored",
@@ -1115,6 +1119,18 @@ fn print_catastrophic(c: &CatastrophicSteps) -> std::io::Result<()> {
 /// Runs `odoless eval`.
 pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
     check_args(args)?;
+    // Before the work: every file to write can be written.
+    for out in [
+        &args.json,
+        &args.write_relations,
+        &args.write_rematched,
+        &args.picture,
+    ]
+    .into_iter()
+    .flatten()
+    {
+        crate::output::check_file(out)?;
+    }
     let traj = read_poses(&args.trajectory)?;
     let mut report = EvalReport {
         trajectory: args.trajectory.clone(),
@@ -1203,7 +1219,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         report.consistency = Some(c);
     }
     if let Some(out) = &args.json {
-        std::fs::write(out, serde_json::to_string_pretty(&report)?)?;
+        crate::output::write_json(out, &report)?;
     }
     Ok(report)
 }

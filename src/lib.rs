@@ -14,6 +14,7 @@ pub mod logs;
 pub mod movers;
 pub mod nav;
 pub mod noise;
+pub mod output;
 pub mod picture;
 pub mod plan;
 pub mod record;

@@ -87,6 +87,7 @@ fn xy(p: &Point2<f64>) -> [f64; 2] {
 /// Plans, draws and summarises.
 pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let map = load_map(&args.map)?;
+    crate::output::prepare_dir(&args.out, &["plan.png", "plan.json"])?;
     let pick = |given: Option<[f64; 2]>, from_sidecar: Option<Point2<f64>>, which: &str| {
         given
             .map(|[x, y]| Point2::new(x, y))
@@ -119,19 +120,16 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let smoothed = smooth_result(&occ, &found, &params);
     let result = Plan::from_search(found, smoothed);
 
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
     let png = args.out.join("plan.png");
-    draw(
+    let picture = draw(
         &args.map,
         args.inflate_m.is_some(),
         &occ,
         &result,
         start,
         goal,
-    )
-    .save(&png)
-    .with_context(|| format!("writing {}", png.display()))?;
+    );
+    crate::output::save_picture(&picture, &png)?;
     let summary = Summary {
         map: args.map.display().to_string(),
         start: xy(&start),
@@ -148,8 +146,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         smoothed: result.smoothed.iter().map(xy).collect(),
     };
     let json = args.out.join("plan.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&summary)?)
-        .with_context(|| format!("writing {}", json.display()))?;
+    crate::output::write_json(&json, &summary)?;
 
     outln!(
         "{}: {} (seed {}) from ({:.3}, {:.3}) to ({:.3}, {:.3}) m",

@@ -612,10 +612,29 @@ pub fn map_picture(slam: &Slam) -> Canvas {
     c
 }
 
+/// The files a replay may write (and [`crate::output::prepare_dir`] clears before it).
+pub const REPLAY_FILES: [&str; 10] = [
+    "map.png",
+    "map.pgm",
+    "map.yaml",
+    "trajectory.tum",
+    "trajectory_local.tum",
+    "reference.tum",
+    "odometry.tum",
+    "truth.tum",
+    "report.json",
+    "config.toml",
+];
+
 /// Writes everything a replay leaves behind into `dir`.
-pub fn write_outputs(dir: &Path, replay: &Replay, config: &ReplayConfig) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    map_picture(&replay.slam).save(&dir.join("map.png"))?;
+pub fn write_outputs(
+    dir: &Path,
+    replay: &Replay,
+    config: &ReplayConfig,
+) -> Result<(), crate::output::OutputError> {
+    use crate::output;
+    std::fs::create_dir_all(dir).map_err(output::at(dir))?;
+    output::save_picture(&map_picture(&replay.slam), &dir.join("map.png"))?;
     match replay.slam.global_map() {
         Some(map) => {
             crate::report::write_slam_map(dir, &map)?;
@@ -635,12 +654,8 @@ pub fn write_outputs(dir: &Path, replay: &Replay, config: &ReplayConfig) -> anyh
     if !odometry.is_empty() {
         write_tum_file(&dir.join("odometry.tum"), &odometry)?;
     }
-    std::fs::write(
-        dir.join("report.json"),
-        serde_json::to_string_pretty(&replay.report)?,
-    )?;
-    std::fs::write(dir.join("config.toml"), toml::to_string(config)?)?;
-    Ok(())
+    output::write_json(&dir.join("report.json"), &replay.report)?;
+    output::write_toml(&dir.join("config.toml"), config)
 }
 
 /// Runs `odoless replay`.
@@ -655,6 +670,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/replay").join(stem));
+    // Before the work: the folder must take the outputs, and holds none of an earlier replay.
+    crate::output::prepare_dir(&dir, &REPLAY_FILES)?;
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template(

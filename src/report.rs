@@ -3,6 +3,7 @@
 
 use crate::eval::{StampedPose, write_tum_file};
 use crate::nav::{Navigator, Outcome};
+use crate::output::{self, OutputError};
 use crate::picture::{Canvas, colour};
 use crate::run::RunArtifacts;
 use crate::scenario::Scenario;
@@ -202,6 +203,17 @@ impl RunReport {
     }
 }
 
+/// The files [`write_run`] writes (and [`crate::output::prepare_dir`] clears before a run).
+pub const RUN_FILES: [&str; 7] = [
+    "report.json",
+    "config.toml",
+    "map.png",
+    "map.pgm",
+    "map.yaml",
+    "trajectory.tum",
+    "truth.tum",
+];
+
 /// Writes `report.json`, `config.toml`, `map.png`, `map.pgm`, `map.yaml`, `trajectory.tum`
 /// (the SLAM's estimate) and `truth.tum` (the simulator's true pose of each scan) into `dir`.
 pub fn write_run(
@@ -209,15 +221,11 @@ pub fn write_run(
     scenario: &Scenario,
     report: &RunReport,
     art: &RunArtifacts,
-) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("report.json"), json + "\n")?;
-    let config = toml::to_string(scenario).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("config.toml"), config)?;
-    map_picture(art)
-        .save(&dir.join("map.png"))
-        .map_err(std::io::Error::other)?;
+) -> Result<(), OutputError> {
+    std::fs::create_dir_all(dir).map_err(output::at(dir))?;
+    output::write_json(&dir.join("report.json"), report)?;
+    output::write_toml(&dir.join("config.toml"), scenario)?;
+    output::save_picture(&map_picture(art), &dir.join("map.png"))?;
     write_ros_map(dir, art)?;
     // The estimate and the simulator's truth, pose by pose, for `odoless eval` and evo.
     let stamped = |t: &[(f64, Pose2)]| -> Vec<StampedPose> {
@@ -302,17 +310,17 @@ pub fn draw_map(
 
 /// The SLAM map in ROS map_server form: `map.pgm` (0 occupied, 254 free, 205 unknown) and
 /// `map.yaml`.
-pub fn write_ros_map(dir: &Path, art: &RunArtifacts) -> std::io::Result<()> {
+pub fn write_ros_map(dir: &Path, art: &RunArtifacts) -> Result<(), OutputError> {
     write_ros_map_of(dir, &art.navigator)
 }
 
 /// [`write_ros_map`] of a navigator's map.
-pub fn write_ros_map_of(dir: &Path, nav: &Navigator) -> std::io::Result<()> {
+pub fn write_ros_map_of(dir: &Path, nav: &Navigator) -> Result<(), OutputError> {
     write_slam_map(dir, nav.slam().map())
 }
 
 /// [`write_ros_map`] of any SLAM map (also `odoless replay`'s).
-pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> std::io::Result<()> {
+pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> Result<(), OutputError> {
     let g = *map.geometry();
     let (w, h) = (g.width as usize, g.height as usize);
     let mut pgm = format!("P5\n{w} {h}\n255\n").into_bytes();
@@ -330,12 +338,12 @@ pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> std::io::Result<()
             pgm.push(v);
         }
     }
-    std::fs::write(dir.join("map.pgm"), pgm)?;
+    output::write(&dir.join("map.pgm"), pgm)?;
     let yaml = format!(
         "image: map.pgm\nresolution: {}\norigin: [{}, {}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
         g.resolution_m, g.origin_m[0], g.origin_m[1]
     );
-    std::fs::write(dir.join("map.yaml"), yaml)
+    output::write(&dir.join("map.yaml"), yaml)
 }
 
 /// One test case of a suite: a run, or a scenario file that could not be run (unreadable,

@@ -1,6 +1,6 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
-use crate::report::{RunReport, SuiteCase, junit_xml, write_run};
+use crate::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
 use anyhow::Context;
@@ -93,8 +93,7 @@ pub fn run_one(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    write_run(out, scenario, &report, &art)
-        .with_context(|| format!("cannot write the outputs into {}", out.display()))?;
+    write_run(out, scenario, &report, &art)?;
     Ok(report)
 }
 
@@ -136,6 +135,26 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             files.len()
         );
     }
+    // Before the first run: every output can be written, and no output folder holds the files
+    // of an earlier run.
+    let out_dir = |file: &Path| {
+        let stem = file
+            .file_stem()
+            .map_or("run".into(), |s| s.to_string_lossy().to_string());
+        match (&args.out, several) {
+            (Some(d), true) => d.join(&stem),
+            (Some(d), false) => d.clone(),
+            (None, _) => PathBuf::from("out").join(&stem),
+        }
+    };
+    for (file, scenario) in &checked {
+        if scenario.is_ok() {
+            crate::output::prepare_dir(&out_dir(file), &RUN_FILES)?;
+        }
+    }
+    for file in args.junit.iter().chain(&args.record) {
+        crate::output::check_file(file)?;
+    }
     let mut cases = Vec::new();
     for (file, scenario) in checked {
         let stem = file
@@ -153,11 +172,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 continue;
             }
         };
-        let out = match (&args.out, several) {
-            (Some(d), true) => d.join(&stem),
-            (Some(d), false) => d.clone(),
-            (None, _) => PathBuf::from("out").join(&stem),
-        };
+        let out = out_dir(file);
         let report = match run_one(file, &scenario, &out, progress, args.record.as_deref()) {
             Ok(r) => r,
             Err(e) if several || args.junit.is_some() => {
@@ -186,8 +201,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         print_table(&cases)?;
     }
     if let Some(j) = &args.junit {
-        std::fs::write(j, junit_xml(&cases))
-            .with_context(|| format!("cannot write {}", j.display()))?;
+        crate::output::write(j, junit_xml(&cases))?;
     }
     let errored = cases.iter().any(|c| c.report().is_none());
     let failed = cases

@@ -102,6 +102,9 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
         args.reconnect_s.is_finite() && args.reconnect_s >= 0.0,
         "--reconnect-s must be zero or positive"
     );
+    if let Some(file) = &args.out {
+        crate::output::check_file(file)?;
+    }
     let interrupted = Arc::new(AtomicBool::new(false));
     {
         let flag = interrupted.clone();

@@ -53,16 +53,12 @@ pub fn load_sim(path: &Path, seed: Option<u64>) -> anyhow::Result<(Scenario, Sim
 /// Takes one scan at the start pose and writes `scan.csv` and `scan.png`.
 pub fn scan(args: &ScanArgs) -> anyhow::Result<()> {
     let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
+    crate::output::prepare_dir(&args.out, &["scan.csv", "scan.png"])?;
     let scan = sim.next_scan()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let csv = args.out.join("scan.csv");
-    std::fs::write(&csv, scan_csv(&sim, &scan))
-        .with_context(|| format!("cannot write {}", csv.display()))?;
+    crate::output::write(&csv, scan_csv(&sim, &scan))?;
     let png = args.out.join("scan.png");
-    scan_picture(&sim, &scan)
-        .save(&png)
-        .with_context(|| format!("cannot write {}", png.display()))?;
+    crate::output::save_picture(&scan_picture(&sim, &scan), &png)?;
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     for l in &sim.last_truth().labels {
         *counts.entry(l.as_str()).or_default() += 1;

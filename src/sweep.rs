@@ -150,6 +150,8 @@ fn run_one(run: &SweepRun) -> SweepResult {
 /// Runs the sweep.
 pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let all = grid(args)?;
+    // Before the work: the folder must take the outputs, and holds none of an earlier sweep.
+    crate::output::prepare_dir(&args.out, &["runs.jsonl", "runs.csv"])?;
     let total = all.len();
     let runs: Vec<SweepRun> = match &args.shard {
         Some(s) => {
@@ -177,19 +179,15 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             .collect()
     });
     bar.finish_and_clear();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut jsonl = String::new();
     for r in &results {
         jsonl.push_str(&serde_json::to_string(r)?);
         jsonl.push('\n');
     }
     let jsonl_path = args.out.join("runs.jsonl");
-    std::fs::write(&jsonl_path, jsonl)
-        .with_context(|| format!("cannot write {}", jsonl_path.display()))?;
+    crate::output::write(&jsonl_path, jsonl)?;
     let csv_path = args.out.join("runs.csv");
-    std::fs::write(&csv_path, csv(&results))
-        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    crate::output::write(&csv_path, csv(&results))?;
     outln!(
         "ran {} of {total} runs ({} failed to start); wrote {} and {}",
         results.len(),

@@ -27,6 +27,32 @@ fn text(o: &Output) -> String {
     )
 }
 
+/// `odoless run SCENARIO --record DIR/run.mcap --out DIR/run`: the recording and the folder.
+fn recorded_run(scenario: &str, dir: &Path) -> (PathBuf, PathBuf) {
+    let (rec, run) = (dir.join("run.mcap"), dir.join("run"));
+    let o = odoless()
+        .args(["run", scenario, "--record"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    (rec, run)
+}
+
+/// `odoless replay REC --out OUT`, which must succeed.
+fn replayed(rec: &Path, out: &Path) {
+    let o = odoless()
+        .arg("replay")
+        .arg(rec)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+}
+
 /// Defect 1: a suite with a malformed file (a type error) and an impossible one (a negative
 /// arena) runs its good scenario, lists both bad files as errors in the table and the JUnit
 /// report, and exits 2 (input error).
@@ -360,25 +386,9 @@ fn tum_rows(path: &Path) -> Vec<Vec<f64>> {
 #[test]
 fn defect_3_a_recording_replays_to_the_run_with_its_truth_beside_it() {
     let dir = scratch("replay");
-    let rec = dir.join("arena.mcap");
-    let run = dir.join("run");
-    let o = odoless()
-        .args(["run", "scenarios/paper-arena.toml", "--record"])
-        .arg(&rec)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", text(&o));
+    let (rec, run) = recorded_run("scenarios/paper-arena.toml", &dir);
     let replay = dir.join("replay");
-    let o = odoless()
-        .arg("replay")
-        .arg(&rec)
-        .arg("--out")
-        .arg(&replay)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", text(&o));
+    replayed(&rec, &replay);
     for file in ["trajectory.tum", "truth.tum"] {
         let (a, b) = (tum_rows(&run.join(file)), tum_rows(&replay.join(file)));
         assert!(a.len() > 100, "{file}: {} poses", a.len());
@@ -428,4 +438,83 @@ fn defect_3_a_recording_replays_to_the_run_with_its_truth_beside_it() {
         "{}",
         text(&o)
     );
+}
+
+/// Defect 4: output paths are checked before the work and named in the error: a replay into a
+/// folder that cannot be created or onto an existing file, an `eval --json` into a folder that
+/// cannot exist, a run's JUnit file under a file. A reused folder keeps no stale file of the
+/// command's own (a replay of a recording writes no reference.tum: an old one is removed).
+#[test]
+fn defect_4_outputs_are_checked_before_the_work_and_named() {
+    let dir = scratch("outputs");
+    let (rec, run) = recorded_run("scenarios/unreachable.toml", &dir);
+    let a_file = dir.join("a-file.txt");
+    std::fs::write(&a_file, "x").unwrap();
+    let fails_naming = |args: &[&std::ffi::OsStr], named: &Path| {
+        let o = odoless().args(args).output().unwrap();
+        let all = text(&o);
+        assert!(!o.status.success(), "{all}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(&named.display().to_string()), "{all}");
+        assert!(!err.contains("panicked"), "{all}");
+        // Nothing was computed: no result on stdout.
+        assert!(o.stdout.is_empty(), "{all}");
+    };
+    let os = |p: &Path| p.as_os_str().to_owned();
+    let under_file = a_file.join("sub");
+    fails_naming(
+        &[
+            "replay".as_ref(),
+            os(&rec).as_ref(),
+            "--out".as_ref(),
+            os(&under_file).as_ref(),
+        ],
+        &a_file,
+    );
+    fails_naming(
+        &[
+            "replay".as_ref(),
+            os(&rec).as_ref(),
+            "--out".as_ref(),
+            os(&a_file).as_ref(),
+        ],
+        &a_file,
+    );
+    let traj = run.join("trajectory.tum");
+    let json = a_file.join("eval.json");
+    fails_naming(
+        &[
+            "eval".as_ref(),
+            os(&traj).as_ref(),
+            "--reference".as_ref(),
+            os(&run.join("truth.tum")).as_ref(),
+            "--json".as_ref(),
+            os(&json).as_ref(),
+        ],
+        &a_file,
+    );
+    let junit = a_file.join("junit.xml");
+    fails_naming(
+        &[
+            "run".as_ref(),
+            "scenarios/unreachable.toml".as_ref(),
+            "--junit".as_ref(),
+            os(&junit).as_ref(),
+            "--out".as_ref(),
+            os(&dir.join("run2")).as_ref(),
+        ],
+        &a_file,
+    );
+    // A reused folder: the stale files of an earlier command are gone, another's stay.
+    let replay = dir.join("replay");
+    std::fs::create_dir_all(&replay).unwrap();
+    std::fs::write(replay.join("reference.tum"), "0 9 9 0 0 0 0 1\n").unwrap();
+    std::fs::write(replay.join("notes.txt"), "mine").unwrap();
+    replayed(&rec, &replay);
+    assert!(replay.join("trajectory.tum").exists());
+    assert!(
+        !replay.join("reference.tum").exists(),
+        "a stale reference.tum stayed"
+    );
+    assert!(replay.join("notes.txt").exists());
 }
