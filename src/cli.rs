@@ -1,7 +1,68 @@
 //! The command line: one `match` on the mode, each arm calling into the library.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
+
+/// The exit codes, the same for every command (README, "Command line").
+pub mod exit {
+    /// The command did what it was asked, every expectation held.
+    pub const SUCCESS: u8 = 0;
+    /// It ran, but an expectation or the outcome was not met: a scenario failed its
+    /// expectations, `drive` did not reach its goals.
+    pub const NOT_MET: u8 = 1;
+    /// The command line or an input was wrong: an unknown option, a missing, malformed or
+    /// impossible scenario, configuration, log or trajectory.
+    pub const INPUT: u8 = 2;
+    /// An output could not be written, or a device (laser, motors, pty) failed or was lost.
+    pub const IO: u8 = 3;
+    /// Ctrl-C.
+    pub const INTERRUPTED: u8 = 130;
+}
+
+/// The exit codes as `--help` lists them.
+pub const EXIT_CODES_HELP: &str = "Exit codes: 0 success; 1 an expectation or the outcome not \
+met (a scenario's expectations, drive's goals); 2 usage or input error (command line, scenario, \
+configuration, log, trajectory); 3 I/O or device error (an output not written, the laser or the \
+motors failed); 130 interrupted (Ctrl-C).";
+
+/// The exit code of an error: the outermost cause of a known kind decides (a recording that
+/// cannot be read is an input error even though a file read failed beneath it); an error of
+/// no known kind is the command line's (a value out of range, a file with nothing to use).
+pub fn exit_code_of(e: &anyhow::Error) -> u8 {
+    use crate::run::RunError;
+    for cause in e.chain() {
+        if let Some(r) = cause.downcast_ref::<RunError>() {
+            return match r {
+                RunError::Output { .. } => exit::IO,
+                _ => exit::INPUT,
+            };
+        }
+        if cause.is::<crate::scenario::ScenarioError>()
+            || cause.is::<crate::logs::LogError>()
+            || cause.is::<crate::eval::EvalError>()
+            || cause.is::<crate::nav::NavError>()
+            || cause.is::<odoless_sim::SimError>()
+            || cause.is::<odoless_planner::MapError>()
+        {
+            return exit::INPUT;
+        }
+        if cause.is::<crate::output::OutputError>()
+            || cause.is::<crate::record::RecordError>()
+            || cause.is::<odoless_robot::DeviceError>()
+            || cause.is::<odoless_hw::ServeError>()
+            || cause.is::<std::io::Error>()
+        {
+            return exit::IO;
+        }
+    }
+    exit::INPUT
+}
+
+/// Adds the exit codes to the help of `cmd` and of each of its subcommands.
+fn with_exit_codes(cmd: clap::Command) -> clap::Command {
+    cmd.after_help(EXIT_CODES_HELP)
+        .mut_subcommands(with_exit_codes)
+}
 
 /// odoless: a simulator-backed development environment for a skid-steer robot that maps and
 /// localises itself without odometry from a scanning laser alone.
@@ -68,14 +129,19 @@ pub enum BenchCommand {
     Matcher(crate::bench::matcher::MatcherBenchArgs),
 }
 
-/// Parses the command line, runs it, prints any error with its causes.
+/// Parses the command line, runs it, prints any error with its causes; the exit code follows
+/// [`exit`] (clap's own usage errors exit 2).
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = with_exit_codes(Cli::command()).get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
             errln!("error: {}", error_message(&e));
-            ExitCode::FAILURE
+            ExitCode::from(exit_code_of(&e))
         }
     }
 }

@@ -472,7 +472,8 @@ fn pose_array(p: &Pose2) -> [f64; 3] {
 }
 
 /// Opens the devices, runs the loop to its end (or Ctrl-C), stops the motors, writes the
-/// outputs. Exit code 0 when every goal was reached, 2 for another outcome, 130 after Ctrl-C.
+/// outputs. Exit code ([`crate::cli::exit`]) 0 when every goal was reached, 1 for another
+/// outcome of the loop, 3 when a device failed (outcome `error`), 130 after Ctrl-C.
 pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
         args.every.is_finite() && args.every > 0.0,
@@ -572,7 +573,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     let (outcome, message) = loop {
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
-            break (Outcome::Error, "interrupted by Ctrl-C".to_string());
+            break (Outcome::Interrupted, "interrupted by Ctrl-C".to_string());
         }
         let info = match recorder.as_mut() {
             Some(rec) => {
@@ -640,6 +641,11 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         if let Some(o) = info.finished {
             // Ctrl-C while the laser was away ends the wait with the laser's error.
             was_interrupted = o == Outcome::Error && interrupted.load(Ordering::SeqCst);
+            let o = if was_interrupted {
+                Outcome::Interrupted
+            } else {
+                o
+            };
             break (o, info.message.unwrap_or_default());
         }
     };
@@ -658,12 +664,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             Err(e) => errln!("error: {e}"),
         }
     }
-    let verdict = if was_interrupted {
-        "interrupted"
-    } else {
-        outcome.as_str()
-    };
-    say!("outcome: {verdict}: {message}");
+    say!("outcome: {}: {message}", outcome.as_str());
     if let Err(e) = &stopped {
         errln!("error: stopping the motors: {e}");
     }
@@ -711,13 +712,14 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         say!("wrote {}", dir.display());
     }
     stopped.context("the motors may still be running")?;
-    Ok(if was_interrupted {
-        ExitCode::from(130)
-    } else if outcome == Outcome::Reached {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
-    })
+    use crate::cli::exit;
+    Ok(ExitCode::from(match outcome {
+        Outcome::Reached => exit::SUCCESS,
+        Outcome::Interrupted => exit::INTERRUPTED,
+        // The laser lost for longer than --reconnect-s, a motor command that failed.
+        Outcome::Error => exit::IO,
+        _ => exit::NOT_MET,
+    }))
 }
 
 /// What `odoless drive --out` writes.

@@ -166,6 +166,8 @@ pub enum Outcome {
     Lost,
     /// A device or configuration error.
     Error,
+    /// Ctrl-C ended the run (on the robot).
+    Interrupted,
 }
 
 impl Outcome {
@@ -178,6 +180,7 @@ impl Outcome {
             Outcome::Collision => "collision",
             Outcome::Lost => "lost",
             Outcome::Error => "error",
+            Outcome::Interrupted => "interrupted",
         }
     }
 }

@@ -208,13 +208,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .filter_map(SuiteCase::report)
         .any(RunReport::fails_suite);
-    Ok(if errored {
-        ExitCode::from(2)
+    use crate::cli::exit;
+    Ok(ExitCode::from(if errored {
+        exit::INPUT
     } else if failed {
-        ExitCode::FAILURE
+        exit::NOT_MET
     } else {
-        ExitCode::SUCCESS
-    })
+        exit::SUCCESS
+    }))
 }
 
 /// The suite table: a row per case, the files that could not run marked ERROR.

@@ -91,8 +91,8 @@ fn sleep_unless(stop: &AtomicBool, d: Duration) {
 }
 
 /// Opens the laser, prints what it is, then statistics until `--count` scans, Ctrl-C or a
-/// closed stdout. Exit code 0, 130 after Ctrl-C; an error (1) when the laser cannot be opened
-/// or stays lost longer than `--reconnect-s`, after the summary.
+/// closed stdout. Exit code 0, 130 after Ctrl-C; a device error (3) when the laser cannot be
+/// opened or stays lost longer than `--reconnect-s`, after the summary.
 pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
         args.every.is_finite() && args.every > 0.0,
@@ -178,7 +178,7 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
     ended?;
     Ok(if interrupted.load(Ordering::SeqCst) {
         outln!("interrupted by Ctrl-C")?;
-        ExitCode::from(130)
+        ExitCode::from(crate::cli::exit::INTERRUPTED)
     } else {
         ExitCode::SUCCESS
     })
@@ -238,12 +238,15 @@ fn stream<C: odoless_hw::Connect>(
                         }
                         retry_in
                     }
-                    Failure::GiveUp { lost_for, failures } => anyhow::bail!(
-                        "the laser was lost for {:.1} s ({failures} failed attempts, \
-                         --reconnect-s {}); giving up: {message}",
-                        lost_for.as_secs_f64(),
-                        args.reconnect_s
-                    ),
+                    Failure::GiveUp { lost_for, failures } => {
+                        // The device's error, so that the exit code is a device error's.
+                        return Err(anyhow::Error::new(e).context(format!(
+                            "the laser was lost for {:.1} s ({failures} failed attempts, \
+                             --reconnect-s {}); giving up",
+                            lost_for.as_secs_f64(),
+                            args.reconnect_s
+                        )));
+                    }
                 };
                 last_error = message;
                 sleep_unless(interrupted, wait);

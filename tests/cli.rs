@@ -79,7 +79,7 @@ fn a_bad_scenario_is_a_clear_error_and_a_failing_exit() {
 }
 
 /// With its stdout and stderr readers gone (`odoless … 2>&1 | head -0`), a failing command
-/// still ends with its own exit code (1), not a panic's (101).
+/// still ends with its own exit code (2: a missing input), not a panic's (101).
 #[test]
 fn a_closed_stderr_is_not_a_panic() {
     let (reader, writer) = std::io::pipe().unwrap();
@@ -93,7 +93,7 @@ fn a_closed_stderr_is_not_a_panic() {
         .stderr(writer)
         .status()
         .unwrap();
-    assert_eq!(o.code(), Some(1), "{o:?}");
+    assert_eq!(o.code(), Some(2), "{o:?}");
 }
 
 /// A missing file is named once with the OS's reason once, whichever command reads it.

@@ -310,7 +310,8 @@ fn drive_ends_unreachable_without_moving() {
     );
     let (status, stdout, stderr) = drive.finish();
     let session = robot.session_end();
-    assert_eq!(status.code(), Some(2), "{stdout}\n{stderr}");
+    // The outcome was not met: 1.
+    assert_eq!(status.code(), Some(1), "{stdout}\n{stderr}");
     assert!(
         stdout.contains("outcome: unreachable: goal is unreachable"),
         "{stdout}\n{stderr}"
@@ -340,6 +341,8 @@ fn ctrl_c_stops_the_motors_before_exiting() {
             "1.0,0.2,90",
             "--config",
             config.to_str().unwrap(),
+            "--out",
+            dir.join("out").to_str().unwrap(),
         ],
     );
     drive.wait_for_line("planned:");
@@ -357,6 +360,12 @@ fn ctrl_c_stops_the_motors_before_exiting() {
         stdout.contains("outcome: interrupted: interrupted by Ctrl-C"),
         "{stdout}"
     );
+    // Issue 18.5: the report says so too (it said `error`).
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out/report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["outcome"], "interrupted", "{report}");
+    assert_eq!(report["interrupted"], true);
     assert!(session.get::<u64>("nonzero_duties") > 0, "{}", session.1);
     session.assert_stopped_by_the_host();
     let _ = std::fs::remove_dir_all(&dir);
@@ -373,7 +382,8 @@ fn a_missing_laser_is_a_clear_error_with_the_motors_stopped() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    // A device error: 3.
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(
         stderr.contains("cannot open the laser at tcp://127.0.0.1:1"),
         "{stderr}"
@@ -550,7 +560,8 @@ fn drive_gives_up_on_a_laser_lost_longer_than_reconnect_s() {
     proxy.unplug(Duration::from_secs(10));
     let cut = robot.session_end();
     let (status, stdout, stderr) = drive.finish();
-    assert_eq!(status.code(), Some(2), "{stdout}\n{stderr}");
+    // The laser lost for good: a device error, 3.
+    assert_eq!(status.code(), Some(3), "{stdout}\n{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(stdout.contains("laser lost: "), "{stdout}");
     assert!(stdout.contains("giving up"), "{stdout}");

@@ -303,7 +303,8 @@ fn scan_reconnects_after_a_10_s_unplug_over_a_pty() {
     unplug_case(&proxy);
 }
 
-/// Issue 16.3 and 16.4: past `--reconnect-s` the scan gives up (exit 1), after its summary.
+/// Issue 16.3 and 16.4: past `--reconnect-s` the scan gives up (exit 3, a device error, since
+/// issue 18.5), after its summary.
 #[test]
 fn scan_gives_up_after_reconnect_s_and_still_prints_its_summary() {
     let device = VirtualLaser::start(27, &["--tcp", "127.0.0.1:0"]);
@@ -312,7 +313,7 @@ fn scan_gives_up_after_reconnect_s_and_still_prints_its_summary() {
     scan.wait_for("scans in");
     proxy.unplug(Duration::from_secs(10));
     let (status, stdout, stderr) = scan.finish();
-    assert_eq!(status.code(), Some(1), "{stdout}\n{stderr}");
+    assert_eq!(status.code(), Some(3), "{stdout}\n{stderr}");
     assert!(stdout.contains("laser lost: "), "{stdout}");
     assert!(stderr.contains("giving up"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");

@@ -518,3 +518,70 @@ fn defect_4_outputs_are_checked_before_the_work_and_named() {
     );
     assert!(replay.join("notes.txt").exists());
 }
+
+/// Defect 5: one scheme of exit codes. `run` exited 1 both for a failed expectation and for a
+/// bad scenario; now 1 is an expectation not met, 2 an input error (a bad scenario, a bad
+/// `--set`, a missing file, an unknown option), 3 an output that cannot be written. `--help`
+/// lists the codes, on every command.
+#[test]
+fn defect_5_exit_codes_tell_failure_from_bad_input_from_io() {
+    let dir = scratch("exit");
+    let code = |args: &[&str]| {
+        let o = odoless().args(args).output().unwrap();
+        (o.status.code(), text(&o))
+    };
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    let (c, all) = code(&["run", "scenarios/unreachable.toml", "--out", out]);
+    assert_eq!(c, Some(0), "{all}");
+    let (c, all) = code(&[
+        "run",
+        "scenarios/unreachable.toml",
+        "--set",
+        "expect.outcome=reached",
+        "--out",
+        out,
+    ]);
+    assert_eq!(c, Some(1), "{all}");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "name = \"bad\"\n[world.arena]\nwidth = 2\n").unwrap();
+    for args in [
+        vec!["run", bad.to_str().unwrap(), "--out", out],
+        vec![
+            "run",
+            "scenarios/unreachable.toml",
+            "--set",
+            "slam.nonsense=1",
+            "--out",
+            out,
+        ],
+        vec!["run", "no/such/scenario.toml"],
+        vec!["eval", "no/such/trajectory.tum", "--reference", "x.tum"],
+        vec!["replay", "no/such/log.mcap"],
+        vec!["run", "--no-such-option", "x.toml"],
+    ] {
+        let (c, all) = code(&args);
+        assert_eq!(c, Some(2), "{args:?}: {all}");
+    }
+    let a_file = dir.join("a-file");
+    std::fs::write(&a_file, "x").unwrap();
+    let (c, all) = code(&[
+        "run",
+        "scenarios/unreachable.toml",
+        "--out",
+        a_file.to_str().unwrap(),
+    ]);
+    assert_eq!(c, Some(3), "{all}");
+    for args in [
+        vec!["--help"],
+        vec!["run", "--help"],
+        vec!["sim", "drive", "--help"],
+    ] {
+        let (c, all) = code(&args);
+        assert_eq!(c, Some(0), "{all}");
+        assert!(
+            all.contains("Exit codes: 0 success; 1 an expectation") && all.contains("130"),
+            "{args:?}: {all}"
+        );
+    }
+}
