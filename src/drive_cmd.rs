@@ -242,12 +242,8 @@ impl DriveConfig {
                 self.time_limit_s
             ));
         }
-        if let Some(a) = self.nav.area_m
-            && !(a.iter().all(|v| v.is_finite()) && a[2] > a[0] && a[3] > a[1])
-        {
-            return Err(format!(
-                "nav.area_m {a:?} must be [min_x, min_y, max_x, max_y]"
-            ));
+        if let Some(a) = self.nav.area_m {
+            crate::nav::check_area(a, self.slam.resolution_m)?;
         }
         Ok(())
     }

@@ -668,6 +668,19 @@ pub fn read_tum_in_file_order(path: &Path) -> Result<Vec<StampedPose>, EvalError
         .collect()
 }
 
+/// `[(key, value), …]` as a JSON object, its keys in the list's order.
+fn ordered_map<S: serde::Serializer, T: Serialize>(
+    pairs: &[(String, T)],
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut map = s.serialize_map(Some(pairs.len()))?;
+    for (k, v) in pairs {
+        map.serialize_entry(k, v)?;
+    }
+    map.end()
+}
+
 /// Writes a TUM trajectory file ([`write_tum`]).
 pub fn write_tum_file(path: &Path, traj: &[StampedPose]) -> Result<(), crate::output::OutputError> {
     let mut f =
@@ -821,7 +834,9 @@ pub struct EvalReport {
     pub trajectory: PathBuf,
     /// How its poses were paired with the reference's.
     pub matching: MatchBy,
-    /// Per relation set (the file, or `k=N` for generated ones).
+    /// Per relation set (the file, or `k=N` for generated ones); in JSON an object keyed by
+    /// the set, in this order.
+    #[serde(serialize_with = "ordered_map")]
     pub relations: Vec<(String, RelationError)>,
     /// ATE against the reference after aligning the first paired pose, when one was given.
     pub absolute: Option<AbsoluteError>,

@@ -17,6 +17,7 @@ pub mod noise;
 pub mod output;
 pub mod picture;
 pub mod plan;
+pub mod progress;
 pub mod record;
 pub mod replay;
 pub mod report;

@@ -102,6 +102,12 @@ impl NavParams {
     /// Rejects mover settings that cannot be meant; the error names the key. (A horizon is
     /// checked every 0.1 s: a year of it would never finish.)
     pub fn validate(&self) -> Result<(), String> {
+        if !(self.goal_tolerance_m.is_finite() && self.goal_tolerance_m > 0.0) {
+            return Err(format!(
+                "nav.goal_tolerance_m must be positive, got {}",
+                self.goal_tolerance_m
+            ));
+        }
         for (key, v, max) in [
             ("nav.mover_horizon_s", self.mover_horizon_s, 60.0),
             (
@@ -440,6 +446,31 @@ const NEAR_RUN: usize = 9;
 /// Consecutive returns whose median the safety layer takes for the middle one's range.
 const GUARD_RUN: usize = 5;
 
+/// The most cells the occupancy matrices may have: 100 m × 100 m at 1 cm (each matrix takes
+/// some bytes a cell, and the loop keeps two).
+pub const MAX_AREA_CELLS: f64 = 1e8;
+
+/// Rejects an area the loop cannot hold: empty, or more than [`MAX_AREA_CELLS`] cells of
+/// `resolution_m`.
+pub fn check_area(area: [f64; 4], resolution_m: f64) -> Result<(), String> {
+    let [x0, y0, x1, y1] = area;
+    if !(area.iter().all(|v| v.is_finite()) && x1 > x0 && y1 > y0) {
+        return Err(format!(
+            "nav.area_m [{x0}, {y0}, {x1}, {y1}] must be [min_x, min_y, max_x, max_y], not empty"
+        ));
+    }
+    let cells = ((x1 - x0) / resolution_m).ceil() * ((y1 - y0) / resolution_m).ceil();
+    if cells > MAX_AREA_CELLS {
+        return Err(format!(
+            "nav.area_m (default: the arena) of {:.1} m × {:.1} m at slam.resolution_m {resolution_m} m \
+             would take {cells:.0} cells; at most {MAX_AREA_CELLS:.0} (100 m × 100 m at 1 cm)",
+            x1 - x0,
+            y1 - y0
+        ));
+    }
+    Ok(())
+}
+
 /// Why a navigator could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum NavError {
@@ -460,9 +491,7 @@ impl Navigator {
         let area = cfg.nav.area_m.ok_or_else(|| {
             NavError::Config("nav.area_m: the area the robot may move in is not set".into())
         })?;
-        if !(area[2] > area[0] && area[3] > area[1]) {
-            return Err(NavError::Config(format!("nav.area_m {area:?} is empty")));
-        }
+        check_area(area, cfg.slam.resolution_m).map_err(NavError::Config)?;
         let geometry = GridGeometry::covering(
             Point2::new(area[0], area[1]),
             Point2::new(area[2], area[3]),
@@ -612,8 +641,9 @@ impl Navigator {
             self.uncertain_run += 1;
             if self.uncertain_run > self.cfg.nav.max_uncertain_scans {
                 let msg = format!(
-                    "SLAM uncertain for {} scans in a row ({:?})",
-                    self.uncertain_run, estimate.reason
+                    "SLAM uncertain for {} scans in a row ({})",
+                    self.uncertain_run,
+                    estimate.reason.map_or("no reason given", |r| r.as_str())
                 );
                 return self.fail(robot, Outcome::Lost, msg, Some(estimate));
             }
@@ -831,7 +861,10 @@ impl Navigator {
             self.failures_this_goal = 0;
             if self.goal >= self.cfg.goals.len() {
                 profiler.end(Stage::Follow);
-                let msg = format!("reached all {} goals", self.cfg.goals.len());
+                let msg = match self.cfg.goals.len() {
+                    1 => "reached the goal".to_string(),
+                    n => format!("reached all {n} goals"),
+                };
                 return self.finish(robot, Outcome::Reached, msg, estimate);
             }
             cmd = WheelCmd::STOP;

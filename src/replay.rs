@@ -388,9 +388,19 @@ pub fn replay_log(
     path: &Path,
     sets: &[String],
     strict: bool,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> anyhow::Result<(Replay, ReplayConfig)> {
     let (log, config) = load_log(path, sets, strict)?;
+    replay_loaded(path, log, config, progress)
+}
+
+/// Runs the SLAM over every scan of a log read by [`load_log`] from `path`.
+pub fn replay_loaded(
+    path: &Path,
+    log: Log,
+    config: ReplayConfig,
+    mut progress: impl FnMut(usize, usize),
+) -> anyhow::Result<(Replay, ReplayConfig)> {
     let [x, y, heading_deg] = config.start.unwrap_or_default();
     let mut slam = Slam::new(
         config.slam.clone(),
@@ -430,7 +440,7 @@ pub fn replay_log(
         border_searched += usize::from(e.border_searches > 0);
         if e.uncertain {
             uncertain_stamps_s.push(record.scan.stamp_s);
-            let reason = e.reason.map_or("unknown".to_string(), |r| format!("{r:?}"));
+            let reason = e.reason.map_or("unknown", |r| r.as_str()).to_string();
             *by_reason.entry(reason).or_insert(0) += 1;
             run_len += 1;
             longest = longest.max(run_len);
@@ -658,6 +668,9 @@ pub fn write_outputs(
     output::write_toml(&dir.join("config.toml"), config)
 }
 
+/// Skipped lines named one by one on stderr; the rest are counted.
+pub const MAX_WARNINGS: usize = 10;
+
 /// Runs `odoless replay`.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let stem = args
@@ -670,30 +683,38 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/replay").join(stem));
-    // Before the work: the folder must take the outputs, and holds none of an earlier replay.
-    crate::output::prepare_dir(&dir, &REPLAY_FILES)?;
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} replay [{bar:40}] {pos}/{len} scans {elapsed_precise} (eta {eta})",
-        )
-        .map_err(|e| anyhow::anyhow!("{e}"))?,
+    let mut bar = crate::progress::Progress::new(
+        &args.file.display().to_string(),
+        0,
+        "{spinner} replay [{bar:40}] {pos}/{len} scans {elapsed_precise} (eta {eta})",
     );
     let mut sets = args.sets.clone();
     if let Some(t) = &args.topic {
         sets.push(format!("reader.ros2_topic={t:?}"));
     }
-    let (replay, config) = replay_log(&args.file, &sets, args.strict, |i, n| {
-        bar.set_length(n as u64);
-        bar.set_position(i as u64);
+    let (log, config) = load_log(&args.file, &sets, args.strict)?;
+    // Before the SLAM: the folder must take the outputs, and holds none of an earlier replay.
+    crate::output::prepare_dir(&dir, &REPLAY_FILES)?;
+    let (replay, config) = replay_loaded(&args.file, log, config, |i, n| {
+        bar.set_total(n as u64);
+        bar.set(i as u64, || format!("{i} of {n} scans"));
     })?;
-    bar.finish_and_clear();
-    for s in &replay.report.skipped_lines {
+    bar.finish(String::new());
+    let skipped = &replay.report.skipped_lines;
+    for s in skipped.iter().take(MAX_WARNINGS) {
         errln!(
             "warning: {}:{}: skipped: {}",
             args.file.display(),
             s.line,
             s.message
+        );
+    }
+    if skipped.len() > MAX_WARNINGS {
+        errln!(
+            "warning: {}: {} more malformed lines skipped ({} in all, each in report.json)",
+            args.file.display(),
+            skipped.len() - MAX_WARNINGS,
+            skipped.len()
         );
     }
     write_outputs(&dir, &replay, &config)?;

@@ -155,7 +155,7 @@ impl RunReport {
     /// A short summary for people.
     pub fn summary(&self) -> String {
         let mut s = format!(
-            "{}: {} — {} ({}/{} goals) in {:.1} s simulated, {:.2} s wall ({:.0}× real time)\n",
+            "{}: {} — {} ({}/{} goals) in {:.1} s simulated, {:.2} s wall ({}× real time)\n",
             self.scenario,
             self.verdict(),
             self.outcome.as_str(),
@@ -163,7 +163,7 @@ impl RunReport {
             self.goals_total,
             self.sim_time_s,
             self.wall_time_s,
-            self.realtime_factor
+            factor(self.realtime_factor)
         );
         let _ = writeln!(
             s,
@@ -213,6 +213,17 @@ pub const RUN_FILES: [&str; 7] = [
     "trajectory.tum",
     "truth.tum",
 ];
+
+/// A real-time factor with two significant digits below 10 (0.25×, 2.5×), whole above.
+pub fn factor(f: f64) -> String {
+    if f >= 10.0 {
+        format!("{f:.0}")
+    } else if f >= 1.0 {
+        format!("{f:.1}")
+    } else {
+        format!("{f:.2}")
+    }
+}
 
 /// Writes `report.json`, `config.toml`, `map.png`, `map.pgm`, `map.yaml`, `trajectory.tum`
 /// (the SLAM's estimate) and `truth.tum` (the simulator's true pose of each scan) into `dir`.
@@ -351,7 +362,7 @@ pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> Result<(), OutputE
 #[derive(Clone, Debug, PartialEq)]
 pub enum SuiteCase {
     /// The scenario ran; its report.
-    Ran(RunReport),
+    Ran(Box<RunReport>),
     /// The scenario could not run.
     Errored {
         /// The file's stem (its `name` is unknown when the file cannot be read).
@@ -367,7 +378,7 @@ impl SuiteCase {
     /// The run's report, when there was a run.
     pub fn report(&self) -> Option<&RunReport> {
         match self {
-            SuiteCase::Ran(r) => Some(r),
+            SuiteCase::Ran(r) => Some(r.as_ref()),
             SuiteCase::Errored { .. } => None,
         }
     }

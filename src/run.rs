@@ -294,6 +294,9 @@ pub fn run_scenario_recorded(
         });
     let stats = nav.stats().clone();
     let scans = stats.scans.max(1) as f64;
+    // The simulator's clock sums physics steps: to the nanosecond, 14.075 rather than
+    // 14.0750000000008.
+    let sim_time_s = (sim.time_s() * 1e9).round() / 1e9;
     let stage = |s: Stage| profiler.total_s.get(&s).copied().unwrap_or(0.0) * 1e3 / scans;
     let mut report = RunReport {
         scenario: scenario.name.clone(),
@@ -303,9 +306,9 @@ pub fn run_scenario_recorded(
         message,
         goals_reached: stats.goals_reached,
         goals_total: scenario.goals.len(),
-        sim_time_s: sim.time_s(),
+        sim_time_s,
         wall_time_s: wall_s,
-        realtime_factor: sim.time_s() / wall_s.max(1e-9),
+        realtime_factor: sim_time_s / wall_s.max(1e-9),
         collisions: sim.contacts().events - sim.contacts().events_while_still,
         struck_while_still: sim.contacts().events_while_still,
         replans: stats.replans,

@@ -1,10 +1,10 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
+use crate::progress::Progress;
 use crate::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
 use anyhow::Context;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -46,6 +46,12 @@ pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().is_some_and(|x| x == "toml"))
                 .collect();
+            if files.is_empty() {
+                anyhow::bail!(
+                    "{}: a folder with no *.toml scenario file in it",
+                    p.display()
+                );
+            }
             files.sort();
             out.extend(files);
         } else {
@@ -63,24 +69,16 @@ pub fn run_one(
     show_progress: bool,
     record: Option<&Path>,
 ) -> anyhow::Result<RunReport> {
-    let bar = if show_progress {
-        let b = indicatif::ProgressBar::new((scenario.time_limit_s * 10.0) as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix:>16} [{bar:30}] {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        b.set_prefix(scenario.name.clone());
-        Some(b)
+    let mut progress = if show_progress {
+        Progress::new(
+            &scenario.name,
+            (scenario.time_limit_s * 10.0) as u64,
+            "{prefix:>16} [{bar:30}] {msg}",
+        )
     } else {
-        None
+        Progress::hidden()
     };
-    let mut tick = |t: f64| {
-        if let Some(b) = &bar {
-            b.set_position((t * 10.0) as u64);
-            b.set_message(format!("{t:.1} s simulated"));
-        }
-    };
+    let mut tick = |t: f64| progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"));
     let mut recorder = match record {
         Some(p) => Some(crate::record::Recorder::create(p)?),
         None => None,
@@ -90,9 +88,11 @@ pub fn run_one(
     if let Some(r) = recorder {
         r.finish()?;
     }
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
+    progress.finish(format!(
+        "{} at {:.1} s simulated",
+        report.outcome.as_str(),
+        report.sim_time_s
+    ));
     write_run(out, scenario, &report, &art)?;
     Ok(report)
 }
@@ -106,7 +106,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     if files.is_empty() {
         anyhow::bail!("no scenario files found in {:?}", args.scenarios);
     }
-    let progress = std::io::stderr().is_terminal() && !args.json;
+    let progress = !args.json;
     let several = files.len() > 1;
     if several && args.record.is_some() {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
@@ -121,9 +121,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 .map(|f| (f, load_with_overrides(f, &args.sets)))
                 .collect()
         };
-    let bad: Vec<&ScenarioError> = checked
+    let bad: Vec<String> = checked
         .iter()
-        .filter_map(|(_, s)| s.as_ref().err())
+        .filter_map(|(_, s)| Some(s.as_ref().err()?.to_string()))
         .collect();
     if !bad.is_empty() {
         for e in &bad {
@@ -155,12 +155,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     for file in args.junit.iter().chain(&args.record) {
         crate::output::check_file(file)?;
     }
+    use crate::cli::exit;
+    // The exit code of the cases that could not run: an input error, or an I/O error (an
+    // output that could not be written) when there was one.
+    let mut errored = (!bad.is_empty()).then_some(exit::INPUT);
     let mut cases = Vec::new();
-    for (file, scenario) in checked {
+    let total = checked.len();
+    for (i, (file, scenario)) in checked.into_iter().enumerate() {
+        let done = |what: &str| Progress::done(format_args!("[{}/{total}] {what}", i + 1));
         let stem = file
             .file_stem()
             .map_or("run".into(), |s| s.to_string_lossy().to_string());
-        let errored = |message: String| SuiteCase::Errored {
+        let errored_case = |message: String| SuiteCase::Errored {
             name: stem.clone(),
             file: file.display().to_string(),
             message,
@@ -168,7 +174,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         let scenario = match scenario {
             Ok(s) => s,
             Err(e) => {
-                cases.push(errored(e.to_string()));
+                done(&format!("{}: ERROR", file.display()));
+                cases.push(errored_case(e.to_string()));
                 continue;
             }
         };
@@ -178,18 +185,28 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             Err(e) if several || args.junit.is_some() => {
                 let message = crate::cli::error_message(&e);
                 errln!("error: {message}");
-                cases.push(errored(message));
+                done(&format!("{}: ERROR", file.display()));
+                errored = errored.max(Some(crate::cli::exit_code_of(&e)));
+                cases.push(errored_case(message));
                 continue;
             }
             Err(e) => return Err(e),
         };
+        done(&format!(
+            "{}: {} — {} in {:.1} s simulated, {:.1} s wall",
+            report.scenario,
+            report.verdict(),
+            report.outcome.as_str(),
+            report.sim_time_s,
+            report.wall_time_s
+        ));
         if args.json {
             outln!("{}", serde_json::to_string(&report)?)?;
         } else if !several {
             out!("{}", report.summary())?;
             outln!("  wrote {}", out.display())?;
         }
-        cases.push(SuiteCase::Ran(report));
+        cases.push(SuiteCase::Ran(Box::new(report)));
     }
     if args.json {
         for case in &cases {
@@ -203,18 +220,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     if let Some(j) = &args.junit {
         crate::output::write(j, junit_xml(&cases))?;
     }
-    let errored = cases.iter().any(|c| c.report().is_none());
     let failed = cases
         .iter()
         .filter_map(SuiteCase::report)
         .any(RunReport::fails_suite);
-    use crate::cli::exit;
-    Ok(ExitCode::from(if errored {
-        exit::INPUT
-    } else if failed {
-        exit::NOT_MET
-    } else {
-        exit::SUCCESS
+    Ok(ExitCode::from(match errored {
+        Some(code) => code,
+        None if failed => exit::NOT_MET,
+        None => exit::SUCCESS,
     }))
 }
 
@@ -255,7 +268,7 @@ pub fn print_table(cases: &[SuiteCase]) -> std::io::Result<()> {
             }
         };
         outln!(
-            "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>6} {:>6} {:>7} {:>8.0}",
+            "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>6} {:>6} {:>7} {:>8}",
             r.scenario,
             r.verdict(),
             r.outcome.as_str(),
@@ -266,7 +279,7 @@ pub fn print_table(cases: &[SuiteCase]) -> std::io::Result<()> {
             r.struck_while_still,
             r.movers_tracked,
             r.replans,
-            r.realtime_factor
+            crate::report::factor(r.realtime_factor)
         )?;
     }
     outln!(

@@ -212,6 +212,13 @@ impl ClutterConfig {
 /// The most clutter objects a scenario may ask for (each is placed by up to 2000 tries).
 pub const MAX_CLUTTER: usize = 10_000;
 
+/// The paper's arena, `scenarios/paper-arena.toml`, built into the program: the benchmarks'
+/// default scenario, so that they run from any folder.
+pub const PAPER_ARENA_TOML: &str = include_str!("../scenarios/paper-arena.toml");
+
+/// The name the built-in paper arena goes by in messages.
+pub const PAPER_ARENA_NAME: &str = "paper-arena (built in)";
+
 fn default_time_limit_s() -> f64 {
     120.0
 }
@@ -288,14 +295,30 @@ impl Scenario {
             ));
         }
         let a = &self.world.arena;
+        let inside =
+            |x: f64, y: f64| (0.0..=a.width_m).contains(&x) && (0.0..=a.height_m).contains(&y);
+        let [x, y, _] = self.robot.start;
+        if !inside(x, y) {
+            return Err(format!(
+                "robot.start [{x}, {y}, …] lies outside the arena ({} m × {} m)",
+                a.width_m, a.height_m
+            ));
+        }
         for (i, g) in self.goals.iter().enumerate() {
             let [x, y] = g.position_m;
-            if !(0.0..=a.width_m).contains(&x) || !(0.0..=a.height_m).contains(&y) {
+            if !inside(x, y) {
                 return Err(format!(
                     "goals[{i}].position_m [{x}, {y}] lies outside the arena"
                 ));
             }
+            if let Some(t) = g.tolerance_m
+                && !(t.is_finite() && t > 0.0)
+            {
+                return Err(format!("goals[{i}].tolerance_m must be positive, got {t}"));
+            }
         }
+        let area = self.nav.area_m.unwrap_or([0.0, 0.0, a.width_m, a.height_m]);
+        crate::nav::check_area(area, self.slam.resolution_m)?;
         Ok(())
     }
 

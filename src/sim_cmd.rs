@@ -34,12 +34,36 @@ pub struct DriveArgs {
     /// Right wheel speed, m/s (clamped to the robot's limit).
     #[arg(long, allow_hyphen_values = true)]
     pub right: f64,
-    /// Simulated time to drive, seconds.
+    /// Simulated time to drive, seconds (at most 3600).
     #[arg(long)]
     pub seconds: f64,
     /// Seed; default: the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+}
+
+/// Loads a scenario (the built-in paper arena when `path` is `None`) and builds its
+/// simulation.
+pub fn load_sim_or_default(
+    path: Option<&Path>,
+    seed: Option<u64>,
+) -> anyhow::Result<(Scenario, Sim)> {
+    match path {
+        Some(p) => load_sim(p, seed),
+        None => {
+            let name = Path::new(crate::scenario::PAPER_ARENA_NAME);
+            let scenario = Scenario::from_toml(crate::scenario::PAPER_ARENA_TOML, name)?;
+            let sim = Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed))?;
+            Ok((scenario, sim))
+        }
+    }
+}
+
+/// The name of a scenario argument in messages: the file, or the built-in paper arena.
+pub fn scenario_name(path: Option<&Path>) -> String {
+    path.map_or(crate::scenario::PAPER_ARENA_NAME.into(), |p| {
+        p.display().to_string()
+    })
 }
 
 /// Loads a scenario and builds its simulation.
@@ -145,12 +169,21 @@ pub fn draw_world(canvas: &mut Canvas, sim: &Sim, min: Point2<f64>, max: Point2<
     }
 }
 
+/// The longest open-loop drive `sim drive` takes, simulated seconds (an hour).
+pub const MAX_DRIVE_S: f64 = 3600.0;
+
 /// Drives open loop and prints the final true pose and the contacts.
 pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
-    if !(args.seconds.is_finite() && args.seconds >= 0.0) {
+    if !(args.seconds.is_finite() && (0.0..=MAX_DRIVE_S).contains(&args.seconds)) {
         anyhow::bail!(
-            "--seconds must be a non-negative number, got {}",
+            "--seconds must lie in 0..={MAX_DRIVE_S} (simulated seconds), got {}",
             args.seconds
+        );
+    }
+    for (name, v) in [("--left", args.left), ("--right", args.right)] {
+        anyhow::ensure!(
+            v.is_finite(),
+            "{name} must be a finite speed in m/s, got {v}"
         );
     }
     let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;

@@ -8,7 +8,31 @@ use anyhow::Context;
 use odoless_hw::{PtyDevice, VirtualUtm, serve_pty, serve_tcp};
 use std::net::TcpListener;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// A flag that Ctrl-C sets, so that a server stops, drops its pty (removing the link it made)
+/// and exits 130; a second Ctrl-C exits at once.
+pub fn stop_on_ctrl_c() -> anyhow::Result<&'static AtomicBool> {
+    ctrlc::set_handler(|| {
+        if INTERRUPTED.swap(true, Ordering::SeqCst) {
+            std::process::exit(i32::from(crate::cli::exit::INTERRUPTED));
+        }
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    Ok(&INTERRUPTED)
+}
+
+/// The exit code of a server that ended: 130 when Ctrl-C ended it.
+pub fn served_exit_code(stop: &AtomicBool) -> ExitCode {
+    ExitCode::from(if stop.load(Ordering::SeqCst) {
+        crate::cli::exit::INTERRUPTED
+    } else {
+        crate::cli::exit::SUCCESS
+    })
+}
 
 /// Arguments of `odoless sim laser`.
 #[derive(clap::Args, Debug)]
@@ -27,12 +51,12 @@ pub struct SimLaserArgs {
     pub seed: Option<u64>,
 }
 
-/// Serves until killed. The first line on stdout says where (`listening on ADDR` or
-/// `serving on PATH`), for scripts and tests.
-pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
+/// Serves until Ctrl-C (exit 130; the pty's link removed) or killed. The first line on stdout
+/// says where (`listening on ADDR` or `serving on PATH`), for scripts and tests.
+pub fn run(args: &SimLaserArgs) -> anyhow::Result<ExitCode> {
     let (scenario, sim) = crate::sim_cmd::load_sim(&args.scenario, args.seed)?;
     let mut device = VirtualUtm::new(sim);
-    let stop = AtomicBool::new(false);
+    let stop = stop_on_ctrl_c()?;
     let end = if let Some(path) = &args.pty {
         let mut pty = PtyDevice::create(Some(path))
             .with_context(|| format!("cannot create a pty at {}", path.display()))?;
@@ -42,7 +66,7 @@ pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
             pty.slave_path().display(),
             scenario.name
         )?;
-        serve_pty(&mut device, &mut pty, &stop, |arrived| {
+        serve_pty(&mut device, &mut pty, stop, |arrived| {
             errln!("client {}", if arrived { "connected" } else { "left" });
         })?
     } else {
@@ -54,7 +78,7 @@ pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
             listener.local_addr()?,
             scenario.name
         )?;
-        serve_tcp(&mut device, &listener, &stop, |peer| match peer {
+        serve_tcp(&mut device, &listener, stop, |peer| match peer {
             Some(p) => errln!("client {p} connected"),
             None => errln!("client left"),
         })?
@@ -65,5 +89,5 @@ pub fn run(args: &SimLaserArgs) -> anyhow::Result<()> {
         st.commands,
         st.scans_sent
     );
-    Ok(())
+    Ok(served_exit_code(stop))
 }

@@ -259,7 +259,7 @@ fn session_line(truth: &Truth, controller: &VirtualRoboClawPty) -> String {
 
 /// Serves until killed. The first line on stdout says where: `laser on ADDR|PATH, motors on
 /// PATH: scenario NAME`.
-pub fn run(args: &SimRobotArgs) -> anyhow::Result<()> {
+pub fn run(args: &SimRobotArgs) -> anyhow::Result<std::process::ExitCode> {
     let (scenario, sim) = crate::sim_cmd::load_sim(&args.scenario, args.seed)?;
     let params = match &args.config {
         Some(p) => DriveConfig::from_file(p)?.motors,
@@ -283,13 +283,16 @@ pub fn run(args: &SimRobotArgs) -> anyhow::Result<()> {
         }),
         swept: Condvar::new(),
     };
+    let stop = crate::sim_laser::stop_on_ctrl_c()?;
     let stop_world = AtomicBool::new(false);
     std::thread::scope(|scope| {
         scope.spawn(|| shared.run(&controller, &params, &stop_world));
-        let served = serve(args, &scenario.name, &shared, &controller);
+        let served = serve(args, &scenario.name, &shared, &controller, stop);
         stop_world.store(true, Ordering::Relaxed);
         served
-    })
+    })?;
+    // The controller (and its pty's link) goes with this function's end.
+    Ok(crate::sim_laser::served_exit_code(stop))
 }
 
 /// The laser server, until it ends.
@@ -298,9 +301,9 @@ fn serve(
     scenario: &str,
     shared: &SharedWorld,
     controller: &VirtualRoboClawPty,
+    stop: &AtomicBool,
 ) -> anyhow::Result<()> {
     let mut device = VirtualUtm::new(WorldLaser { shared, last: 0 });
-    let stop = AtomicBool::new(false);
     let report = |arrived: bool| {
         if arrived {
             errln!("laser client connected");
@@ -319,7 +322,7 @@ fn serve(
             pty.path().display(),
             controller.path().display(),
         )?;
-        serve_pty(&mut device, &mut pty, &stop, report)?
+        serve_pty(&mut device, &mut pty, stop, report)?
     } else {
         let addr = args.tcp.as_deref().unwrap_or("127.0.0.1:10940");
         let listener =
@@ -329,7 +332,7 @@ fn serve(
             listener.local_addr()?,
             controller.path().display(),
         )?;
-        serve_tcp(&mut device, &listener, &stop, |peer| report(peer.is_some()))?
+        serve_tcp(&mut device, &listener, stop, |peer| report(peer.is_some()))?
     };
     errln!("{end:?}");
     Ok(())

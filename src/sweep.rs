@@ -9,7 +9,6 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// Arguments of `odoless sweep`.
@@ -81,7 +80,10 @@ pub fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
     Ok((k, n))
 }
 
-/// The full grid, in a fixed order: scenarios × parameter sets × seeds.
+/// The most runs a sweep's grid may hold (before sharding): a million.
+pub const MAX_GRID: usize = 1_000_000;
+
+/// The full grid, in a fixed order: scenarios × parameter sets × seeds (at most [`MAX_GRID`]).
 pub fn grid(args: &SweepArgs) -> anyhow::Result<Vec<SweepRun>> {
     let files = scenario_files(&args.scenarios)?;
     let mut axes: Vec<(String, Vec<String>)> = Vec::new();
@@ -94,6 +96,19 @@ pub fn grid(args: &SweepArgs) -> anyhow::Result<Vec<SweepRun>> {
             anyhow::bail!("--param {p:?}: empty value");
         }
         axes.push((key.trim().to_string(), values));
+    }
+    let set_count = axes
+        .iter()
+        .fold(1u128, |n, (_, v)| n.saturating_mul(v.len() as u128));
+    let total = set_count
+        .saturating_mul(files.len() as u128)
+        .saturating_mul(u128::from(args.seeds.max(1)));
+    if total > MAX_GRID as u128 {
+        anyhow::bail!(
+            "the grid has {total} runs ({} scenario files × {set_count} parameter sets × {} seeds); at most {MAX_GRID}",
+            files.len(),
+            args.seeds.max(1)
+        );
     }
     let mut sets: Vec<Vec<String>> = vec![Vec::new()];
     for (key, values) in &axes {
@@ -124,6 +139,13 @@ pub fn grid(args: &SweepArgs) -> anyhow::Result<Vec<SweepRun>> {
         }
     }
     Ok(runs)
+}
+
+impl SweepResult {
+    /// PASS, FAIL, … as in the suite table, or ERROR when the run could not happen.
+    pub fn verdict(&self) -> &'static str {
+        self.report.as_ref().map_or("ERROR", RunReport::verdict)
+    }
 }
 
 fn run_one(run: &SweepRun) -> SweepResult {
@@ -164,16 +186,27 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         .num_threads(args.jobs.unwrap_or(0))
         .build()
         .context("cannot start the worker threads")?;
-    let bar = if std::io::stderr().is_terminal() {
+    let bar = if crate::progress::on_terminal() {
         indicatif::ProgressBar::new(runs.len() as u64)
     } else {
         indicatif::ProgressBar::hidden()
     };
+    let finished = std::sync::atomic::AtomicUsize::new(0);
     let results: Vec<SweepResult> = pool.install(|| {
         runs.par_iter()
             .map(|r| {
                 let out = run_one(r);
                 bar.inc(1);
+                let k = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                crate::progress::Progress::done(format_args!(
+                    "[{k}/{}] run {} ({} {} seed {}): {}",
+                    runs.len(),
+                    r.index,
+                    r.file.display(),
+                    r.params.join(" "),
+                    r.seed,
+                    out.verdict()
+                ));
                 out
             })
             .collect()

@@ -200,10 +200,11 @@ fn odoless_eval_end_to_end() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let k1 = &v["relations"][0][1];
+    // An object keyed by the relation set (issue 18.9: it was a list of [label, object]).
+    let k1 = &v["relations"]["k=1"];
     assert_eq!(k1["relations_used"], 11);
     assert!((k1["translation_m"]["mean"].as_f64().unwrap() - 0.05).abs() < 1e-6);
-    let k10 = &v["relations"][1][1];
+    let k10 = &v["relations"]["k=10"];
     assert_eq!(k10["relations_used"], 2);
     assert!((k10["translation_m"]["mean"].as_f64().unwrap() - 0.5).abs() < 1e-6);
     // The written relations score the same through --relations.
@@ -218,7 +219,9 @@ fn odoless_eval_end_to_end() {
         .unwrap();
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    assert_eq!(v["relations"][0][1]["relations_used"], 13);
+    let sets = v["relations"].as_object().unwrap();
+    assert_eq!(sets.len(), 1, "{sets:?}");
+    assert_eq!(sets.values().next().unwrap()["relations_used"], 13);
 }
 
 /// `odoless eval --third`: each trajectory's own noise from the three pairwise differences.
@@ -450,7 +453,7 @@ fn odoless_eval_refuses_repeated_stamps_pairs_by_order_and_fails_on_nothing() {
     }
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(v["matching"], "order");
-    let k1 = &v["relations"][0][1]["translation_m"];
+    let k1 = &v["relations"]["k=1"]["translation_m"];
     assert!((k1["max"].as_f64().unwrap() - 2.0).abs() < 1e-5, "{k1}");
     let step = &v["catastrophic"]["steps"][0];
     assert_eq!(step["step"], 20);

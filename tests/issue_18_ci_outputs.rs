@@ -585,3 +585,240 @@ fn defect_5_exit_codes_tell_failure_from_bad_input_from_io() {
         );
     }
 }
+
+/// Defect 6: off a terminal (stderr piped, as in CI) a suite and a sweep print a line per
+/// finished scenario or run; they printed nothing until the end.
+#[test]
+fn defect_6_a_line_per_finished_scenario_off_a_terminal() {
+    let dir = scratch("progress");
+    let suite = dir.join("suite");
+    std::fs::create_dir_all(&suite).unwrap();
+    for name in ["a.toml", "b.toml"] {
+        std::fs::copy("scenarios/unreachable.toml", suite.join(name)).unwrap();
+    }
+    let o = odoless()
+        .arg("run")
+        .arg(&suite)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(err.contains("[1/2] unreachable: PASS"), "{}", text(&o));
+    assert!(err.contains("[2/2] unreachable: PASS"), "{}", text(&o));
+    let o = odoless()
+        .args([
+            "sweep",
+            "scenarios/unreachable.toml",
+            "--seeds",
+            "2",
+            "--jobs",
+            "1",
+            "--out",
+        ])
+        .arg(dir.join("sweep"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(err.contains("[1/2] run 0 ("), "{}", text(&o));
+    assert!(err.contains("[2/2] run 1 ("), "{}", text(&o));
+}
+
+/// Defect 7: the benchmarks' defaults work from any folder (the default scenario is built
+/// in; `scenarios/paper-arena.toml: No such file or directory` elsewhere), and `bench planner`
+/// takes any map with its sidecar and prints no OMPL figures from another machine.
+#[test]
+fn defect_7_bench_defaults_do_not_depend_on_the_working_folder() {
+    let dir = scratch("bench");
+    let o = odoless()
+        .current_dir(&dir)
+        .args(["bench", "sim", "--scans", "5", "--drive-seconds", "1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("paper-arena (built in)"),
+        "{}",
+        text(&o)
+    );
+    let maps = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/maps");
+    if !maps.join("arena_2m.pgm").exists() {
+        return;
+    }
+    // A map copied under another name: no list of known names.
+    std::fs::copy(maps.join("arena_2m.pgm"), dir.join("my-room.pgm")).unwrap();
+    std::fs::copy(maps.join("arena_2m.json"), dir.join("my-room.json")).unwrap();
+    let o = odoless()
+        .current_dir(&dir)
+        .args(["bench", "planner", "my-room.pgm", "--seeds", "2"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(stdout.contains("my-room"), "{}", text(&o));
+    assert!(!stdout.contains("OMPL ms"), "{}", text(&o));
+    let o = odoless().args(["bench", "planner"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+}
+
+/// Defect 8: what cannot be meant is refused with the key named, before any work: a sweep
+/// grid of 2⁶⁴ runs (it aborted allocating), wheel speeds that are not numbers and a drive of
+/// 30 years (they ran), a negative goal tolerance, a start outside the arena, an arena whose
+/// occupancy matrix would take gigabytes.
+#[test]
+fn defect_8_inputs_that_cannot_be_meant_are_refused() {
+    let refused = |args: &[&str], named: &str| {
+        let o = odoless().args(args).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(named), "{args:?}: {}", text(&o));
+    };
+    refused(
+        &[
+            "sweep",
+            "scenarios/unreachable.toml",
+            "--seeds",
+            "18446744073709551615",
+            "--shard",
+            "1/1000",
+        ],
+        "at most 1000000",
+    );
+    let drive = |left: &str, seconds: &str| {
+        vec![
+            "sim".to_string(),
+            "drive".into(),
+            "scenarios/paper-arena.toml".into(),
+            "--left".into(),
+            left.into(),
+            "--right".into(),
+            "0.1".into(),
+            "--seconds".into(),
+            seconds.into(),
+        ]
+    };
+    for (left, seconds, named) in [
+        ("nan", "1", "--left"),
+        ("inf", "1", "--left"),
+        ("0.1", "1e9", "--seconds"),
+    ] {
+        let args = drive(left, seconds);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        refused(&args, named);
+    }
+    let run = |set: &str| {
+        vec![
+            "run".to_string(),
+            "scenarios/unreachable.toml".into(),
+            "--set".into(),
+            set.into(),
+        ]
+    };
+    for (set, named) in [
+        ("nav.goal_tolerance_m=-0.1", "nav.goal_tolerance_m"),
+        ("robot.start=[5.0, 5.0, 0.0]", "robot.start"),
+        (
+            "world.arena={ width_m = 110.0, height_m = 110.0 }",
+            "nav.area_m",
+        ),
+        ("laser.spec.ares=0", "laser.spec.ares"),
+    ] {
+        let args = run(set);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        refused(&args, named);
+    }
+}
+
+/// Defect 9, the small things: "reached all 1 goals"; `sim_time_s` 14.0750000000008; a
+/// folder named like a file said only "no scenario files found".
+#[test]
+fn defect_9_the_small_things() {
+    let dir = scratch("small");
+    let o = odoless()
+        .args(["run", "scenarios/paper-arena.toml", "--json", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["message"], "reached the goal");
+    let t = report["sim_time_s"].as_f64().unwrap();
+    assert_eq!(t.to_string(), "14.075", "{t}");
+    let folder = dir.join("suite.toml");
+    std::fs::create_dir_all(&folder).unwrap();
+    let o = odoless().arg("run").arg(&folder).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("suite.toml: a folder with no *.toml scenario file in it"),
+        "{}",
+        text(&o)
+    );
+}
+
+/// Defect 9: `sim laser --pty` and `sim robot --motors-pty` removed their links only when
+/// their clients left, not on Ctrl-C: the links stayed, pointing at a `/dev/pts/N` that
+/// another process would reuse. Now Ctrl-C stops them, removes the links and exits 130.
+#[test]
+fn defect_9_ctrl_c_removes_the_pty_links() {
+    use std::io::{BufRead, BufReader};
+    let dir = scratch("pty");
+    let (laser, motors) = (dir.join("laser"), dir.join("motors"));
+    for (args, links) in [
+        (
+            vec![
+                "sim".as_ref(),
+                "laser".as_ref(),
+                "scenarios/paper-arena.toml".as_ref(),
+                "--pty".as_ref(),
+                laser.as_os_str(),
+            ],
+            vec![&laser],
+        ),
+        (
+            vec![
+                "sim".as_ref(),
+                "robot".as_ref(),
+                "scenarios/paper-arena.toml".as_ref(),
+                "--pty".as_ref(),
+                laser.as_os_str(),
+                "--motors-pty".as_ref(),
+                motors.as_os_str(),
+            ],
+            vec![&laser, &motors],
+        ),
+    ] {
+        let mut child = odoless()
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
+        for link in &links {
+            assert!(
+                link.symlink_metadata().is_ok(),
+                "{args:?}: no link: {first}"
+            );
+        }
+        let sent = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(sent.success());
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(130), "{args:?}");
+        for link in &links {
+            assert!(
+                link.symlink_metadata().is_err(),
+                "{args:?}: {} stayed",
+                link.display()
+            );
+        }
+    }
+}

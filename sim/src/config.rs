@@ -376,7 +376,10 @@ impl SimConfig {
             return Err(format!("robot.slip must be ≥ 1, got {}", r.slip));
         }
         let l = &self.laser;
-        l.spec.validate()?;
+        // The spec's own messages say `laser.`; in a scenario its keys are under `laser.spec`.
+        l.spec
+            .validate()
+            .map_err(|e| e.replace("laser.", "laser.spec."))?;
         positive("laser.max_range_m", l.max_range_m)?;
         positive("laser.sigma_min_mm", l.sigma_min_mm)?;
         if l.sigma_per_m_mm < 0.0 || l.sigma_offset_mm < 0.0 || l.incidence_gain < 0.0 {

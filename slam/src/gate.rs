@@ -17,6 +17,18 @@ pub enum Uncertainty {
     Degenerate,
 }
 
+impl Uncertainty {
+    /// The name used in reports (snake_case, as every other report key).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Uncertainty::TooFewPoints => "too_few_points",
+            Uncertainty::PoorFit => "poor_fit",
+            Uncertainty::OnBorder => "on_border",
+            Uncertainty::Degenerate => "degenerate",
+        }
+    }
+}
+
 /// How well the scan's surfaces pin down the translation: the ratio of the smallest to the
 /// largest eigenvalue of Σ w·n nᵀ over surface normals n. The normals come from line fits to
 /// runs of consecutive points about 20 cm long (shorter baselines drown in 1 cm range noise)

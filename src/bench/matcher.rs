@@ -8,7 +8,7 @@
 //! same points, guess and grid, so their optima must agree on every scan.
 
 use crate::bench::median_p90;
-use crate::sim_cmd::load_sim;
+use crate::sim_cmd::{load_sim, load_sim_or_default, scenario_name};
 use anyhow::Context;
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};
@@ -23,9 +23,10 @@ use std::time::Instant;
 /// Arguments of `odoless bench matcher`.
 #[derive(clap::Args, Debug)]
 pub struct MatcherBenchArgs {
-    /// Scenario file (the arena the survey route is laid out for).
-    #[arg(long, default_value = "scenarios/paper-arena.toml")]
-    pub scenario: PathBuf,
+    /// Scenario file (the arena the survey route is laid out for). Default: the paper arena
+    /// (`scenarios/paper-arena.toml`), built in.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
     /// Number of scans to match (taken evenly from the recorded survey).
     #[arg(long, default_value_t = 200)]
     pub scans: usize,
@@ -178,9 +179,13 @@ struct Figures {
 
 /// Runs the benchmark.
 pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
-    let (_, mut sim) = load_sim(&args.scenario, args.seed)?;
-    let rec = record_survey(&mut sim, None)
-        .with_context(|| format!("{}: recording the survey", args.scenario.display()))?;
+    let (_, mut sim) = load_sim_or_default(args.scenario.as_deref(), args.seed)?;
+    let rec = record_survey(&mut sim, None).with_context(|| {
+        format!(
+            "{}: recording the survey",
+            scenario_name(args.scenario.as_deref())
+        )
+    })?;
 
     // The map: what the default SLAM built along the whole survey; the guesses: its estimates.
     let params = SlamParams::default();
@@ -410,7 +415,7 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
         "{} scans of {} recorded on the survey of {}; median {} valid points per scan; window {} poses (wide {})",
         n,
         rec.scans.len(),
-        args.scenario.display(),
+        scenario_name(args.scenario.as_deref()),
         points_median,
         narrow.len(),
         wide.len()

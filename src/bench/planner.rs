@@ -1,6 +1,7 @@
-//! `odoless bench planner`: the planners of issue 4 on the three benchmark maps of
-//! `../shared/maps/` (see `../shared/data/README.md`), side by side with the OMPL reference
-//! figures given there.
+//! `odoless bench planner`: the planners of issue 4 on any maps with their JSON sidecars (the
+//! three benchmark maps of `../shared/maps/`, see `../shared/data/README.md`, among others).
+//! No OMPL figures are printed beside them: the reference numbers of `../shared/data/README.md`
+//! were measured on another machine and do not reproduce here.
 //!
 //! Per map × planner and over `--seeds` seeds: success rate, median and p90 search time, median
 //! smoothing time, median raw and smoothed length, and the fraction of runs whose raw and
@@ -23,9 +24,11 @@ use std::time::Instant;
 /// Arguments of `odoless bench planner`.
 #[derive(clap::Args, Debug)]
 pub struct PlannerBenchArgs {
-    /// Folder with the benchmark maps (PGM + JSON sidecars).
-    #[arg(long, default_value = "../shared/maps")]
-    pub maps: PathBuf,
+    /// Maps: PGM files with their JSON sidecars (start and goal), or folders of them (every
+    /// `*.pgm` inside but the uninflated `*.raw.pgm` twins, in name order), e.g.
+    /// `../shared/maps`.
+    #[arg(required = true)]
+    pub maps: Vec<PathBuf>,
     /// Seeds per map and planner.
     #[arg(long, default_value_t = 50)]
     pub seeds: u64,
@@ -38,29 +41,28 @@ pub struct PlannerBenchArgs {
     pub json: bool,
 }
 
-/// The benchmark maps, in order.
-const MAPS: [&str; 3] = ["arena_2m", "narrow_2m", "office_20m"];
-
-/// OMPL's reference figures for the maps, from `../shared/data/README.md`: median planning time
-/// of RRTConnect and RRT (ms) and the length after OMPL's full simplification (m).
-struct OmplReference {
-    rrt_connect_ms: f64,
-    rrt_ms: f64,
-    simplified_length_m: f64,
-}
-
-fn ompl_reference(map: &str) -> Option<OmplReference> {
-    let (rrt_connect_ms, rrt_ms, simplified_length_m) = match map {
-        "arena_2m" => (0.019, 0.028, 2.41),
-        "narrow_2m" => (0.034, 0.067, 3.04),
-        "office_20m" => (0.88, 2.7, 33.6),
-        _ => return None,
-    };
-    Some(OmplReference {
-        rrt_connect_ms,
-        rrt_ms,
-        simplified_length_m,
-    })
+/// The PGM files of `paths`: each file as given, each folder's `*.pgm` in name order.
+fn map_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("cannot read {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "pgm"))
+                // The uninflated twins of inflated maps (`NAME.raw.pgm` beside `NAME.pgm`).
+                .filter(|f| !f.to_string_lossy().ends_with(".raw.pgm"))
+                .collect();
+            if files.is_empty() {
+                bail!("{}: no *.pgm map in this folder", p.display());
+            }
+            files.sort();
+            out.extend(files);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
 }
 
 /// One map × planner row.
@@ -79,10 +81,6 @@ struct Row {
     smoothed_length_m_median: f64,
     exact_valid_fraction: f64,
     setup_ms: f64,
-    ompl_plan_ms_median: Option<f64>,
-    ompl_smoothed_length_m: Option<f64>,
-    plan_time_target_met: Option<bool>,
-    length_target_met: Option<bool>,
 }
 
 #[derive(Debug, Serialize)]
@@ -97,9 +95,11 @@ pub fn run(args: &PlannerBenchArgs) -> anyhow::Result<()> {
         bail!("--seeds must be at least 1");
     }
     let mut results = Vec::new();
-    for name in MAPS {
-        let path = args.maps.join(format!("{name}.pgm"));
-        let map = load_map(&path).with_context(|| format!("loading benchmark map {name}"))?;
+    for path in map_files(&args.maps)? {
+        let map = load_map(&path)?;
+        let name = path
+            .file_stem()
+            .map_or("map".into(), |s| s.to_string_lossy().to_string());
         let (Some(start), Some(goal)) = (map.start, map.goal) else {
             bail!("{}: the sidecar gives no start and goal", path.display());
         };
@@ -107,7 +107,6 @@ pub fn run(args: &PlannerBenchArgs) -> anyhow::Result<()> {
         let occ = Occupancy::from_blocked_cells(map.geometry, &map.blocked, 0.0)?;
         std::hint::black_box(occ.components());
         let setup_ms = t.elapsed().as_secs_f64() * 1e3;
-        let reference = ompl_reference(name);
         for planner in Planner::ALL {
             let base = PlannerParams {
                 planner,
@@ -149,14 +148,8 @@ pub fn run(args: &PlannerBenchArgs) -> anyhow::Result<()> {
             let successes = plan_ms.len();
             let (plan_med, plan_p90) = median_p90(&mut plan_ms);
             let smoothed_med = median_p90(&mut smooth_m).0;
-            let ompl_ms = reference.as_ref().and_then(|r| match planner {
-                Planner::RrtConnect => Some(r.rrt_connect_ms),
-                Planner::Rrt => Some(r.rrt_ms),
-                Planner::RrtStar => None,
-            });
-            let ompl_len = reference.as_ref().map(|r| r.simplified_length_m);
             results.push(Row {
-                map: name.to_string(),
+                map: name.clone(),
                 planner: planner.name().to_string(),
                 seeds: args.seeds,
                 success_rate: successes as f64 / args.seeds as f64,
@@ -173,10 +166,6 @@ pub fn run(args: &PlannerBenchArgs) -> anyhow::Result<()> {
                     valid as f64 / successes as f64
                 },
                 setup_ms,
-                ompl_plan_ms_median: ompl_ms,
-                ompl_smoothed_length_m: ompl_len,
-                plan_time_target_met: ompl_ms.map(|o| successes > 0 && plan_med <= o),
-                length_target_met: ompl_len.map(|o| successes > 0 && smoothed_med <= 1.02 * o),
             });
         }
     }
@@ -193,55 +182,42 @@ pub fn run(args: &PlannerBenchArgs) -> anyhow::Result<()> {
 }
 
 fn print_table(report: &Report) -> std::io::Result<()> {
-    let opt = |v: Option<f64>, prec: usize| v.map_or("-".to_string(), |v| format!("{v:.prec$}"));
-    let mark = |v: Option<bool>| match v {
-        Some(true) => "ok",
-        Some(false) => "MISS",
-        None => "",
-    };
     outln!(
         "planner benchmark: {} seeds per row, iteration limit {}, release build on this machine",
         report.results.first().map_or(0, |r| r.seeds),
         report.max_iterations
     )?;
     outln!(
-        "{:<11} {:<12} {:>7} {:>9} {:>9} {:>9} {:>5} {:>9} {:>8} {:>8} {:>8} {:>5} {:>6}",
+        "{:<11} {:<12} {:>7} {:>9} {:>9} {:>9} {:>8} {:>8} {:>6}",
         "map",
         "planner",
         "success",
         "plan ms",
         "p90 ms",
-        "OMPL ms",
-        "",
         "smooth ms",
         "raw m",
         "smooth m",
-        "OMPL m",
-        "",
         "exact"
     )?;
     for r in &report.results {
         outln!(
-            "{:<11} {:<12} {:>6.0}% {:>9.4} {:>9.4} {:>9} {:>5} {:>9.3} {:>8.3} {:>8.3} {:>8} {:>5} {:>5.0}%",
+            "{:<11} {:<12} {:>6.0}% {:>9.4} {:>9.4} {:>9.3} {:>8.3} {:>8.3} {:>5.0}%",
             r.map,
             r.planner,
             100.0 * r.success_rate,
             r.plan_ms_median,
             r.plan_ms_p90,
-            opt(r.ompl_plan_ms_median, 3),
-            mark(r.plan_time_target_met),
             r.smooth_ms_median,
             r.raw_length_m_median,
             r.smoothed_length_m_median,
-            opt(r.ompl_smoothed_length_m, 2),
-            mark(r.length_target_met),
             100.0 * r.exact_valid_fraction
         )?;
     }
     outln!(
-        "plan ms: search only (median, p90); smooth ms: shortcut + corner cutting; targets: plan \
-         time ≤ OMPL's median, smoothed length ≤ 1.02 × OMPL's simplified length; exact: raw and \
-         smoothed paths pass the brute-force cell check. Setup (matrix + free regions) per map: {}",
+        "plan ms: search only (median, p90); smooth ms: shortcut + corner cutting; exact: raw and \
+         smoothed paths pass the brute-force cell check. No OMPL reference: figures from another \
+         machine do not reproduce here, so none are printed. Setup (matrix + free regions) per \
+         map: {}",
         report
             .results
             .iter()

@@ -2,7 +2,7 @@
 //! factor of open-loop driving, on a scenario (default the paper arena).
 
 use crate::bench::median_p90;
-use crate::sim_cmd::load_sim;
+use crate::sim_cmd::{load_sim_or_default, scenario_name};
 use odoless_robot::{Drive, Laser, WheelCmd};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -10,9 +10,10 @@ use std::time::Instant;
 /// Arguments of `odoless bench sim`.
 #[derive(clap::Args, Debug)]
 pub struct SimBenchArgs {
-    /// Scenario file.
-    #[arg(long, default_value = "scenarios/paper-arena.toml")]
-    pub scenario: PathBuf,
+    /// Scenario file. Default: the paper arena
+    /// (`scenarios/paper-arena.toml`), built in.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
     /// Number of scans to time.
     #[arg(long, default_value_t = 400)]
     pub scans: usize,
@@ -29,7 +30,7 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
     // Scans: the robot turns slowly in place so the scans differ; each sample times one full
     // next_scan (physics steps of the period + 1081 beams + noise + mixed pixels) and the
     // physics steps inside it are timed separately and subtracted.
-    let (_, mut sim) = load_sim(&args.scenario, None)?;
+    let (_, mut sim) = load_sim_or_default(args.scenario.as_deref(), None)?;
     sim.command(WheelCmd::new(-0.1, 0.1))?;
     let steps_per_scan = (sim.spec().period_s() / sim.dt_s()).round() as usize;
     let mut scan_us = Vec::with_capacity(args.scans);
@@ -51,12 +52,12 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
     let (step_med, step_p90) = median_p90(&mut step_us);
 
     // Open-loop driving: physics only, as `odoless sim drive` does; then with the laser.
-    let (_, mut sim) = load_sim(&args.scenario, None)?;
+    let (_, mut sim) = load_sim_or_default(args.scenario.as_deref(), None)?;
     sim.command(WheelCmd::new(0.2, 0.25))?;
     let t = Instant::now();
     sim.advance(args.drive_seconds);
     let rtf = args.drive_seconds / t.elapsed().as_secs_f64();
-    let (_, mut sim) = load_sim(&args.scenario, None)?;
+    let (_, mut sim) = load_sim_or_default(args.scenario.as_deref(), None)?;
     sim.command(WheelCmd::new(0.2, 0.25))?;
     let n = (args.drive_seconds / sim.spec().period_s()).round() as usize;
     let t = Instant::now();
@@ -69,7 +70,7 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
         outln!(
             "{}",
             serde_json::json!({
-                "scenario": args.scenario.display().to_string(),
+                "scenario": scenario_name(args.scenario.as_deref()),
                 "scans": args.scans,
                 "scan_us_median": scan_med,
                 "scan_us_p90": scan_p90,
@@ -80,7 +81,10 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
             })
         )?;
     } else {
-        outln!("odoless bench sim — {}", args.scenario.display())?;
+        outln!(
+            "odoless bench sim — {}",
+            scenario_name(args.scenario.as_deref())
+        )?;
         outln!("{:<48} {:>10} {:>10}", "", "median", "p90")?;
         outln!(
             "{:<48} {:>10.1} {:>10.1}",
