@@ -172,10 +172,12 @@ impl RobotParams {
 /// world, plus the devices'. Every section and key is optional.
 ///
 /// `nav.area_m` (the extent of the occupancy matrix) defaults to a square of ±5 m around the
-/// start; `nav.time_limit_s` (default 120) bounds the run in sensor time.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// start; `time_limit_s` (default 120, as in a scenario) bounds the run in sensor time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DriveConfig {
+    /// Sensor time after which the run ends `timeout`, seconds. Default 120.
+    pub time_limit_s: f64,
     /// The robot's kinematics and start pose.
     pub robot: RobotParams,
     /// SLAM parameters.
@@ -190,6 +192,21 @@ pub struct DriveConfig {
     pub motors: RoboClawParams,
     /// The UTM-30LX driver: timeouts, intensities, clock pairing.
     pub utm: UtmParams,
+}
+
+impl Default for DriveConfig {
+    fn default() -> Self {
+        Self {
+            time_limit_s: 120.0,
+            robot: RobotParams::default(),
+            slam: SlamParams::default(),
+            planner: PlannerParams::default(),
+            follower: FollowerParams::default(),
+            nav: NavParams::default(),
+            motors: RoboClawParams::default(),
+            utm: UtmParams::default(),
+        }
+    }
 }
 
 impl DriveConfig {
@@ -219,24 +236,20 @@ impl DriveConfig {
         self.motors.validate()?;
         self.utm.validate()?;
         self.nav.validate()?;
-        if !(self.nav.time_limit_s.is_finite() && self.nav.time_limit_s > 0.0) {
+        if !(self.time_limit_s.is_finite() && self.time_limit_s > 0.0) {
             return Err(format!(
-                "nav.time_limit_s must be positive, got {}",
-                self.nav.time_limit_s
+                "time_limit_s must be positive, got {}",
+                self.time_limit_s
             ));
         }
-        if let Some(a) = self.nav.area_m
-            && !(a.iter().all(|v| v.is_finite()) && a[2] > a[0] && a[3] > a[1])
-        {
-            return Err(format!(
-                "nav.area_m {a:?} must be [min_x, min_y, max_x, max_y]"
-            ));
+        if let Some(a) = self.nav.area_m {
+            crate::nav::check_area(a, self.slam.resolution_m)?;
         }
         Ok(())
     }
 
     /// The effective configuration: `start` applied, `nav.area_m` set (±5 m around the start
-    /// by default), `nav.footprint_m` from the robot. Goals must lie inside the area.
+    /// by default). Goals must lie inside the area.
     pub fn resolve(mut self, start: Option<[f64; 3]>, goals: &[[f64; 2]]) -> Result<Self, String> {
         if let Some(s) = start {
             self.robot.start = s;
@@ -244,7 +257,6 @@ impl DriveConfig {
         let [x, y, _] = self.robot.start;
         let h = DEFAULT_AREA_HALF_M;
         let area = *self.nav.area_m.get_or_insert([x - h, y - h, x + h, y + h]);
-        self.nav.footprint_m = self.robot.footprint_m;
         self.validate()?;
         let inside = |p: [f64; 2]| {
             (area[0]..=area[2]).contains(&p[0]) && (area[1]..=area[3]).contains(&p[1])
@@ -281,6 +293,8 @@ impl DriveConfig {
                 max_wheel_speed_mps: r.max_wheel_speed_mps,
                 max_wheel_accel_mps2: r.max_wheel_accel_mps2,
             },
+            footprint_m: r.footprint_m,
+            time_limit_s: self.time_limit_s,
             start: Pose2::new(r.start[0], r.start[1], r.start[2].to_radians()),
             goals: goals
                 .iter()
@@ -454,7 +468,8 @@ fn pose_array(p: &Pose2) -> [f64; 3] {
 }
 
 /// Opens the devices, runs the loop to its end (or Ctrl-C), stops the motors, writes the
-/// outputs. Exit code 0 when every goal was reached, 2 for another outcome, 130 after Ctrl-C.
+/// outputs. Exit code ([`crate::cli::exit`]) 0 when every goal was reached, 1 for another
+/// outcome of the loop, 3 when a device failed (outcome `error`), 130 after Ctrl-C.
 pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
         args.every.is_finite() && args.every > 0.0,
@@ -474,6 +489,14 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             Some(p) => anyhow::anyhow!("{}: {m}", p.display()),
             None => anyhow::anyhow!("{m}"),
         })?;
+
+    // Before the devices open: the outputs can be written, and none of an earlier drive stays.
+    if let Some(dir) = &args.out {
+        crate::output::prepare_dir(dir, &DRIVE_FILES)?;
+    }
+    if let Some(file) = &args.record {
+        crate::output::check_file(file)?;
+    }
 
     let interrupted = Arc::new(AtomicBool::new(false));
     {
@@ -527,7 +550,14 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     )?;
 
     let mut recorder = match &args.record {
-        Some(p) => Some(crate::record::Recorder::create(p)?),
+        Some(p) => {
+            let mut rec = crate::record::Recorder::create(p)?;
+            rec.setup(&crate::record::Setup {
+                start: cfg.robot.start,
+                slam: cfg.slam.clone(),
+            })?;
+            Some(rec)
+        }
         None => None,
     };
     let wall = Instant::now();
@@ -539,7 +569,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
     let (outcome, message) = loop {
         if interrupted.load(Ordering::SeqCst) {
             was_interrupted = true;
-            break (Outcome::Error, "interrupted by Ctrl-C".to_string());
+            break (Outcome::Interrupted, "interrupted by Ctrl-C".to_string());
         }
         let info = match recorder.as_mut() {
             Some(rec) => {
@@ -607,6 +637,11 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         if let Some(o) = info.finished {
             // Ctrl-C while the laser was away ends the wait with the laser's error.
             was_interrupted = o == Outcome::Error && interrupted.load(Ordering::SeqCst);
+            let o = if was_interrupted {
+                Outcome::Interrupted
+            } else {
+                o
+            };
             break (o, info.message.unwrap_or_default());
         }
     };
@@ -625,12 +660,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             Err(e) => errln!("error: {e}"),
         }
     }
-    let verdict = if was_interrupted {
-        "interrupted"
-    } else {
-        outcome.as_str()
-    };
-    say!("outcome: {verdict}: {message}");
+    say!("outcome: {}: {message}", outcome.as_str());
     if let Err(e) = &stopped {
         errln!("error: stopping the motors: {e}");
     }
@@ -674,19 +704,28 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             motor_watchdog_stops: motor_stats.watchdog_stops,
             motor_errors: motor_stats.errors,
         };
-        write_outputs(dir, &cfg, &report, &nav, &trajectory)
-            .with_context(|| format!("cannot write the outputs into {}", dir.display()))?;
+        write_outputs(dir, &cfg, &report, &nav, &trajectory)?;
         say!("wrote {}", dir.display());
     }
     stopped.context("the motors may still be running")?;
-    Ok(if was_interrupted {
-        ExitCode::from(130)
-    } else if outcome == Outcome::Reached {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
-    })
+    use crate::cli::exit;
+    Ok(ExitCode::from(match outcome {
+        Outcome::Reached => exit::SUCCESS,
+        Outcome::Interrupted => exit::INTERRUPTED,
+        // The laser lost for longer than --reconnect-s, a motor command that failed.
+        Outcome::Error => exit::IO,
+        _ => exit::NOT_MET,
+    }))
 }
+
+/// What `odoless drive --out` writes.
+const DRIVE_FILES: [&str; 5] = [
+    "report.json",
+    "config.toml",
+    "map.png",
+    "map.pgm",
+    "map.yaml",
+];
 
 /// `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`.
 fn write_outputs(
@@ -695,21 +734,21 @@ fn write_outputs(
     report: &DriveReport,
     nav: &Navigator,
     trajectory: &[(f64, Pose2)],
-) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("report.json"), json + "\n")?;
-    let config = toml::to_string(cfg).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("config.toml"), config)?;
+) -> Result<(), crate::output::OutputError> {
+    use crate::output;
+    std::fs::create_dir_all(dir).map_err(output::at(dir))?;
+    output::write_json(&dir.join("report.json"), report)?;
+    output::write_toml(&dir.join("config.toml"), cfg)?;
     let goals: Vec<Point2<f64>> = report
         .goals
         .iter()
         .map(|g| Point2::new(g[0], g[1]))
         .collect();
     // No ground truth on the robot: only the estimated trajectory is drawn.
-    draw_map(nav, &[], trajectory, &goals)
-        .save(&dir.join("map.png"))
-        .map_err(std::io::Error::other)?;
+    output::save_picture(
+        &draw_map(nav, &[], trajectory, &goals),
+        &dir.join("map.png"),
+    )?;
     write_ros_map_of(dir, nav)
 }
 

@@ -43,9 +43,6 @@ pub struct NavParams {
     /// slows down near obstacles; beyond its `slow_clearance_m` the distance no longer matters).
     /// Default 0.22.
     pub clearance_search_m: f64,
-    /// Simulated or real time after which the run is a `timeout`, seconds. Set from the
-    /// scenario's `time_limit_s`. Default 120.
-    pub time_limit_s: f64,
     /// Extra safety zone used when planning (not when checking the path), metres: paths keep
     /// this much more room than the check needs, so one new noisy map point at the edge of the
     /// zone does not force a replan. Falls back to the nominal zone when a passage is too
@@ -71,9 +68,6 @@ pub struct NavParams {
     /// scan within this range go into the occupancy matrix directly before the replan, metres;
     /// 0 turns it off. Default 0.3.
     pub live_obstacle_range_m: f64,
-    /// The robot's footprint `[length, width]`, metres (for the safety layer). Default
-    /// `[0.20, 0.16]`; set from the scenario's robot.
-    pub footprint_m: [f64; 2],
     /// With a log-odds map, the smallest log-odds a map cell needs to count as an obstacle in the
     /// occupancy matrix (one hit adds `slam.log_odds_hit`). Default: the map's own occupied
     /// threshold. A noisy sensor wants more evidence before a cell blocks a path.
@@ -108,6 +102,12 @@ impl NavParams {
     /// Rejects mover settings that cannot be meant; the error names the key. (A horizon is
     /// checked every 0.1 s: a year of it would never finish.)
     pub fn validate(&self) -> Result<(), String> {
+        if !(self.goal_tolerance_m.is_finite() && self.goal_tolerance_m > 0.0) {
+            return Err(format!(
+                "nav.goal_tolerance_m must be positive, got {}",
+                self.goal_tolerance_m
+            ));
+        }
         for (key, v, max) in [
             ("nav.mover_horizon_s", self.mover_horizon_s, 60.0),
             (
@@ -138,7 +138,6 @@ impl Default for NavParams {
             max_plan_failures: 40,
             area_m: None,
             clearance_search_m: 0.22,
-            time_limit_s: 120.0,
             plan_extra_margin_m: 0.03,
             stop_distance_m: 0.04,
             stop_replan_scans: 20,
@@ -146,7 +145,6 @@ impl Default for NavParams {
             back_out_speed_mps: 0.05,
             live_obstacle_range_m: 0.3,
             obstacle_min_log_odds: None,
-            footprint_m: [0.20, 0.16],
             rebuild_every_inserts: 20,
             mover_horizon_s: 2.0,
             mover_clearance_m: 0.1,
@@ -174,6 +172,8 @@ pub enum Outcome {
     Lost,
     /// A device or configuration error.
     Error,
+    /// Ctrl-C ended the run (on the robot).
+    Interrupted,
 }
 
 impl Outcome {
@@ -186,6 +186,7 @@ impl Outcome {
             Outcome::Collision => "collision",
             Outcome::Lost => "lost",
             Outcome::Error => "error",
+            Outcome::Interrupted => "interrupted",
         }
     }
 }
@@ -261,6 +262,12 @@ pub struct NavConfig {
     pub follower: FollowerParams,
     /// The robot's kinematics.
     pub limits: SkidSteerLimits,
+    /// The robot's footprint `[length along heading, width]`, metres (the safety layer, the
+    /// escape from movers): the scenario's or the drive configuration's `robot.footprint_m`.
+    pub footprint_m: [f64; 2],
+    /// Sensor time after which the run is a `timeout`, seconds: the scenario's or the drive
+    /// configuration's top-level `time_limit_s`.
+    pub time_limit_s: f64,
     /// The robot's start pose: the map frame's origin pose for the first scan.
     pub start: Pose2,
     /// The goals, visited in order, each with its tolerance in metres.
@@ -507,6 +514,31 @@ impl FrontBox {
     }
 }
 
+/// The most cells the occupancy matrices may have: 100 m × 100 m at 1 cm (each matrix takes
+/// some bytes a cell, and the loop keeps two).
+pub const MAX_AREA_CELLS: f64 = 1e8;
+
+/// Rejects an area the loop cannot hold: empty, or more than [`MAX_AREA_CELLS`] cells of
+/// `resolution_m`.
+pub fn check_area(area: [f64; 4], resolution_m: f64) -> Result<(), String> {
+    let [x0, y0, x1, y1] = area;
+    if !(area.iter().all(|v| v.is_finite()) && x1 > x0 && y1 > y0) {
+        return Err(format!(
+            "nav.area_m [{x0}, {y0}, {x1}, {y1}] must be [min_x, min_y, max_x, max_y], not empty"
+        ));
+    }
+    let cells = ((x1 - x0) / resolution_m).ceil() * ((y1 - y0) / resolution_m).ceil();
+    if cells > MAX_AREA_CELLS {
+        return Err(format!(
+            "nav.area_m (default: the arena) of {:.1} m × {:.1} m at slam.resolution_m {resolution_m} m \
+             would take {cells:.0} cells; at most {MAX_AREA_CELLS:.0} (100 m × 100 m at 1 cm)",
+            x1 - x0,
+            y1 - y0
+        ));
+    }
+    Ok(())
+}
+
 /// Why a navigator could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum NavError {
@@ -527,9 +559,7 @@ impl Navigator {
         let area = cfg.nav.area_m.ok_or_else(|| {
             NavError::Config("nav.area_m: the area the robot may move in is not set".into())
         })?;
-        if !(area[2] > area[0] && area[3] > area[1]) {
-            return Err(NavError::Config(format!("nav.area_m {area:?} is empty")));
-        }
+        check_area(area, cfg.slam.resolution_m).map_err(NavError::Config)?;
         let geometry = GridGeometry::covering(
             Point2::new(area[0], area[1]),
             Point2::new(area[2], area[3]),
@@ -668,8 +698,8 @@ impl Navigator {
         }
         profiler.end(Stage::Occupancy);
 
-        if scan.stamp_s - t0 > self.cfg.nav.time_limit_s {
-            let msg = format!("time limit of {} s passed", self.cfg.nav.time_limit_s);
+        if scan.stamp_s - t0 > self.cfg.time_limit_s {
+            let msg = format!("time limit of {} s passed", self.cfg.time_limit_s);
             return self.fail(robot, Outcome::Timeout, msg, Some(estimate));
         }
 
@@ -679,8 +709,9 @@ impl Navigator {
             self.uncertain_run += 1;
             if self.uncertain_run > self.cfg.nav.max_uncertain_scans {
                 let msg = format!(
-                    "SLAM uncertain for {} scans in a row ({:?})",
-                    self.uncertain_run, estimate.reason
+                    "SLAM uncertain for {} scans in a row ({})",
+                    self.uncertain_run,
+                    estimate.reason.map_or("no reason given", |r| r.as_str())
                 );
                 return self.fail(robot, Outcome::Lost, msg, Some(estimate));
             }
@@ -765,7 +796,7 @@ impl Navigator {
             self.path = None;
         }
         let evade_s = self.cfg.nav.mover_evade_horizon_s;
-        let [length, width] = self.cfg.nav.footprint_m;
+        let [length, width] = self.cfg.footprint_m;
         let escape = Escape {
             horizon_s: evade_s,
             reach_m: reach,
@@ -898,7 +929,10 @@ impl Navigator {
             self.failures_this_goal = 0;
             if self.goal >= self.cfg.goals.len() {
                 profiler.end(Stage::Follow);
-                let msg = format!("reached all {} goals", self.cfg.goals.len());
+                let msg = match self.cfg.goals.len() {
+                    1 => "reached the goal".to_string(),
+                    n => format!("reached all {n} goals"),
+                };
                 return self.finish(robot, Outcome::Reached, msg, estimate);
             }
             cmd = WheelCmd::STOP;
@@ -1278,7 +1312,7 @@ impl Navigator {
         local_pose: &Pose2,
         movers: &[Mover],
     ) -> Guard {
-        let [length_m, width_m] = self.cfg.nav.footprint_m;
+        let [length_m, width_m] = self.cfg.footprint_m;
         let footprint = Footprint {
             length_m,
             width_m,
@@ -1330,7 +1364,7 @@ impl Navigator {
         if d <= 0.0 {
             return None;
         }
-        let [length, width] = self.cfg.nav.footprint_m;
+        let [length, width] = self.cfg.footprint_m;
         Some(FrontBox {
             front_m: 0.5 * length,
             depth_m: d,

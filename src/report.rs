@@ -1,7 +1,9 @@
-//! What a run writes: `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`, and the
-//! JUnit XML of a suite.
+//! What a run writes: `report.json`, `config.toml`, `map.png`, `map.pgm` + `map.yaml`,
+//! `trajectory.tum` + `truth.tum`, and the JUnit XML of a suite.
 
+use crate::eval::{StampedPose, write_tum_file};
 use crate::nav::{Navigator, Outcome};
+use crate::output::{self, OutputError};
 use crate::picture::{Canvas, colour};
 use crate::run::RunArtifacts;
 use crate::scenario::Scenario;
@@ -153,7 +155,7 @@ impl RunReport {
     /// A short summary for people.
     pub fn summary(&self) -> String {
         let mut s = format!(
-            "{}: {} — {} ({}/{} goals) in {:.1} s simulated, {:.2} s wall ({:.0}× real time)\n",
+            "{}: {} — {} ({}/{} goals) in {:.1} s simulated, {:.2} s wall ({}× real time)\n",
             self.scenario,
             self.verdict(),
             self.outcome.as_str(),
@@ -161,7 +163,7 @@ impl RunReport {
             self.goals_total,
             self.sim_time_s,
             self.wall_time_s,
-            self.realtime_factor
+            factor(self.realtime_factor)
         );
         let _ = writeln!(
             s,
@@ -201,23 +203,49 @@ impl RunReport {
     }
 }
 
-/// Writes `report.json`, `config.toml`, `map.png`, `map.pgm` and `map.yaml` into `dir`.
+/// The files [`write_run`] writes (and [`crate::output::prepare_dir`] clears before a run).
+pub const RUN_FILES: [&str; 7] = [
+    "report.json",
+    "config.toml",
+    "map.png",
+    "map.pgm",
+    "map.yaml",
+    "trajectory.tum",
+    "truth.tum",
+];
+
+/// A real-time factor with two significant digits below 10 (0.25×, 2.5×), whole above.
+pub fn factor(f: f64) -> String {
+    if f >= 10.0 {
+        format!("{f:.0}")
+    } else if f >= 1.0 {
+        format!("{f:.1}")
+    } else {
+        format!("{f:.2}")
+    }
+}
+
+/// Writes `report.json`, `config.toml`, `map.png`, `map.pgm`, `map.yaml`, `trajectory.tum`
+/// (the SLAM's estimate) and `truth.tum` (the simulator's true pose of each scan) into `dir`.
 pub fn write_run(
     dir: &Path,
     scenario: &Scenario,
     report: &RunReport,
     art: &RunArtifacts,
-) -> std::io::Result<()> {
-    std::fs::create_dir_all(dir)?;
-    let json = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("report.json"), json + "\n")?;
-    let config = toml::to_string(scenario).map_err(std::io::Error::other)?;
-    std::fs::write(dir.join("config.toml"), config)?;
-    map_picture(art)
-        .save(&dir.join("map.png"))
-        .map_err(std::io::Error::other)?;
+) -> Result<(), OutputError> {
+    std::fs::create_dir_all(dir).map_err(output::at(dir))?;
+    output::write_json(&dir.join("report.json"), report)?;
+    output::write_toml(&dir.join("config.toml"), scenario)?;
+    output::save_picture(&map_picture(art), &dir.join("map.png"))?;
     write_ros_map(dir, art)?;
-    Ok(())
+    // The estimate and the simulator's truth, pose by pose, for `odoless eval` and evo.
+    let stamped = |t: &[(f64, Pose2)]| -> Vec<StampedPose> {
+        t.iter()
+            .map(|&(stamp_s, pose)| StampedPose { stamp_s, pose })
+            .collect()
+    };
+    write_tum_file(&dir.join("trajectory.tum"), &stamped(&art.estimate))?;
+    write_tum_file(&dir.join("truth.tum"), &stamped(&art.truth))
 }
 
 /// The paper's Figs. 14–16 in one picture: the safety zone (gray), the map points (black), the
@@ -293,17 +321,17 @@ pub fn draw_map(
 
 /// The SLAM map in ROS map_server form: `map.pgm` (0 occupied, 254 free, 205 unknown) and
 /// `map.yaml`.
-pub fn write_ros_map(dir: &Path, art: &RunArtifacts) -> std::io::Result<()> {
+pub fn write_ros_map(dir: &Path, art: &RunArtifacts) -> Result<(), OutputError> {
     write_ros_map_of(dir, &art.navigator)
 }
 
 /// [`write_ros_map`] of a navigator's map.
-pub fn write_ros_map_of(dir: &Path, nav: &Navigator) -> std::io::Result<()> {
+pub fn write_ros_map_of(dir: &Path, nav: &Navigator) -> Result<(), OutputError> {
     write_slam_map(dir, nav.slam().map())
 }
 
 /// [`write_ros_map`] of any SLAM map (also `odoless replay`'s).
-pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> std::io::Result<()> {
+pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> Result<(), OutputError> {
     let g = *map.geometry();
     let (w, h) = (g.width as usize, g.height as usize);
     let mut pgm = format!("P5\n{w} {h}\n255\n").into_bytes();
@@ -321,24 +349,54 @@ pub fn write_slam_map(dir: &Path, map: &odoless_slam::Map) -> std::io::Result<()
             pgm.push(v);
         }
     }
-    std::fs::write(dir.join("map.pgm"), pgm)?;
+    output::write(&dir.join("map.pgm"), pgm)?;
     let yaml = format!(
         "image: map.pgm\nresolution: {}\norigin: [{}, {}, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
         g.resolution_m, g.origin_m[0], g.origin_m[1]
     );
-    std::fs::write(dir.join("map.yaml"), yaml)
+    output::write(&dir.join("map.yaml"), yaml)
+}
+
+/// One test case of a suite: a run, or a scenario file that could not be run (unreadable,
+/// malformed, impossible values, refused by the simulator).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SuiteCase {
+    /// The scenario ran; its report.
+    Ran(Box<RunReport>),
+    /// The scenario could not run.
+    Errored {
+        /// The file's stem (its `name` is unknown when the file cannot be read).
+        name: String,
+        /// The file.
+        file: String,
+        /// Why, naming the file, the line and the key.
+        message: String,
+    },
+}
+
+impl SuiteCase {
+    /// The run's report, when there was a run.
+    pub fn report(&self) -> Option<&RunReport> {
+        match self {
+            SuiteCase::Ran(r) => Some(r.as_ref()),
+            SuiteCase::Errored { .. } => None,
+        }
+    }
 }
 
 /// JUnit XML for a suite: one test case per scenario; known failures are reported as skipped
-/// with their reason, failures with the failed expectations.
-pub fn junit_xml(reports: &[RunReport]) -> String {
+/// with their reason, failures with the failed expectations, files that could not run as
+/// errors with the reason.
+pub fn junit_xml(cases: &[SuiteCase]) -> String {
     let esc = |s: &str| {
         s.replace('&', "&amp;")
             .replace('<', "&lt;")
             .replace('>', "&gt;")
             .replace('"', "&quot;")
     };
+    let reports: Vec<&RunReport> = cases.iter().filter_map(SuiteCase::report).collect();
     let failures = reports.iter().filter(|r| r.fails_suite()).count();
+    let errors = cases.len() - reports.len();
     let skipped = reports
         .iter()
         .filter(|r| !r.passed && r.known_failure.is_some())
@@ -347,10 +405,27 @@ pub fn junit_xml(reports: &[RunReport]) -> String {
     let mut x = String::from("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n");
     let _ = writeln!(
         x,
-        "<testsuite name=\"odoless scenarios\" tests=\"{}\" failures=\"{failures}\" skipped=\"{skipped}\" time=\"{time:.3}\">",
-        reports.len()
+        "<testsuite name=\"odoless scenarios\" tests=\"{}\" failures=\"{failures}\" errors=\"{errors}\" skipped=\"{skipped}\" time=\"{time:.3}\">",
+        cases.len()
     );
-    for r in reports {
+    for case in cases {
+        let r = match case {
+            SuiteCase::Ran(r) => r,
+            SuiteCase::Errored {
+                name,
+                file,
+                message,
+            } => {
+                let _ = writeln!(
+                    x,
+                    "  <testcase classname=\"scenarios\" name=\"{}\" file=\"{}\" time=\"0.000\"><error message=\"{}\"/></testcase>",
+                    esc(name),
+                    esc(file),
+                    esc(message)
+                );
+                continue;
+            }
+        };
         let _ = write!(
             x,
             "  <testcase classname=\"scenarios\" name=\"{}\" time=\"{:.3}\">",

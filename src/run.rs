@@ -153,8 +153,6 @@ pub struct RunArtifacts {
 /// Builds the loop's configuration from a scenario.
 pub fn nav_config(s: &Scenario) -> NavConfig {
     let mut nav = s.nav.clone();
-    nav.time_limit_s = s.time_limit_s;
-    nav.footprint_m = s.robot.footprint_m;
     if nav.area_m.is_none() {
         nav.area_m = Some([0.0, 0.0, s.world.arena.width_m, s.world.arena.height_m]);
     }
@@ -171,6 +169,8 @@ pub fn nav_config(s: &Scenario) -> NavConfig {
             max_wheel_speed_mps: s.robot.max_wheel_speed_mps,
             max_wheel_accel_mps2: s.robot.max_wheel_accel_mps2,
         },
+        footprint_m: s.robot.footprint_m,
+        time_limit_s: s.time_limit_s,
         start: Pose2::new(
             s.robot.start[0],
             s.robot.start[1],
@@ -216,6 +216,16 @@ pub fn run_scenario_recorded(
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
+    if let Some(rec) = recorder.as_deref_mut() {
+        rec.setup(&crate::record::Setup {
+            start: scenario.robot.start,
+            slam: scenario.slam.clone(),
+        })
+        .map_err(|e| RunError::Output {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    }
     let mut profiler = WallProfiler::default();
     let mut truth = Vec::new();
     let mut estimate = Vec::new();
@@ -284,6 +294,9 @@ pub fn run_scenario_recorded(
         });
     let stats = nav.stats().clone();
     let scans = stats.scans.max(1) as f64;
+    // The simulator's clock sums physics steps: to the nanosecond, 14.075 rather than
+    // 14.0750000000008.
+    let sim_time_s = (sim.time_s() * 1e9).round() / 1e9;
     let stage = |s: Stage| profiler.total_s.get(&s).copied().unwrap_or(0.0) * 1e3 / scans;
     let mut report = RunReport {
         scenario: scenario.name.clone(),
@@ -293,9 +306,9 @@ pub fn run_scenario_recorded(
         message,
         goals_reached: stats.goals_reached,
         goals_total: scenario.goals.len(),
-        sim_time_s: sim.time_s(),
+        sim_time_s,
         wall_time_s: wall_s,
-        realtime_factor: sim.time_s() / wall_s.max(1e-9),
+        realtime_factor: sim_time_s / wall_s.max(1e-9),
         collisions: sim.contacts().events - sim.contacts().events_while_still,
         struck_while_still: sim.contacts().events_while_still,
         replans: stats.replans,

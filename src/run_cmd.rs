@@ -1,9 +1,10 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
-use crate::report::{RunReport, junit_xml, write_run};
+use crate::progress::Progress;
+use crate::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::run::load_with_overrides;
+use crate::scenario::{Scenario, ScenarioError};
 use anyhow::Context;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -13,11 +14,14 @@ pub struct RunArgs {
     /// Scenario files or folders of them (every `*.toml` inside, in name order).
     #[arg(required = true)]
     pub scenarios: Vec<PathBuf>,
-    /// Output folder: report.json, config.toml, map.png, map.pgm/.yaml (one sub-folder per
-    /// scenario when several run). Default out/<scenario name>.
+    /// Output folder: report.json, config.toml (the configuration used), map.png,
+    /// map.pgm + map.yaml, trajectory.tum (the SLAM's estimate) and truth.tum (the simulator's
+    /// true poses). With several scenarios, one sub-folder each, named by the file's stem.
+    /// Default out/<file stem>.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Override a scenario key by its dotted path, e.g. `--set slam.window_linear_m=0.08`.
+    /// Override a scenario key by its dotted path, e.g. `--set slam.window_linear_m=0.08` or
+    /// `--set robot.start=[1.0,0.2,90]` (x m, y m, heading in degrees).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
     /// Also write a JUnit XML report (one test case per scenario) to this file.
@@ -42,6 +46,12 @@ pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().is_some_and(|x| x == "toml"))
                 .collect();
+            if files.is_empty() {
+                anyhow::bail!(
+                    "{}: a folder with no *.toml scenario file in it",
+                    p.display()
+                );
+            }
             files.sort();
             out.extend(files);
         } else {
@@ -51,97 +61,178 @@ pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Runs one scenario file with overrides, writing its outputs into `out`.
+/// Runs one scenario (read from `file`), writing its outputs into `out`.
 pub fn run_one(
     file: &Path,
-    sets: &[String],
+    scenario: &Scenario,
     out: &Path,
     show_progress: bool,
     record: Option<&Path>,
 ) -> anyhow::Result<RunReport> {
-    let scenario = load_with_overrides(file, sets)?;
-    let bar = if show_progress {
-        let b = indicatif::ProgressBar::new((scenario.time_limit_s * 10.0) as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{prefix:>16} [{bar:30}] {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        b.set_prefix(scenario.name.clone());
-        Some(b)
+    let mut progress = if show_progress {
+        Progress::new(
+            &scenario.name,
+            (scenario.time_limit_s * 10.0) as u64,
+            "{prefix:>16} [{bar:30}] {msg}",
+        )
     } else {
-        None
+        Progress::hidden()
     };
-    let mut tick = |t: f64| {
-        if let Some(b) = &bar {
-            b.set_position((t * 10.0) as u64);
-            b.set_message(format!("{t:.1} s simulated"));
-        }
-    };
+    let mut tick = |t: f64| progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"));
     let mut recorder = match record {
         Some(p) => Some(crate::record::Recorder::create(p)?),
         None => None,
     };
     let (report, art) =
-        crate::run::run_scenario_recorded(&scenario, file, &mut tick, recorder.as_mut())?;
+        crate::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
     if let Some(r) = recorder {
         r.finish()?;
     }
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    write_run(out, &scenario, &report, &art)
-        .with_context(|| format!("cannot write the outputs into {}", out.display()))?;
+    progress.finish(format!(
+        "{} at {:.1} s simulated",
+        report.outcome.as_str(),
+        report.sim_time_s
+    ));
+    write_run(out, scenario, &report, &art)?;
     Ok(report)
 }
 
-/// Runs the scenarios; prints a summary (or a table for several); exits non-zero when an
-/// expectation fails that is not a known failure.
+/// Runs the scenarios; prints a summary (or a table for several). Every file is read and
+/// checked before the first run: in a suite, a file that cannot run is an errored case in the
+/// table and the JUnit report, and the others run. Exit code 0 when every expectation held (or
+/// failed as a known failure), 1 when one failed, 2 when a scenario could not run.
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let files = scenario_files(&args.scenarios)?;
     if files.is_empty() {
         anyhow::bail!("no scenario files found in {:?}", args.scenarios);
     }
-    let progress = std::io::stderr().is_terminal() && !args.json;
+    let progress = !args.json;
     let several = files.len() > 1;
     if several && args.record.is_some() {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
     }
-    let mut reports = Vec::new();
-    for file in &files {
+    let checked: Vec<(&PathBuf, Result<Scenario, ScenarioError>)> =
+        if !several && args.junit.is_none() {
+            // One file: its error is the command's.
+            vec![(&files[0], Ok(load_with_overrides(&files[0], &args.sets)?))]
+        } else {
+            files
+                .iter()
+                .map(|f| (f, load_with_overrides(f, &args.sets)))
+                .collect()
+        };
+    let bad: Vec<String> = checked
+        .iter()
+        .filter_map(|(_, s)| Some(s.as_ref().err()?.to_string()))
+        .collect();
+    if !bad.is_empty() {
+        for e in &bad {
+            errln!("error: {e}");
+        }
+        errln!(
+            "{} of {} scenario files cannot run; running the others",
+            bad.len(),
+            files.len()
+        );
+    }
+    // Before the first run: every output can be written, and no output folder holds the files
+    // of an earlier run.
+    let out_dir = |file: &Path| {
         let stem = file
             .file_stem()
             .map_or("run".into(), |s| s.to_string_lossy().to_string());
-        let out = match (&args.out, several) {
+        match (&args.out, several) {
             (Some(d), true) => d.join(&stem),
             (Some(d), false) => d.clone(),
             (None, _) => PathBuf::from("out").join(&stem),
+        }
+    };
+    for (file, scenario) in &checked {
+        if scenario.is_ok() {
+            crate::output::prepare_dir(&out_dir(file), &RUN_FILES)?;
+        }
+    }
+    for file in args.junit.iter().chain(&args.record) {
+        crate::output::check_file(file)?;
+    }
+    use crate::cli::exit;
+    // The exit code of the cases that could not run: an input error, or an I/O error (an
+    // output that could not be written) when there was one.
+    let mut errored = (!bad.is_empty()).then_some(exit::INPUT);
+    let mut cases = Vec::new();
+    let total = checked.len();
+    for (i, (file, scenario)) in checked.into_iter().enumerate() {
+        let done = |what: &str| Progress::done(format_args!("[{}/{total}] {what}", i + 1));
+        let stem = file
+            .file_stem()
+            .map_or("run".into(), |s| s.to_string_lossy().to_string());
+        let errored_case = |message: String| SuiteCase::Errored {
+            name: stem.clone(),
+            file: file.display().to_string(),
+            message,
         };
-        let report = run_one(file, &args.sets, &out, progress, args.record.as_deref())?;
+        let scenario = match scenario {
+            Ok(s) => s,
+            Err(e) => {
+                done(&format!("{}: ERROR", file.display()));
+                cases.push(errored_case(e.to_string()));
+                continue;
+            }
+        };
+        let out = out_dir(file);
+        let report = match run_one(file, &scenario, &out, progress, args.record.as_deref()) {
+            Ok(r) => r,
+            Err(e) if several || args.junit.is_some() => {
+                let message = crate::cli::error_message(&e);
+                errln!("error: {message}");
+                done(&format!("{}: ERROR", file.display()));
+                errored = errored.max(Some(crate::cli::exit_code_of(&e)));
+                cases.push(errored_case(message));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        done(&format!(
+            "{}: {} — {} in {:.1} s simulated, {:.1} s wall",
+            report.scenario,
+            report.verdict(),
+            report.outcome.as_str(),
+            report.sim_time_s,
+            report.wall_time_s
+        ));
         if args.json {
             outln!("{}", serde_json::to_string(&report)?)?;
         } else if !several {
             out!("{}", report.summary())?;
             outln!("  wrote {}", out.display())?;
         }
-        reports.push(report);
+        cases.push(SuiteCase::Ran(Box::new(report)));
     }
-    if several && !args.json {
-        print_table(&reports)?;
+    if args.json {
+        for case in &cases {
+            if let SuiteCase::Errored { file, message, .. } = case {
+                outln!("{}", serde_json::json!({ "file": file, "error": message }))?;
+            }
+        }
+    } else if several {
+        print_table(&cases)?;
     }
     if let Some(j) = &args.junit {
-        std::fs::write(j, junit_xml(&reports))
-            .with_context(|| format!("cannot write {}", j.display()))?;
+        crate::output::write(j, junit_xml(&cases))?;
     }
-    Ok(if reports.iter().any(RunReport::fails_suite) {
-        ExitCode::FAILURE
-    } else {
-        ExitCode::SUCCESS
-    })
+    let failed = cases
+        .iter()
+        .filter_map(SuiteCase::report)
+        .any(RunReport::fails_suite);
+    Ok(ExitCode::from(match errored {
+        Some(code) => code,
+        None if failed => exit::NOT_MET,
+        None => exit::SUCCESS,
+    }))
 }
 
-/// The suite table.
-pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
+/// The suite table: a row per case, the files that could not run marked ERROR.
+pub fn print_table(cases: &[SuiteCase]) -> std::io::Result<()> {
     outln!(
         "{:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>6} {:>6} {:>7} {:>8}",
         "scenario",
@@ -156,9 +247,28 @@ pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
         "replans",
         "RTF"
     )?;
-    for r in reports {
+    for case in cases {
+        let r = match case {
+            SuiteCase::Ran(r) => r,
+            SuiteCase::Errored { name, .. } => {
+                outln!(
+                    "{name:<18} {:<14} {:<12} {:>6} {:>8} {:>9} {:>6} {:>6} {:>6} {:>7} {:>8}",
+                    "ERROR",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-",
+                    "-"
+                )?;
+                continue;
+            }
+        };
         outln!(
-            "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>6} {:>6} {:>7} {:>8.0}",
+            "{:<18} {:<14} {:<12} {:>6} {:>8.2} {:>9.1} {:>6} {:>6} {:>6} {:>7} {:>8}",
             r.scenario,
             r.verdict(),
             r.outcome.as_str(),
@@ -169,15 +279,19 @@ pub fn print_table(reports: &[RunReport]) -> std::io::Result<()> {
             r.struck_while_still,
             r.movers_tracked,
             r.replans,
-            r.realtime_factor
+            crate::report::factor(r.realtime_factor)
         )?;
     }
     outln!(
         "(coll: the robot moved into something; struck: a mover struck it standing still; \
          movers: tracks the loop confirmed, drawn in each map.png)"
     )?;
-    for r in reports.iter().filter(|r| !r.passed) {
-        out!("{}", r.summary())?;
+    for case in cases {
+        match case {
+            SuiteCase::Ran(r) if !r.passed => out!("{}", r.summary())?,
+            SuiteCase::Errored { name, message, .. } => outln!("{name}: ERROR — {message}")?,
+            SuiteCase::Ran(_) => {}
+        }
     }
     Ok(())
 }

@@ -34,12 +34,36 @@ pub struct DriveArgs {
     /// Right wheel speed, m/s (clamped to the robot's limit).
     #[arg(long, allow_hyphen_values = true)]
     pub right: f64,
-    /// Simulated time to drive, seconds.
+    /// Simulated time to drive, seconds (at most 3600).
     #[arg(long)]
     pub seconds: f64,
     /// Seed; default: the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+}
+
+/// Loads a scenario (the built-in paper arena when `path` is `None`) and builds its
+/// simulation.
+pub fn load_sim_or_default(
+    path: Option<&Path>,
+    seed: Option<u64>,
+) -> anyhow::Result<(Scenario, Sim)> {
+    match path {
+        Some(p) => load_sim(p, seed),
+        None => {
+            let name = Path::new(crate::scenario::PAPER_ARENA_NAME);
+            let scenario = Scenario::from_toml(crate::scenario::PAPER_ARENA_TOML, name)?;
+            let sim = Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed))?;
+            Ok((scenario, sim))
+        }
+    }
+}
+
+/// The name of a scenario argument in messages: the file, or the built-in paper arena.
+pub fn scenario_name(path: Option<&Path>) -> String {
+    path.map_or(crate::scenario::PAPER_ARENA_NAME.into(), |p| {
+        p.display().to_string()
+    })
 }
 
 /// Loads a scenario and builds its simulation.
@@ -53,16 +77,12 @@ pub fn load_sim(path: &Path, seed: Option<u64>) -> anyhow::Result<(Scenario, Sim
 /// Takes one scan at the start pose and writes `scan.csv` and `scan.png`.
 pub fn scan(args: &ScanArgs) -> anyhow::Result<()> {
     let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
+    crate::output::prepare_dir(&args.out, &["scan.csv", "scan.png"])?;
     let scan = sim.next_scan()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let csv = args.out.join("scan.csv");
-    std::fs::write(&csv, scan_csv(&sim, &scan))
-        .with_context(|| format!("cannot write {}", csv.display()))?;
+    crate::output::write(&csv, scan_csv(&sim, &scan))?;
     let png = args.out.join("scan.png");
-    scan_picture(&sim, &scan)
-        .save(&png)
-        .with_context(|| format!("cannot write {}", png.display()))?;
+    crate::output::save_picture(&scan_picture(&sim, &scan), &png)?;
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     for l in &sim.last_truth().labels {
         *counts.entry(l.as_str()).or_default() += 1;
@@ -149,12 +169,21 @@ pub fn draw_world(canvas: &mut Canvas, sim: &Sim, min: Point2<f64>, max: Point2<
     }
 }
 
+/// The longest open-loop drive `sim drive` takes, simulated seconds (an hour).
+pub const MAX_DRIVE_S: f64 = 3600.0;
+
 /// Drives open loop and prints the final true pose and the contacts.
 pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
-    if !(args.seconds.is_finite() && args.seconds >= 0.0) {
+    if !(args.seconds.is_finite() && (0.0..=MAX_DRIVE_S).contains(&args.seconds)) {
         anyhow::bail!(
-            "--seconds must be a non-negative number, got {}",
+            "--seconds must lie in 0..={MAX_DRIVE_S} (simulated seconds), got {}",
             args.seconds
+        );
+    }
+    for (name, v) in [("--left", args.left), ("--right", args.right)] {
+        anyhow::ensure!(
+            v.is_finite(),
+            "{name} must be a finite speed in m/s, got {v}"
         );
     }
     let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
