@@ -309,7 +309,9 @@ pub struct LaserConfig {
     /// Beam divergence (footprint width per metre of range), milliradians. Default 1.2.
     pub beam_divergence_mrad: f64,
     /// Probability that a beam whose footprint straddles a depth discontinuity returns a mixed
-    /// range between the near and the far surface. Default 0.7.
+    /// range between the near and the far surface. Default 1.0: with the 1.2 mrad footprint
+    /// that puts one at about 18 % of the depth jumps, within the 15-46 % of the real scanners
+    /// that `odoless sim calibrate` measures (at 0.7 it was 13 %, below all of them).
     pub mixed_pixel_rate: f64,
     /// Smallest depth difference inside a footprint that makes a mixed pixel, metres.
     /// Default 0.05.
@@ -343,7 +345,7 @@ impl Default for LaserConfig {
             grazing_limit_deg: 85.0,
             noisy_incidence_deg: 60.0,
             beam_divergence_mrad: 1.2,
-            mixed_pixel_rate: 0.7,
+            mixed_pixel_rate: 1.0,
             mixed_pixel_min_jump_m: 0.05,
             dropout_rate: 0.002,
             intensity_at_1m: 3200.0,
