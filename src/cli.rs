@@ -40,6 +40,7 @@ pub fn exit_code_of(e: &anyhow::Error) -> u8 {
         if cause.is::<crate::scenario::ScenarioError>()
             || cause.is::<crate::logs::LogError>()
             || cause.is::<crate::eval::EvalError>()
+            || cause.is::<crate::sweep::MergeError>()
             || cause.is::<crate::nav::NavError>()
             || cause.is::<odoless_sim::SimError>()
             || cause.is::<odoless_planner::MapError>()
@@ -83,8 +84,8 @@ pub enum Command {
     /// Run scenarios closed loop in the simulator: the robot maps, plans and drives itself.
     Run(crate::run_cmd::RunArgs),
     /// Tune without hardware: run a grid of parameter values × scenarios × seeds in parallel
-    /// and rank the parameter sets.
-    Sweep(crate::sweep::SweepArgs),
+    /// and rank the parameter sets; `sweep merge` ranks the runs of shards together.
+    Sweep(crate::sweep::SweepCli),
     /// Benchmarks: side-by-side figures from one run (use a release build).
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -170,7 +171,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(a) => return crate::run_cmd::run(&a),
         Command::Drive(a) => return crate::drive_cmd::run(&a),
         Command::Scan(a) => return crate::scan_cmd::run(&a),
-        Command::Sweep(a) => crate::sweep::run(&a)?,
+        Command::Sweep(a) => crate::sweep::run_cli(&a)?,
         Command::Sim(SimCommand::Scan(a)) => crate::sim_cmd::scan(&a)?,
         Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
         Command::Sim(SimCommand::Laser(a)) => return crate::sim_laser::run(&a),

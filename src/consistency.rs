@@ -248,13 +248,8 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
 
 /// The lines `odoless eval` prints for a consistency report.
 pub fn print(report: &ConsistencyReport, trajectory: &Path) -> std::io::Result<()> {
-    for s in &report.skipped_lines {
-        errln!(
-            "warning: {}:{}: skipped: {}",
-            report.log.display(),
-            s.line,
-            s.message
-        );
+    for w in crate::logs::skipped_warnings(&report.log, &report.skipped_lines) {
+        errln!("{w}");
     }
     outln!(
         "laser consistency of {} with {} (each scan re-matched against {} neighbours a side, window ±{} m ±{}°): {} scans re-matched ({} without a pose, {} without a match, {} on the window's border)",

@@ -668,9 +668,6 @@ pub fn write_outputs(
     output::write_toml(&dir.join("config.toml"), config)
 }
 
-/// Skipped lines named one by one on stderr; the rest are counted.
-pub const MAX_WARNINGS: usize = 10;
-
 /// Runs `odoless replay`.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let stem = args
@@ -700,22 +697,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         bar.set(i as u64, || format!("{i} of {n} scans"));
     })?;
     bar.finish(String::new());
-    let skipped = &replay.report.skipped_lines;
-    for s in skipped.iter().take(MAX_WARNINGS) {
-        errln!(
-            "warning: {}:{}: skipped: {}",
-            args.file.display(),
-            s.line,
-            s.message
-        );
-    }
-    if skipped.len() > MAX_WARNINGS {
-        errln!(
-            "warning: {}: {} more malformed lines skipped ({} in all, each in report.json)",
-            args.file.display(),
-            skipped.len() - MAX_WARNINGS,
-            skipped.len()
-        );
+    for w in crate::logs::skipped_warnings(&args.file, &replay.report.skipped_lines) {
+        errln!("{w}");
     }
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;

@@ -1,15 +1,49 @@
 //! `odoless sweep`: tuning without hardware. Runs the grid of parameter values × scenarios ×
-//! seeds in parallel, writes one JSON line per run plus a CSV, and ranks the parameter sets.
+//! seeds in parallel, writes one JSON line per run plus a CSV, and ranks the parameter sets;
+//! `odoless sweep merge` reads the `runs.jsonl` of shards back into one CSV and one ranking.
 
+use crate::nav::Outcome;
 use crate::report::RunReport;
 use crate::run::{load_with_overrides, run_scenario};
 use crate::run_cmd::scenario_files;
 use anyhow::Context;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
+
+/// `odoless sweep`: the grid, or one of its subcommands.
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct SweepCli {
+    /// `merge`, or none to run a grid.
+    #[command(subcommand)]
+    pub action: Option<SweepAction>,
+    /// The grid to run.
+    #[command(flatten)]
+    pub grid: SweepArgs,
+}
+
+/// The subcommands of `odoless sweep`.
+#[derive(clap::Subcommand, Debug)]
+pub enum SweepAction {
+    /// Merge the runs.jsonl of shards (`--shard K/N` runs) into one table: one CSV with one
+    /// header, and the parameter sets ranked over all of them as a sweep ranks its own.
+    Merge(MergeArgs),
+}
+
+/// Arguments of `odoless sweep merge`.
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// The shards: their runs.jsonl files, or the folders holding them (each shard's --out).
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+    /// Write the merged runs.jsonl and runs.csv into this folder; without it only the
+    /// ranking is printed.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
 
 /// Arguments of `odoless sweep`.
 #[derive(clap::Args, Debug)]
@@ -37,7 +71,7 @@ pub struct SweepArgs {
 }
 
 /// One cell of the grid.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepRun {
     /// Position in the full grid (stable across shards).
     pub index: usize,
@@ -148,6 +182,235 @@ impl SweepResult {
     }
 }
 
+/// The figures of one run that the CSV and the ranking show: the part of a `runs.jsonl` line
+/// that `sweep merge` reads back (the rest of the report is kept as it was written).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct RunFigures {
+    /// Scenario name.
+    pub scenario: String,
+    /// How the run ended.
+    pub outcome: Outcome,
+    /// Whether every expectation held.
+    pub passed: bool,
+    /// Goals reached.
+    pub goals_reached: usize,
+    /// ATE RMSE, m (JSON writes a non-finite number as null: read back as NaN).
+    #[serde(deserialize_with = "number_or_null")]
+    pub ate_rmse_m: f64,
+    /// Heading RMSE, degrees.
+    #[serde(deserialize_with = "number_or_null")]
+    pub heading_rmse_deg: f64,
+    /// Contacts that began while the robot moved.
+    pub collisions: u64,
+    /// Replans.
+    pub replans: u64,
+    /// Simulated time, s.
+    #[serde(deserialize_with = "number_or_null")]
+    pub sim_time_s: f64,
+    /// Wall time, s.
+    #[serde(deserialize_with = "number_or_null")]
+    pub wall_time_s: f64,
+}
+
+/// A number, or NaN for the null serde_json writes in place of a non-finite one.
+fn number_or_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+impl From<&RunReport> for RunFigures {
+    fn from(r: &RunReport) -> Self {
+        Self {
+            scenario: r.scenario.clone(),
+            outcome: r.outcome,
+            passed: r.passed,
+            goals_reached: r.goals_reached,
+            ate_rmse_m: r.ate_rmse_m,
+            heading_rmse_deg: r.heading_rmse_deg,
+            collisions: r.collisions,
+            replans: r.replans,
+            sim_time_s: r.sim_time_s,
+            wall_time_s: r.wall_time_s,
+        }
+    }
+}
+
+/// One row of the sweep's table: a run and its figures, from this sweep or read back from a
+/// shard's `runs.jsonl`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct SweepRow {
+    /// The run.
+    #[serde(flatten)]
+    pub run: SweepRun,
+    /// Its figures, or none when it could not happen.
+    pub report: Option<RunFigures>,
+    /// Why the run could not happen.
+    pub error: Option<String>,
+}
+
+impl From<&SweepResult> for SweepRow {
+    fn from(r: &SweepResult) -> Self {
+        Self {
+            run: r.run.clone(),
+            report: r.report.as_ref().map(RunFigures::from),
+            error: r.error.clone(),
+        }
+    }
+}
+
+/// Why shards could not be merged.
+#[derive(Debug, thiserror::Error)]
+pub enum MergeError {
+    /// A shard's file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A folder given as a shard holds no runs.jsonl.
+    #[error("{0}: no runs.jsonl in this folder (give a sweep's --out folder or its runs.jsonl)")]
+    NoRuns(PathBuf),
+    /// A line is not a run of `odoless sweep`.
+    #[error("{path}:{line}: not a sweep run: {message}")]
+    Line {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The same run is in two shards (a shard given twice would count twice in the ranking).
+    #[error("run {index} ({run}) is in {first} and again in {second}")]
+    Duplicate {
+        /// Its index in the grid.
+        index: usize,
+        /// The scenario file, parameters and seed.
+        run: String,
+        /// Where it was first, `FILE:LINE`.
+        first: String,
+        /// Where it was again, `FILE:LINE`.
+        second: String,
+    },
+}
+
+/// The merged shards: the rows in grid order and their `runs.jsonl` lines as written.
+#[derive(Clone, Debug, Default)]
+pub struct Merged {
+    /// The rows, by index.
+    pub rows: Vec<SweepRow>,
+    /// The lines, in the rows' order, each with its newline.
+    pub jsonl: String,
+    /// The files read.
+    pub files: Vec<PathBuf>,
+}
+
+/// Reads the `runs.jsonl` of each shard (a file, or the folder holding it) and merges them in
+/// grid order. The same run (index, scenario file, parameters and seed) in two places is
+/// refused; runs of different grids may share an index and are kept side by side.
+pub fn merge(shards: &[PathBuf]) -> Result<Merged, MergeError> {
+    let mut lines: Vec<(SweepRow, String, String)> = Vec::new();
+    let mut files = Vec::new();
+    for shard in shards {
+        let path = if shard.is_dir() {
+            let p = shard.join("runs.jsonl");
+            if !p.is_file() {
+                return Err(MergeError::NoRuns(shard.clone()));
+            }
+            p
+        } else {
+            shard.clone()
+        };
+        let text = std::fs::read_to_string(&path).map_err(|source| MergeError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let row: SweepRow = serde_json::from_str(line).map_err(|e| MergeError::Line {
+                path: path.clone(),
+                line: i + 1,
+                message: e.to_string(),
+            })?;
+            lines.push((
+                row,
+                format!("{}:{}", path.display(), i + 1),
+                line.to_string(),
+            ));
+        }
+        files.push(path);
+    }
+    let key = |r: &SweepRow| {
+        (
+            r.run.index,
+            r.run.file.clone(),
+            r.run.params.clone(),
+            r.run.seed,
+        )
+    };
+    // Stable: of two equal runs, the first given comes first.
+    lines.sort_by_key(|(r, _, _)| key(r));
+    for pair in lines.windows(2) {
+        let ((a, at, _), (b, again, _)) = (&pair[0], &pair[1]);
+        if key(a) == key(b) {
+            return Err(MergeError::Duplicate {
+                index: b.run.index,
+                run: format!(
+                    "{} {} seed {}",
+                    b.run.file.display(),
+                    b.run.params.join(" "),
+                    b.run.seed
+                ),
+                first: at.clone(),
+                second: again.clone(),
+            });
+        }
+    }
+    let mut merged = Merged {
+        files,
+        ..Merged::default()
+    };
+    for (row, _, line) in lines {
+        merged.rows.push(row);
+        merged.jsonl.push_str(&line);
+        merged.jsonl.push('\n');
+    }
+    Ok(merged)
+}
+
+/// Runs `odoless sweep` or its subcommand.
+pub fn run_cli(cli: &SweepCli) -> anyhow::Result<()> {
+    match &cli.action {
+        None => run(&cli.grid),
+        Some(SweepAction::Merge(a)) => run_merge(a),
+    }
+}
+
+/// Runs `odoless sweep merge`.
+pub fn run_merge(args: &MergeArgs) -> anyhow::Result<()> {
+    // The shards are read first: the output folder may be one of them.
+    let merged = merge(&args.shards)?;
+    let mut wrote = String::new();
+    if let Some(out) = &args.out {
+        crate::output::prepare_dir(out, &["runs.jsonl", "runs.csv"])?;
+        let (jsonl, csv_path) = (out.join("runs.jsonl"), out.join("runs.csv"));
+        crate::output::write(&jsonl, &merged.jsonl)?;
+        crate::output::write(&csv_path, csv(&merged.rows))?;
+        wrote = format!("; wrote {} and {}", jsonl.display(), csv_path.display());
+    }
+    outln!(
+        "merged {} runs from {} files ({} failed to start){wrote}",
+        merged.rows.len(),
+        merged.files.len(),
+        merged.rows.iter().filter(|r| r.error.is_some()).count(),
+    )?;
+    out!("{}", ranking(&merged.rows))?;
+    Ok(())
+}
+
 fn run_one(run: &SweepRun) -> SweepResult {
     let mut sets = run.params.clone();
     sets.push(format!("seed={}", run.seed));
@@ -220,7 +483,8 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let jsonl_path = args.out.join("runs.jsonl");
     crate::output::write(&jsonl_path, jsonl)?;
     let csv_path = args.out.join("runs.csv");
-    crate::output::write(&csv_path, csv(&results))?;
+    let rows: Vec<SweepRow> = results.iter().map(SweepRow::from).collect();
+    crate::output::write(&csv_path, csv(&rows))?;
     outln!(
         "ran {} of {total} runs ({} failed to start); wrote {} and {}",
         results.len(),
@@ -228,12 +492,12 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         jsonl_path.display(),
         csv_path.display()
     )?;
-    out!("{}", ranking(&results))?;
+    out!("{}", ranking(&rows))?;
     Ok(())
 }
 
-/// The runs as CSV.
-pub fn csv(results: &[SweepResult]) -> String {
+/// The runs as CSV, one header line.
+pub fn csv(results: &[SweepRow]) -> String {
     let mut s = String::from(
         "index,scenario,params,seed,outcome,passed,goals_reached,ate_rmse_m,heading_rmse_deg,collisions,replans,sim_time_s,wall_time_s,error\n",
     );
@@ -284,7 +548,7 @@ fn passed_cell(passed: usize, runs: usize) -> String {
 
 /// Parameter sets ranked by success rate (expectations held), then mean ATE, then mean wall
 /// time per run.
-pub fn ranking(results: &[SweepResult]) -> String {
+pub fn ranking(results: &[SweepRow]) -> String {
     #[derive(Default)]
     struct Agg {
         runs: usize,

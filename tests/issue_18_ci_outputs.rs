@@ -825,3 +825,217 @@ fn defect_9_ctrl_c_removes_the_pty_links() {
         }
     }
 }
+
+/// Defect 9: the defaults `run --help` states are the ones used (it said `out/<scenario
+/// name>` where the folder is named by the file's stem), and the README no longer says that
+/// `scan --out` "comes with the recording issue".
+#[test]
+fn defect_9_help_and_readme_say_what_is_done() {
+    let o = odoless().args(["run", "--help"]).output().unwrap();
+    let help = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(help.contains("Default out/<file stem>"), "{help}");
+    assert!(!help.contains("scenario name>"), "{help}");
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    assert!(!readme.contains("comes with the recording issue"));
+    assert!(
+        readme.contains("sweep merge"),
+        "the README does not list `sweep merge`"
+    );
+}
+
+/// Defect 9: `eval --json` stores the relation sets as an object keyed by the set
+/// (`"k=1": {…}`); it stored a list of `[label, object]` pairs.
+#[test]
+fn defect_9_eval_json_keys_the_relation_sets() {
+    let dir = scratch("eval-json");
+    let tum = |name: &str, wobble: f64| {
+        let lines: String = (0..30)
+            .map(|i| {
+                let x = i as f64 * 0.1 + if i % 2 == 0 { wobble } else { 0.0 };
+                format!("{i}.0 {x} 0 0 0 0 0 1\n")
+            })
+            .collect();
+        let p = dir.join(name);
+        std::fs::write(&p, lines).unwrap();
+        p
+    };
+    let (traj, reference) = (tum("traj.tum", 0.01), tum("ref.tum", 0.0));
+    let json = dir.join("eval.json");
+    let o = odoless()
+        .arg("eval")
+        .arg(&traj)
+        .arg("--reference")
+        .arg(&reference)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let sets = v["relations"].as_object().unwrap_or_else(|| panic!("{v}"));
+    assert_eq!(sets.keys().collect::<Vec<_>>(), ["k=1", "k=10"], "{v}");
+    assert!(sets["k=1"]["relations_used"].as_u64().unwrap() > 0, "{v}");
+}
+
+/// The first `n` FLASER lines of freiburg-101 with `bad` malformed lines among them.
+fn carmen_with_bad_lines(dir: &Path, n: usize, bad: usize) -> Option<PathBuf> {
+    use std::io::Read;
+    let log = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/carmen/freiburg-101-corrected.log.gz");
+    let mut text = String::new();
+    flate2::read::GzDecoder::new(std::fs::File::open(log).ok()?)
+        .read_to_string(&mut text)
+        .ok()?;
+    let mut lines: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("FLASER"))
+        .take(n)
+        .collect();
+    for i in 0..bad {
+        lines.insert(1 + 2 * i.min(n - 1), "FLASER 3 1 2");
+    }
+    let p = dir.join("bad-lines.log");
+    std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+    Some(p)
+}
+
+/// Defect 9: a log with many malformed lines prints the first ten warnings and a count of the
+/// rest (570 bad lines printed 570 warnings); report.json still lists every one. The reasons
+/// of uncertain scans are snake_case as every other key (`Degenerate` was Rust's Debug text).
+#[test]
+fn defect_9_many_bad_lines_print_a_capped_count_and_reasons_are_snake_case() {
+    let dir = scratch("bad-lines");
+    let Some(log) = carmen_with_bad_lines(&dir, 40, 30) else {
+        return;
+    };
+    let out = dir.join("replay");
+    let o = odoless()
+        .arg("replay")
+        .arg(&log)
+        .args(["--set", "slam.min_constraint_ratio=0.99", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.matches(": skipped: ").count(), 10, "{}", text(&o));
+    assert!(
+        err.contains("bad-lines.log: 20 more malformed lines skipped (30 in all)"),
+        "{}",
+        text(&o)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["skipped_lines"].as_array().unwrap().len(), 30);
+    let reasons = report["uncertain_by_reason"].as_object().unwrap();
+    assert!(reasons.contains_key("degenerate"), "{reasons:?}");
+    for k in reasons.keys() {
+        assert!(
+            k.chars().all(|c| c.is_ascii_lowercase() || c == '_'),
+            "{k} in {reasons:?}"
+        );
+    }
+}
+
+/// Defect 9: shards of a sweep merge into one table: `sweep merge` reads their runs.jsonl
+/// (files or folders), writes one runs.csv with one header (concatenated CSVs repeated it)
+/// and ranks the parameter sets as the whole sweep ranks them. A shard given twice, or a line
+/// that is not a run, is refused with the file and line named.
+#[test]
+fn defect_9_sweep_merge_ranks_the_shards_together() {
+    let dir = scratch("merge");
+    let sweep = |shard: Option<&str>, out: &str| {
+        let mut c = odoless();
+        c.args([
+            "sweep",
+            "scenarios/unreachable.toml",
+            "--param",
+            "planner.safety_margin_m=0.02,0.03",
+            "--seeds",
+            "2",
+            "--out",
+        ])
+        .arg(dir.join(out));
+        if let Some(s) = shard {
+            c.args(["--shard", s]);
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    // The ranking's rows without the wall time (the only figure that differs from run to
+    // run, and which breaks ties in the order): passed, ATE and the parameters.
+    let ranking = |stdout: &str| -> Vec<String> {
+        let mut rows: Vec<String> = stdout
+            .lines()
+            .skip_while(|l| !l.trim_start().starts_with("rank"))
+            .map(|l| {
+                let cols: Vec<&str> = l.split_whitespace().collect();
+                let mut kept: Vec<&str> = cols[1..5].to_vec();
+                kept.extend(cols.iter().skip(6));
+                kept.join(" ")
+            })
+            .collect();
+        rows.sort();
+        rows
+    };
+    let whole = sweep(None, "all");
+    sweep(Some("1/2"), "a");
+    sweep(Some("2/2"), "b");
+    let merged = dir.join("merged");
+    let o = odoless()
+        .args(["sweep", "merge"])
+        .arg(dir.join("a"))
+        .arg(dir.join("b/runs.jsonl"))
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("merged 4 runs from 2 files"), "{stdout}");
+    assert_eq!(ranking(&stdout), ranking(&whole), "{stdout}\nvs\n{whole}");
+    assert!(ranking(&stdout).len() == 3, "{stdout}");
+    let csv = std::fs::read_to_string(merged.join("runs.csv")).unwrap();
+    assert_eq!(csv.matches("index,scenario").count(), 1, "{csv}");
+    let index: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(index, ["0", "1", "2", "3"], "{csv}");
+    assert_eq!(
+        std::fs::read_to_string(merged.join("runs.jsonl"))
+            .unwrap()
+            .lines()
+            .count(),
+        4
+    );
+    // The same shard twice, and a line that is not a run.
+    let o = odoless()
+        .args(["sweep", "merge"])
+        .arg(dir.join("a"))
+        .arg(dir.join("a"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("runs.jsonl:1 and again in"),
+        "{}",
+        text(&o)
+    );
+    let bad = dir.join("bad.jsonl");
+    std::fs::write(&bad, "{\"index\": 0}\n").unwrap();
+    let o = odoless()
+        .args(["sweep", "merge"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("bad.jsonl:1: not a sweep run"),
+        "{}",
+        text(&o)
+    );
+}

@@ -105,6 +105,36 @@ pub struct SkippedLine {
     pub message: String,
 }
 
+/// Skipped lines named one by one in the warnings of [`skipped_warnings`]; the rest are counted.
+pub const MAX_WARNINGS: usize = 10;
+
+/// The warnings for the lines skipped in `file`: the first [`MAX_WARNINGS`] by line number and
+/// message, then one line counting the rest, so that a log with hundreds of bad lines does not
+/// bury the command's output (every skipped line is still in the report the command writes).
+pub fn skipped_warnings(file: &Path, skipped: &[SkippedLine]) -> Vec<String> {
+    let mut lines: Vec<String> = skipped
+        .iter()
+        .take(MAX_WARNINGS)
+        .map(|s| {
+            format!(
+                "warning: {}:{}: skipped: {}",
+                file.display(),
+                s.line,
+                s.message
+            )
+        })
+        .collect();
+    if skipped.len() > MAX_WARNINGS {
+        lines.push(format!(
+            "warning: {}: {} more malformed lines skipped ({} in all)",
+            file.display(),
+            skipped.len() - MAX_WARNINGS,
+            skipped.len()
+        ));
+    }
+    lines
+}
+
 /// A whole log.
 #[derive(Clone, Debug)]
 pub struct Log {
