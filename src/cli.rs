@@ -29,7 +29,7 @@ motors failed); 130 interrupted (Ctrl-C).";
 /// cannot be read is an input error even though a file read failed beneath it); an error of
 /// no known kind is the command line's (a value out of range, a file with nothing to use).
 pub fn exit_code_of(e: &anyhow::Error) -> u8 {
-    use crate::run::RunError;
+    use crate::scenario::run::RunError;
     for cause in e.chain() {
         if let Some(r) = cause.downcast_ref::<RunError>() {
             return match r {
@@ -48,7 +48,7 @@ pub fn exit_code_of(e: &anyhow::Error) -> u8 {
             return exit::INPUT;
         }
         if cause.is::<crate::output::OutputError>()
-            || cause.is::<crate::record::RecordError>()
+            || cause.is::<crate::logs::record::RecordError>()
             || cause.is::<odoless_robot::DeviceError>()
             || cause.is::<odoless_hw::ServeError>()
             || cause.is::<std::io::Error>()

@@ -1,4 +1,4 @@
-//! `odoless drive`: the closed loop of `nav.rs` on the real robot — the UTM-30LX over SCIP 2.0
+//! `odoless drive`: the closed loop of `nav` on the real robot — the UTM-30LX over SCIP 2.0
 //! (`/dev/ttyACM0` or `tcp://HOST:PORT`) as the [`Laser`], the RoboClaw over packet serial as
 //! the [`Drive`]. The loop is the very `Navigator` the simulator runs; this module only opens the
 //! devices, pairs them into one robot ([`HwRobot`]), reads the configuration file, prints
@@ -16,8 +16,8 @@
 //! is back, and the loop drives on; longer, and the run ends with outcome `error`.
 
 use crate::nav::{NavConfig, NavParams, NavStats, Navigator, Outcome, Profiler, Stage};
-use crate::report::{StageTimes, draw_map, write_ros_map_of};
 use crate::scenario::ScenarioError;
+use crate::scenario::report::{StageTimes, draw_map, write_ros_map_of};
 use anyhow::Context;
 use odoless_hw::{
     Endpoint, Failure, Reconnect, RoboClaw, RoboClawParams, UtmLaser, UtmParams, open_serial,
@@ -551,8 +551,8 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
 
     let mut recorder = match &args.record {
         Some(p) => {
-            let mut rec = crate::record::Recorder::create(p)?;
-            rec.setup(&crate::record::Setup {
+            let mut rec = crate::logs::record::Recorder::create(p)?;
+            rec.setup(&crate::logs::record::Setup {
                 start: cfg.robot.start,
                 slam: cfg.slam.clone(),
             })?;
@@ -574,7 +574,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         let info = match recorder.as_mut() {
             Some(rec) => {
                 let info = nav.step(
-                    &mut crate::record::Recording::new(&mut robot, rec),
+                    &mut crate::logs::record::Recording::new(&mut robot, rec),
                     &mut clock,
                 );
                 let recorded = rec

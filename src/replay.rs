@@ -219,7 +219,7 @@ impl ReplayConfig {
         }
         let mut doc = toml::Table::try_from(&base).map_err(|e| e.to_string())?;
         for set in sets {
-            crate::run::apply_override(&mut doc, set)?;
+            crate::scenario::run::apply_override(&mut doc, set)?;
         }
         let text = toml::to_string(&doc).map_err(|e| e.to_string())?;
         let config: Self = toml::from_str(&text).map_err(|e| format!("--set: {e}"))?;
@@ -647,10 +647,10 @@ pub fn write_outputs(
     output::save_picture(&map_picture(&replay.slam), &dir.join("map.png"))?;
     match replay.slam.global_map() {
         Some(map) => {
-            crate::report::write_slam_map(dir, &map)?;
+            crate::scenario::report::write_slam_map(dir, &map)?;
             write_tum_file(&dir.join("trajectory_local.tum"), &estimated_local(replay))?;
         }
-        None => crate::report::write_slam_map(dir, replay.slam.map())?,
+        None => crate::scenario::report::write_slam_map(dir, replay.slam.map())?,
     }
     write_tum_file(&dir.join("trajectory.tum"), &estimated(replay))?;
     let reference = logged_poses(&replay.log);

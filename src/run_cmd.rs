@@ -1,8 +1,8 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
 use crate::progress::Progress;
-use crate::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
-use crate::run::load_with_overrides;
+use crate::scenario::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
+use crate::scenario::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -80,11 +80,11 @@ pub fn run_one(
     };
     let mut tick = |t: f64| progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"));
     let mut recorder = match record {
-        Some(p) => Some(crate::record::Recorder::create(p)?),
+        Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };
     let (report, art) =
-        crate::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
+        crate::scenario::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -279,7 +279,7 @@ pub fn print_table(cases: &[SuiteCase]) -> std::io::Result<()> {
             r.struck_while_still,
             r.movers_tracked,
             r.replans,
-            crate::report::factor(r.realtime_factor)
+            crate::scenario::report::factor(r.realtime_factor)
         )?;
     }
     outln!(

@@ -1,6 +1,6 @@
 //! `odoless scan --laser DEV`: the real laser (or a virtual one) from the command line — device
 //! identity, then live statistics: scan rate, valid beams, nearest and farthest range.
-//! `--out FILE` records the scans (with the laser spec) to MCAP, see `record.rs`.
+//! `--out FILE` records the scans (with the laser spec) to MCAP, see `logs/record.rs`.
 //!
 //! The link may go away (unplugged, a stalled stream, a sensor that restarts): a line says so,
 //! the driver reopens it with backoff for up to `--reconnect-s`, and a line says when it is
@@ -149,7 +149,7 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
     }
     let spec = laser.spec().clone();
     let mut recorder = match &args.out {
-        Some(p) => Some(crate::record::Recorder::create(p)?),
+        Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };
     let start = Instant::now();
@@ -191,7 +191,7 @@ fn stream<C: odoless_hw::Connect>(
     args: &ScanArgs,
     laser: &mut UtmLaser<C>,
     spec: &odoless_robot::LaserSpec,
-    recorder: &mut Option<crate::record::Recorder>,
+    recorder: &mut Option<crate::logs::record::Recorder>,
     total: &mut Window,
     interrupted: &AtomicBool,
 ) -> anyhow::Result<()> {

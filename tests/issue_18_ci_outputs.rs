@@ -314,7 +314,7 @@ fn defect_2_every_scenario_key_changes_the_run_or_is_rejected() {
         Some(format!(
             "{:?}",
             (
-                odoless::run::nav_config(&s),
+                odoless::scenario::run::nav_config(&s),
                 s.sim_config(),
                 &s.expect,
                 &s.name,

@@ -4,8 +4,8 @@
 //! `Err`; a panic fails the test.
 
 use odoless::eval::{read_relations, read_tum};
+use odoless::logs::record::Recorder;
 use odoless::logs::{ReadOptions, read_log};
-use odoless::record::Recorder;
 use odoless::replay::replay_log;
 use odoless_robot::{LaserSpec, Pose2, Scan};
 use proptest::prelude::*;

@@ -2,8 +2,8 @@
 //! SLAM to the identical trajectory, and carries what Foxglove needs to play it: `/tf` and the
 //! map on `/map`.
 
-use odoless::record::{GRID_OCCUPIED, GRID_PERIOD_S, Recorder, read_scans};
-use odoless::run::{load_with_overrides, nav_config, run_scenario_recorded};
+use odoless::logs::record::{GRID_OCCUPIED, GRID_PERIOD_S, Recorder, read_scans};
+use odoless::scenario::run::{load_with_overrides, nav_config, run_scenario_recorded};
 use odoless_robot::{Cell, Pose2};
 use odoless_slam::Slam;
 use serde_json::Value;

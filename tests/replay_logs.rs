@@ -183,7 +183,7 @@ fn the_cli_skips_or_rejects_a_malformed_line() {
 /// more consistent than the poses it came from.
 #[test]
 fn the_scans_agree_with_the_replay_better_than_with_the_gmapping_poses() {
-    use odoless::consistency::{ConsistencyOptions, consistency};
+    use odoless::eval::consistency::{ConsistencyOptions, consistency};
     for (name, scans) in [
         ("freiburg-101-corrected.log.gz", 292),
         ("aces-corrected.log.gz", 440),

@@ -1,8 +1,8 @@
 //! `odoless replay` on odoless's own MCAP recordings: scans recorded through
 //! `record::Recorder` come back bit for bit and replay to the bit-identical trajectory.
 
+use odoless::logs::record::Recorder;
 use odoless::logs::{LogFormat, ReadOptions, read_log};
-use odoless::record::Recorder;
 use odoless::replay::replay_log;
 use odoless_slam::Slam;
 use std::path::Path;

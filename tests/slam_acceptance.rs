@@ -5,7 +5,7 @@
 //! same scans and their figures printed beside (run with `--nocapture` to see them).
 
 use odoless::bench::matcher::{Recording, record_scenario_survey};
-use odoless::run::trajectory_errors;
+use odoless::scenario::run::trajectory_errors;
 use odoless_slam::{MapKind, ScoreKind, Slam, SlamParams};
 use std::path::Path;
 

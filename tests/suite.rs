@@ -2,11 +2,11 @@
 //! command lines. Each scenario is one test; a scenario marked `known_failure` is reported and
 //! does not fail the suite (but its report must still be produced).
 
-use odoless::run::{load_with_overrides, run_scenario};
+use odoless::scenario::run::{load_with_overrides, run_scenario};
 use std::path::Path;
 use std::process::Command;
 
-fn run(name: &str) -> odoless::report::RunReport {
+fn run(name: &str) -> odoless::scenario::report::RunReport {
     let file = format!("scenarios/{name}.toml");
     let scenario = load_with_overrides(Path::new(&file), &[]).unwrap();
     let (report, _) = run_scenario(&scenario, Path::new(&file), &mut |_| {}).unwrap();

@@ -1,5 +1,5 @@
 //! Readers for laser logs recorded by others: CARMEN (`FLASER`, `ROBOTLASER1`; plain or gzip)
-//! and BreezySLAM `.dat` (and, through [`crate::record`], odoless's own MCAP recordings). Each turns a file into [`Scan`]s with one [`LaserSpec`], in the
+//! and BreezySLAM `.dat` (and, through [`crate::logs::record`], odoless's own MCAP recordings). Each turns a file into [`Scan`]s with one [`LaserSpec`], in the
 //! device encoding the seam uses (u32 millimetres, error codes below `dmin_mm`).
 //!
 //! What a log says besides the ranges — the laser pose a SLAM of its own produced, wheel
@@ -9,6 +9,7 @@
 
 pub mod breezy;
 pub mod carmen;
+pub mod record;
 pub mod ros2;
 
 use odoless_robot::{LaserSpec, Pose2, Scan};
@@ -44,7 +45,7 @@ pub enum LogError {
     },
     /// An odoless MCAP recording that could not be read.
     #[error(transparent)]
-    Recording(#[from] crate::record::RecordError),
+    Recording(#[from] crate::logs::record::RecordError),
     /// The file's format could not be told from its name or its first lines.
     #[error("{path}: unknown log format (expected a CARMEN .log/.clf[.gz] or a BreezySLAM .dat)")]
     UnknownFormat {
@@ -62,7 +63,7 @@ pub enum LogFormat {
     /// BreezySLAM / CoreSLAM `.dat`.
     Breezy,
     /// odoless's own MCAP recording (`odoless run --record`, `odoless scan --out`), read by
-    /// [`crate::record::read_scans`].
+    /// [`crate::logs::record::read_scans`].
     Mcap,
     /// A ROS 2 bag in MCAP with `sensor_msgs/msg/LaserScan` in CDR ([`ros2::read_ros2_bag`]).
     Ros2,
@@ -147,7 +148,7 @@ pub struct Log {
     /// Malformed lines skipped (empty in strict mode).
     pub skipped: Vec<SkippedLine>,
     /// An odoless recording: the run's start pose and SLAM parameters.
-    pub setup: Option<crate::record::Setup>,
+    pub setup: Option<crate::logs::record::Setup>,
     /// An odoless recording of a simulated run: the true poses, `(stamp_s, pose)`.
     pub truth: Vec<(f64, Pose2)>,
 }
@@ -190,7 +191,7 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
     if format == LogFormat::Mcap {
         // An odoless recording, or else a ROS 2 bag with LaserScans.
         return match read_mcap(path) {
-            Err(LogError::Recording(crate::record::RecordError::Content { .. })) => {
+            Err(LogError::Recording(crate::logs::record::RecordError::Content { .. })) => {
                 ros2::read_ros2_bag(path, options.ros2_topic.as_deref(), options.strict)
             }
             other => other,
@@ -212,12 +213,12 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
 
 /// An odoless recording: its lossless scans and laser spec, nothing else.
 fn read_mcap(path: &Path) -> Result<Log, LogError> {
-    let crate::record::Recorded {
+    let crate::logs::record::Recorded {
         spec,
         scans,
         setup,
         truth,
-    } = crate::record::read_scans(path)?;
+    } = crate::logs::record::read_scans(path)?;
     if scans.is_empty() {
         return Err(LogError::Empty {
             path: path.to_path_buf(),

@@ -39,6 +39,9 @@
 //!
 //! `odoless run --set key=value` overrides any key by its dotted path (`slam.window_linear_m`).
 
+pub mod report;
+pub mod run;
+
 use crate::nav::{NavParams, Outcome};
 use odoless_planner::PlannerParams;
 use odoless_planner::follower::FollowerParams;
@@ -216,7 +219,7 @@ pub const MAX_CLUTTER: usize = 10_000;
 
 /// The paper's arena, `scenarios/paper-arena.toml`, built into the program: the benchmarks'
 /// default scenario, so that they run from any folder.
-pub const PAPER_ARENA_TOML: &str = include_str!("../scenarios/paper-arena.toml");
+pub const PAPER_ARENA_TOML: &str = include_str!("../../scenarios/paper-arena.toml");
 
 /// The name the built-in paper arena goes by in messages.
 pub const PAPER_ARENA_NAME: &str = "paper-arena (built in)";

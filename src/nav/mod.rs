@@ -6,11 +6,14 @@
 //! `robot::Laser + robot::Drive` and knows nothing of the backend behind them: time comes with
 //! the scans, and every error path stops the wheels.
 
-use crate::movers::{
+pub mod movers;
+pub mod safety;
+
+use crate::nav::movers::{
     Background, Beams, Conflict, Escape, EscapeMove, Mover, YOUNG_TRACK_S, conflict, escape_point,
     heading_for, moving_returns, swept_points, without_movers,
 };
-use crate::safety::{self, Footprint, Twist, mover_seen_from};
+use crate::nav::safety::{Footprint, Twist, mover_seen_from};
 use odoless_planner::follower::{Follower, FollowerParams, SkidSteerLimits};
 use odoless_planner::movers::{Tracker, clusters};
 use odoless_planner::{Occupancy, PlanError, PlannerParams, plan};
@@ -48,7 +51,7 @@ pub struct NavParams {
     /// zone does not force a replan. Falls back to the nominal zone when a passage is too
     /// narrow for it. Default 0.03.
     pub plan_extra_margin_m: f64,
-    /// Reactive safety layer ([`crate::safety`]): the footprint (plus 1 cm) is swept along the
+    /// Reactive safety layer ([`crate::nav::safety`]): the footprint (plus 1 cm) is swept along the
     /// commanded motion until its fastest point (the centre, or a corner in a turn) has moved
     /// this far; when that brings it into a return the map does not hold (the median of 5
     /// neighbouring returns) or into a tracked mover where the mover will be by then, or a
@@ -339,7 +342,7 @@ pub struct MoverTrack {
 /// Room the reactive safety layer keeps around the footprint, m (as the front box before it).
 const SAFETY_MARGIN_M: f64 = 0.01;
 
-/// What the reactive safety layer sees on one scan (see [`crate::safety`]).
+/// What the reactive safety layer sees on one scan (see [`crate::nav::safety`]).
 struct Guard {
     footprint: Footprint,
     stop_m: f64,
@@ -890,7 +893,7 @@ impl Navigator {
         let turn_room = sweep_radius + self.cfg.nav.turn_clearance_m;
         let turn_clearance = self.turn_clearance_m(clearance, &scan, robot.spec());
         // The reactive safety layer: what this scan shows and the movers, against the
-        // footprint swept over the commanded motion (see `crate::safety`).
+        // footprint swept over the commanded motion (see `crate::nav::safety`).
         let guard = self.guard(&scan, robot.spec(), &pose, &estimate.pose, &movers);
         if step.turning_in_place && (turn_clearance < turn_room || guard.blocks_turn(cmd)) {
             // Turning here would swing the footprint's corners into an obstacle: back out

@@ -2,7 +2,7 @@
 //! The CLI (`odoless run`), the test suite and the parameter sweeps all call it.
 
 use crate::nav::{NavConfig, Navigator, Outcome, Profiler, Stage};
-use crate::report::{Check, RunReport, StageTimes};
+use crate::scenario::report::{Check, RunReport, StageTimes};
 use crate::scenario::{Scenario, ScenarioError};
 use odoless_planner::follower::SkidSteerLimits;
 use odoless_robot::nalgebra::Point2;
@@ -203,7 +203,7 @@ pub fn run_scenario_recorded(
     scenario: &Scenario,
     path: &Path,
     progress: &mut dyn FnMut(f64),
-    mut recorder: Option<&mut crate::record::Recorder>,
+    mut recorder: Option<&mut crate::logs::record::Recorder>,
 ) -> Result<(RunReport, RunArtifacts), RunError> {
     let wall = Instant::now();
     let mut sim =
@@ -217,7 +217,7 @@ pub fn run_scenario_recorded(
             message: e.to_string(),
         })?;
     if let Some(rec) = recorder.as_deref_mut() {
-        rec.setup(&crate::record::Setup {
+        rec.setup(&crate::logs::record::Setup {
             start: scenario.robot.start,
             slam: scenario.slam.clone(),
         })
@@ -235,7 +235,7 @@ pub fn run_scenario_recorded(
     let (outcome, message) = loop {
         let info = match recorder.as_deref_mut() {
             Some(rec) => nav.step(
-                &mut crate::record::Recording::new(&mut sim, rec),
+                &mut crate::logs::record::Recording::new(&mut sim, rec),
                 &mut profiler,
             ),
             None => nav.step(&mut sim, &mut profiler),

@@ -7,7 +7,7 @@
 //!
 //! Everything is in the robot's frame at the scan: x forward, y left, the laser at the origin.
 
-use crate::movers::Mover;
+use crate::nav::movers::Mover;
 use odoless_robot::nalgebra::{Point2, Vector2};
 
 /// The rectangle the robot occupies, centred on the laser, and the room it keeps.

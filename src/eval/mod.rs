@@ -20,6 +20,9 @@
 //! transform in the least-squares sense (Umeyama 1991 without the scale, as `evo_ape -a`), which
 //! does not charge the whole trajectory for an error in its first pose.
 
+pub mod consistency;
+pub mod noise;
+
 use odoless_robot::Pose2;
 use serde::Serialize;
 use std::io::Write;
@@ -846,9 +849,9 @@ pub struct EvalReport {
     pub catastrophic: Option<CatastrophicSteps>,
     /// With `--third`: the three trajectories' own noise, per `--k` (trajectory, reference,
     /// third, in that order).
-    pub noise: Vec<crate::noise::HatEstimate>,
+    pub noise: Vec<crate::eval::noise::HatEstimate>,
     /// With `--scans`: the trajectory's laser consistency.
-    pub consistency: Option<crate::consistency::ConsistencyReport>,
+    pub consistency: Option<crate::eval::consistency::ConsistencyReport>,
 }
 
 fn print_relation(name: &str, e: &RelationError) -> std::io::Result<()> {
@@ -967,7 +970,7 @@ struct ReferenceScores {
     absolute: AbsoluteError,
     absolute_aligned: AbsoluteError,
     catastrophic: CatastrophicSteps,
-    noise: Vec<crate::noise::HatEstimate>,
+    noise: Vec<crate::eval::noise::HatEstimate>,
 }
 
 /// Scores `traj` against the reference at `path`: every figure is computed (and any refusal
@@ -1044,7 +1047,7 @@ fn score_reference(
     let mut noise = Vec::new();
     if let (Some(h), Some(third_path)) = (&h, &args.third) {
         for &k in &args.k {
-            let hat = crate::noise::three_cornered_hat([&t, &r, h], k, tolerance_s);
+            let hat = crate::eval::noise::three_cornered_hat([&t, &r, h], k, tolerance_s);
             anyhow::ensure!(
                 hat.triples > 0,
                 "k={k}: no displacement of {} is found in both {} and {} (stamps matched within {tolerance_s} s): the three-cornered hat has nothing to compare",
@@ -1219,7 +1222,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
         }
         let mut sorted = traj.clone();
         sorted.sort_by(|a, b| a.stamp_s.total_cmp(&b.stamp_s));
-        let options = crate::consistency::ConsistencyOptions {
+        let options = crate::eval::consistency::ConsistencyOptions {
             log: log.clone(),
             sets: args.sets.clone(),
             neighbours: args.neighbours,
@@ -1229,8 +1232,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             write_rematched: args.write_rematched.clone(),
             picture: args.picture.clone(),
         };
-        let c = crate::consistency::consistency(&sorted, &options)?;
-        crate::consistency::print(&c, &args.trajectory)?;
+        let c = crate::eval::consistency::consistency(&sorted, &options)?;
+        crate::eval::consistency::print(&c, &args.trajectory)?;
         report.consistency = Some(c);
     }
     if let Some(out) = &args.json {
