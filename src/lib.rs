@@ -6,22 +6,11 @@
 // First, so that its `out!` and `outln!` macros are in scope in every module below.
 #[macro_use]
 pub mod stdout;
-pub mod bench;
-pub mod calibrate;
 pub mod cli;
-pub mod drive_cmd;
 pub mod eval;
 pub mod logs;
 pub mod nav;
 pub mod output;
 pub mod picture;
-pub mod plan;
 pub mod progress;
-pub mod replay;
-pub mod run_cmd;
-pub mod scan_cmd;
 pub mod scenario;
-pub mod sim_cmd;
-pub mod sim_laser;
-pub mod sim_robot;
-pub mod sweep;

@@ -4,7 +4,7 @@
 //! paired by scan order, with the trajectory aligned by the best rigid 2D transform.
 
 use odoless::eval::{StampedPose, aligned_absolute_error, catastrophic_steps};
-use odoless::replay::{Replay, estimated, estimated_local, logged_poses, replay_log};
+use odoless::logs::replay::{Replay, estimated, estimated_local, logged_poses, replay_log};
 use std::path::{Path, PathBuf};
 
 fn seattle() -> PathBuf {

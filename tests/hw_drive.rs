@@ -288,7 +288,8 @@ fn drive_reaches_two_goals_through_the_virtual_devices() {
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     assert!(out.join("map.pgm").is_file() && out.join("map.yaml").is_file());
     // The effective configuration: --start applied, loadable as a config file again.
-    let cfg = odoless::drive_cmd::DriveConfig::from_file(&out.join("config.toml")).unwrap();
+    let cfg =
+        odoless::scenario::drive_config::DriveConfig::from_file(&out.join("config.toml")).unwrap();
     assert_eq!(cfg.robot.start, [1.0, 0.2, 90.0]);
     assert_eq!(cfg.nav.area_m, Some([0.0, 0.0, 2.0, 2.0]));
     let _ = std::fs::remove_dir_all(&dir);
@@ -402,7 +403,7 @@ fn a_missing_laser_is_a_clear_error_with_the_motors_stopped() {
 /// The robot's configuration refuses the same impossible mover settings as a scenario.
 #[test]
 fn a_drive_config_with_an_impossible_mover_horizon_is_an_error() {
-    let Err(err) = odoless::drive_cmd::DriveConfig::from_toml(
+    let Err(err) = odoless::scenario::drive_config::DriveConfig::from_toml(
         "[nav]\nmover_evade_horizon_s = 1e9\n",
         Path::new("robot.toml"),
     ) else {

@@ -14,7 +14,7 @@ use hw_common::proxy::FaultProxy;
 use hw_common::{SCENARIO, VirtualLaser};
 
 fn sim_scans(seed: u64, n: usize) -> Vec<Scan> {
-    let (_, mut sim) = odoless::sim_cmd::load_sim(Path::new(SCENARIO), Some(seed)).unwrap();
+    let (_, mut sim) = odoless::scenario::load_sim(Path::new(SCENARIO), Some(seed)).unwrap();
     (0..n).map(|_| sim.next_scan().unwrap()).collect()
 }
 

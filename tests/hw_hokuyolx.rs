@@ -184,7 +184,7 @@ fn hokuyolx_receives_the_simulator_scans() {
     // The scans, in order, are the simulator's first scans with the same seed.
     let scans = v["scans"].as_array().unwrap();
     assert_eq!(scans.len(), 1 + 5 + 5 + 4);
-    let (_, mut sim) = odoless::sim_cmd::load_sim(Path::new(SCENARIO), Some(seed)).unwrap();
+    let (_, mut sim) = odoless::scenario::load_sim(Path::new(SCENARIO), Some(seed)).unwrap();
     use odoless_robot::Laser;
     for (i, s) in scans.iter().enumerate() {
         let want = sim.next_scan().unwrap();

@@ -344,7 +344,7 @@ fn defect_2_every_scenario_key_changes_the_run_or_is_rejected() {
 /// rejected (`nav.footprint_m` was overwritten from `robot.footprint_m`).
 #[test]
 fn defect_2_every_drive_key_changes_the_run_or_is_rejected() {
-    use odoless::drive_cmd::DriveConfig;
+    use odoless::scenario::drive_config::DriveConfig;
     let path = Path::new("robot.toml");
     let goals = [[1.0, 1.0]];
     let mut cfg = DriveConfig::default();

@@ -5,8 +5,8 @@
 
 use odoless::eval::{read_relations, read_tum};
 use odoless::logs::record::Recorder;
+use odoless::logs::replay::replay_log;
 use odoless::logs::{ReadOptions, read_log};
-use odoless::replay::replay_log;
 use odoless_robot::{LaserSpec, Pose2, Scan};
 use proptest::prelude::*;
 use std::collections::BTreeMap;

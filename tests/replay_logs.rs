@@ -5,7 +5,7 @@
 
 use odoless::eval::{RelationError, read_tum, relation_error, relations_k_apart};
 use odoless::logs::LogFormat;
-use odoless::replay::{ReplayConfig, replay_log, write_outputs};
+use odoless::logs::replay::{ReplayConfig, replay_log, write_outputs};
 use std::path::{Path, PathBuf};
 
 fn data(rel: &str) -> PathBuf {

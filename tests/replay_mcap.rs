@@ -2,8 +2,8 @@
 //! `record::Recorder` come back bit for bit and replay to the bit-identical trajectory.
 
 use odoless::logs::record::Recorder;
+use odoless::logs::replay::replay_log;
 use odoless::logs::{LogFormat, ReadOptions, read_log};
-use odoless::replay::replay_log;
 use odoless_slam::Slam;
 use std::path::Path;
 

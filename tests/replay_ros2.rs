@@ -1,7 +1,7 @@
 //! ROS 2 bags: LaserScans in CDR inside MCAP, on a chosen topic, replay like any other log.
 
 use odoless::logs::{LogFormat, ReadOptions, read_log};
-use odoless::sim_cmd::load_sim;
+use odoless::scenario::load_sim;
 use odoless_robot::{Drive, Laser, WheelCmd};
 use std::collections::BTreeMap;
 use std::path::Path;

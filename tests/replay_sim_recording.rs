@@ -2,7 +2,7 @@
 //! trajectory the run estimated: the recording holds the scenario's SLAM parameters and start
 //! pose, and the replay starts from them.
 
-use odoless::replay::replay_log;
+use odoless::logs::replay::replay_log;
 use std::path::Path;
 
 fn estimated_poses(path: &Path) -> Vec<(f64, f64, f64)> {

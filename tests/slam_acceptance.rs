@@ -4,7 +4,7 @@
 //! max ≤ 3 cm, heading RMSE ≤ 0.5° with no lost track; the paper's exact settings are run on the
 //! same scans and their figures printed beside (run with `--nocapture` to see them).
 
-use odoless::bench::matcher::{Recording, record_scenario_survey};
+use odoless::cli::bench::matcher::{Recording, record_scenario_survey};
 use odoless::scenario::run::trajectory_errors;
 use odoless_slam::{MapKind, ScoreKind, Slam, SlamParams};
 use std::path::Path;

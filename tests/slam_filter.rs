@@ -2,7 +2,7 @@
 //! noise, judged by the simulator's per-beam labels along the survey route: it must remove at
 //! least 95 % of the mixed pixels and at most 2 % of the clean points.
 
-use odoless::bench::matcher::record_scenario_survey;
+use odoless::cli::bench::matcher::record_scenario_survey;
 use odoless_sim::BeamLabel;
 use odoless_slam::{BeamClass, SlamParams, classify};
 use std::path::Path;

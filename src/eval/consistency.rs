@@ -5,8 +5,8 @@
 //! the scans agree with, which a relative-pose figure between them cannot.
 
 use crate::eval::{StampedPose, find_stamp, write_tum};
+use crate::logs::replay::{Summary, load_log};
 use crate::picture::{Canvas, colour};
-use crate::replay::{Summary, load_log};
 use anyhow::Context;
 use image::Rgb;
 use odoless_robot::Pose2;

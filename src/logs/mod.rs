@@ -10,6 +10,7 @@
 pub mod breezy;
 pub mod carmen;
 pub mod record;
+pub mod replay;
 pub mod ros2;
 
 use odoless_robot::{LaserSpec, Pose2, Scan};

@@ -39,13 +39,16 @@
 //!
 //! `odoless run --set key=value` overrides any key by its dotted path (`slam.window_linear_m`).
 
+pub mod drive_config;
 pub mod report;
 pub mod run;
 
 use crate::nav::{NavParams, Outcome};
 use odoless_planner::PlannerParams;
 use odoless_planner::follower::FollowerParams;
-use odoless_sim::{LaserConfig, ObjectConfig, PhysicsConfig, RobotConfig, SimConfig, WorldConfig};
+use odoless_sim::{
+    LaserConfig, ObjectConfig, PhysicsConfig, RobotConfig, Sim, SimConfig, WorldConfig,
+};
 use odoless_slam::SlamParams;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -260,6 +263,88 @@ pub enum ScenarioError {
         /// What is wrong, naming the key.
         message: String,
     },
+    /// The scenario is well-formed but the simulator refused it.
+    #[error("{path}: cannot build the simulation: {source}")]
+    Sim {
+        /// The file.
+        path: PathBuf,
+        /// What the simulator said.
+        #[source]
+        source: odoless_sim::SimError,
+    },
+}
+
+/// Expands folders into their `*.toml` files, sorted; files are kept as given. A folder with
+/// no scenario file in it is an error (a folder named like a file, `suite.toml/`, said only
+/// "no scenario files found").
+pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ScenarioError> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let io = |source| ScenarioError::Io {
+                path: p.clone(),
+                source,
+            };
+            let mut files = Vec::new();
+            for entry in std::fs::read_dir(p).map_err(io)? {
+                let f = entry.map_err(io)?.path();
+                if f.extension().is_some_and(|x| x == "toml") {
+                    files.push(f);
+                }
+            }
+            if files.is_empty() {
+                return Err(ScenarioError::Invalid {
+                    path: p.clone(),
+                    message: "a folder with no *.toml scenario file in it".into(),
+                });
+            }
+            files.sort();
+            out.extend(files);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+/// Loads a scenario and builds its simulation (`seed` in place of the scenario's own).
+pub fn load_sim(path: &Path, seed: Option<u64>) -> Result<(Scenario, Sim), ScenarioError> {
+    let scenario = Scenario::from_file(path)?;
+    let sim =
+        Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed)).map_err(|source| {
+            ScenarioError::Sim {
+                path: path.to_path_buf(),
+                source,
+            }
+        })?;
+    Ok((scenario, sim))
+}
+
+/// Loads a scenario (the built-in paper arena when `path` is `None`, so that a command's
+/// default does not depend on the working folder) and builds its simulation.
+pub fn load_sim_or_default(
+    path: Option<&Path>,
+    seed: Option<u64>,
+) -> Result<(Scenario, Sim), ScenarioError> {
+    match path {
+        Some(p) => load_sim(p, seed),
+        None => {
+            let name = Path::new(PAPER_ARENA_NAME);
+            let scenario = Scenario::from_toml(PAPER_ARENA_TOML, name)?;
+            let sim = Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed)).map_err(
+                |source| ScenarioError::Sim {
+                    path: name.to_path_buf(),
+                    source,
+                },
+            )?;
+            Ok((scenario, sim))
+        }
+    }
+}
+
+/// The name of a scenario argument in messages: the file, or the built-in paper arena.
+pub fn scenario_name(path: Option<&Path>) -> String {
+    path.map_or(PAPER_ARENA_NAME.into(), |p| p.display().to_string())
 }
 
 impl Scenario {

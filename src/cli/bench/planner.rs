@@ -11,7 +11,7 @@
 //! the planning time. The planner parameters are the library defaults (step 0.2 × the map
 //! diagonal, as OMPL's default range) except for the iteration limit.
 
-use crate::bench::median_p90;
+use crate::cli::bench::median_p90;
 use anyhow::{Context, bail};
 use odoless_planner::audit::path_is_exactly_free;
 use odoless_planner::{

@@ -4,7 +4,6 @@ use crate::progress::Progress;
 use crate::scenario::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::scenario::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
-use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -34,31 +33,6 @@ pub struct RunArgs {
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
-}
-
-/// Expands folders into their `*.toml` files, sorted.
-pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("cannot read {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "toml"))
-                .collect();
-            if files.is_empty() {
-                anyhow::bail!(
-                    "{}: a folder with no *.toml scenario file in it",
-                    p.display()
-                );
-            }
-            files.sort();
-            out.extend(files);
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
 }
 
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
@@ -102,7 +76,7 @@ pub fn run_one(
 /// table and the JUnit report, and the others run. Exit code 0 when every expectation held (or
 /// failed as a known failure), 1 when one failed, 2 when a scenario could not run.
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let files = scenario_files(&args.scenarios)?;
+    let files = crate::scenario::scenario_files(&args.scenarios)?;
     if files.is_empty() {
         anyhow::bail!("no scenario files found in {:?}", args.scenarios);
     }

@@ -18,7 +18,7 @@
 //! has closed its link, or [`SESSION_END_MAX`] after the laser left. For people and for the
 //! end-to-end tests of `odoless drive`.
 
-use crate::drive_cmd::DriveConfig;
+use crate::scenario::drive_config::DriveConfig;
 use anyhow::Context;
 use odoless_hw::virtual_roboclaw::DutySource;
 use odoless_hw::{PtyDevice, RoboClawParams, VirtualRoboClawPty, VirtualUtm, serve_pty, serve_tcp};
@@ -260,7 +260,7 @@ fn session_line(truth: &Truth, controller: &VirtualRoboClawPty) -> String {
 /// Serves until killed. The first line on stdout says where: `laser on ADDR|PATH, motors on
 /// PATH: scenario NAME`.
 pub fn run(args: &SimRobotArgs) -> anyhow::Result<std::process::ExitCode> {
-    let (scenario, sim) = crate::sim_cmd::load_sim(&args.scenario, args.seed)?;
+    let (scenario, sim) = crate::scenario::load_sim(&args.scenario, args.seed)?;
     let params = match &args.config {
         Some(p) => DriveConfig::from_file(p)?.motors,
         None => RoboClawParams::default(),
@@ -283,7 +283,7 @@ pub fn run(args: &SimRobotArgs) -> anyhow::Result<std::process::ExitCode> {
         }),
         swept: Condvar::new(),
     };
-    let stop = crate::sim_laser::stop_on_ctrl_c()?;
+    let stop = crate::cli::exit::stop_on_ctrl_c()?;
     let stop_world = AtomicBool::new(false);
     std::thread::scope(|scope| {
         scope.spawn(|| shared.run(&controller, &params, &stop_world));
@@ -292,7 +292,7 @@ pub fn run(args: &SimRobotArgs) -> anyhow::Result<std::process::ExitCode> {
         served
     })?;
     // The controller (and its pty's link) goes with this function's end.
-    Ok(crate::sim_laser::served_exit_code(stop))
+    Ok(crate::cli::exit::served_exit_code(stop))
 }
 
 /// The laser server, until it ends.

@@ -1,8 +1,8 @@
 //! `odoless bench sim`: the cost of a simulated scan, of a physics step, and the real-time
 //! factor of open-loop driving, on a scenario (default the paper arena).
 
-use crate::bench::median_p90;
-use crate::sim_cmd::{load_sim_or_default, scenario_name};
+use crate::cli::bench::median_p90;
+use crate::scenario::{load_sim_or_default, scenario_name};
 use odoless_robot::{Drive, Laser, WheelCmd};
 use std::path::PathBuf;
 use std::time::Instant;

@@ -1,23 +1,24 @@
-//! The command line: one `match` on the mode, each arm calling into the library.
+//! The command line: one `match` on the mode, each arm calling the command's file in this
+//! folder. A command's file holds its clap arguments, its output and its exit code; what
+//! another command needs too lives in the library modules.
+
+pub mod bench;
+pub mod calibrate;
+pub mod drive;
+pub mod eval;
+pub mod exit;
+pub mod plan;
+pub mod replay;
+pub mod run;
+pub mod scan;
+pub mod sim_drive;
+pub mod sim_laser;
+pub mod sim_robot;
+pub mod sim_scan;
+pub mod sweep;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
-
-/// The exit codes, the same for every command (README, "Command line").
-pub mod exit {
-    /// The command did what it was asked, every expectation held.
-    pub const SUCCESS: u8 = 0;
-    /// It ran, but an expectation or the outcome was not met: a scenario failed its
-    /// expectations, `drive` did not reach its goals.
-    pub const NOT_MET: u8 = 1;
-    /// The command line or an input was wrong: an unknown option, a missing, malformed or
-    /// impossible scenario, configuration, log or trajectory.
-    pub const INPUT: u8 = 2;
-    /// An output could not be written, or a device (laser, motors, pty) failed or was lost.
-    pub const IO: u8 = 3;
-    /// Ctrl-C.
-    pub const INTERRUPTED: u8 = 130;
-}
 
 /// The exit codes as `--help` lists them.
 pub const EXIT_CODES_HELP: &str = "Exit codes: 0 success; 1 an expectation or the outcome not \
@@ -40,7 +41,7 @@ pub fn exit_code_of(e: &anyhow::Error) -> u8 {
         if cause.is::<crate::scenario::ScenarioError>()
             || cause.is::<crate::logs::LogError>()
             || cause.is::<crate::eval::EvalError>()
-            || cause.is::<crate::sweep::MergeError>()
+            || cause.is::<crate::cli::sweep::MergeError>()
             || cause.is::<crate::nav::NavError>()
             || cause.is::<odoless_sim::SimError>()
             || cause.is::<odoless_planner::MapError>()
@@ -82,55 +83,55 @@ pub enum Command {
     #[command(subcommand)]
     Sim(SimCommand),
     /// Run scenarios closed loop in the simulator: the robot maps, plans and drives itself.
-    Run(crate::run_cmd::RunArgs),
+    Run(crate::cli::run::RunArgs),
     /// Tune without hardware: run a grid of parameter values × scenarios × seeds in parallel
     /// and rank the parameter sets; `sweep merge` ranks the runs of shards together.
-    Sweep(crate::sweep::SweepCli),
+    Sweep(crate::cli::sweep::SweepCli),
     /// Benchmarks: side-by-side figures from one run (use a release build).
     #[command(subcommand)]
     Bench(BenchCommand),
     /// Plan once on a PGM map with RRT and smoothing; draw it as the paper's Figs. 15–16.
-    Plan(crate::plan::PlanArgs),
+    Plan(crate::cli::plan::PlanArgs),
     /// The laser over SCIP 2.0 (/dev/ttyACM0 or tcp://HOST:PORT): identity and live statistics.
-    Scan(crate::scan_cmd::ScanArgs),
+    Scan(crate::cli::scan::ScanArgs),
     /// The closed loop on the real robot: the UTM-30LX (/dev/ttyACM0 or tcp://HOST:PORT) and
     /// a RoboClaw; Ctrl-C stops the motors.
-    Drive(crate::drive_cmd::DriveArgs),
+    Drive(crate::cli::drive::DriveArgs),
     /// Run the SLAM offline on a recorded log (odoless or ROS 2 .mcap, CARMEN .log[.gz],
     /// BreezySLAM .dat): map.png, map.pgm + map.yaml, trajectory.tum, report.json, config.toml,
     /// and truth.tum for a recording of a simulated run.
-    Replay(crate::replay::ReplayArgs),
+    Replay(crate::cli::replay::ReplayArgs),
     /// Score a TUM trajectory: the relative-pose metric of Kümmerle et al. 2009 on a relations
     /// file, or against a reference trajectory (plus ATE).
-    Eval(crate::eval::EvalArgs),
+    Eval(crate::cli::eval::EvalArgs),
 }
 
 /// `odoless sim …`
 #[derive(Subcommand, Debug)]
 pub enum SimCommand {
     /// Take one simulated scan from the scenario's start pose; write it as CSV and as a PNG.
-    Scan(crate::sim_cmd::ScanArgs),
+    Scan(crate::cli::sim_scan::ScanArgs),
     /// Drive open loop with fixed wheel speeds; print the final true pose and the contacts.
-    Drive(crate::sim_cmd::DriveArgs),
+    Drive(crate::cli::sim_drive::DriveArgs),
     /// Serve the simulated laser as a UTM-30LX over a pty (--pty PATH) or TCP (--tcp ADDR).
-    Laser(crate::sim_laser::SimLaserArgs),
+    Laser(crate::cli::sim_laser::SimLaserArgs),
     /// Serve the whole simulated robot: the laser as a UTM-30LX (--tcp ADDR or --pty PATH) and
     /// the motors as a RoboClaw (--motors-pty PATH), for `odoless drive` without hardware.
-    Robot(crate::sim_robot::SimRobotArgs),
+    Robot(crate::cli::sim_robot::SimRobotArgs),
     /// Compare the simulated laser's errors (wall spread, mixed pixels, dropouts, intensity)
     /// with the real recordings in ../shared/data, measured the same way on both.
-    Calibrate(crate::calibrate::CalibrateArgs),
+    Calibrate(crate::cli::calibrate::CalibrateArgs),
 }
 
 /// `odoless bench …`
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
     /// The simulator: µs per scan, µs per physics step, real-time factor of open-loop driving.
-    Sim(crate::bench::sim::SimBenchArgs),
+    Sim(crate::cli::bench::sim::SimBenchArgs),
     /// The planners on the benchmark maps, beside OMPL's reference figures.
-    Planner(crate::bench::planner::PlannerBenchArgs),
+    Planner(crate::cli::bench::planner::PlannerBenchArgs),
     /// The scan matchers: the paper's brute force beside the fast exact one, on recorded scans.
-    Matcher(crate::bench::matcher::MatcherBenchArgs),
+    Matcher(crate::cli::bench::matcher::MatcherBenchArgs),
 }
 
 /// Parses the command line, runs it, prints any error with its causes; the exit code follows
@@ -168,22 +169,22 @@ pub fn error_message(e: &anyhow::Error) -> String {
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
-        Command::Run(a) => return crate::run_cmd::run(&a),
-        Command::Drive(a) => return crate::drive_cmd::run(&a),
-        Command::Scan(a) => return crate::scan_cmd::run(&a),
-        Command::Sweep(a) => crate::sweep::run_cli(&a)?,
-        Command::Sim(SimCommand::Scan(a)) => crate::sim_cmd::scan(&a)?,
-        Command::Sim(SimCommand::Drive(a)) => crate::sim_cmd::drive(&a)?,
-        Command::Sim(SimCommand::Laser(a)) => return crate::sim_laser::run(&a),
-        Command::Sim(SimCommand::Robot(a)) => return crate::sim_robot::run(&a),
-        Command::Sim(SimCommand::Calibrate(a)) => crate::calibrate::run(&a)?,
-        Command::Bench(BenchCommand::Sim(a)) => crate::bench::sim::run(&a)?,
-        Command::Bench(BenchCommand::Planner(a)) => crate::bench::planner::run(&a)?,
-        Command::Bench(BenchCommand::Matcher(a)) => crate::bench::matcher::run(&a)?,
-        Command::Plan(a) => crate::plan::run(&a)?,
-        Command::Replay(a) => crate::replay::run(&a)?,
+        Command::Run(a) => return crate::cli::run::run(&a),
+        Command::Drive(a) => return crate::cli::drive::run(&a),
+        Command::Scan(a) => return crate::cli::scan::run(&a),
+        Command::Sweep(a) => crate::cli::sweep::run_cli(&a)?,
+        Command::Sim(SimCommand::Scan(a)) => crate::cli::sim_scan::run(&a)?,
+        Command::Sim(SimCommand::Drive(a)) => crate::cli::sim_drive::run(&a)?,
+        Command::Sim(SimCommand::Laser(a)) => return crate::cli::sim_laser::run(&a),
+        Command::Sim(SimCommand::Robot(a)) => return crate::cli::sim_robot::run(&a),
+        Command::Sim(SimCommand::Calibrate(a)) => crate::cli::calibrate::run(&a)?,
+        Command::Bench(BenchCommand::Sim(a)) => crate::cli::bench::sim::run(&a)?,
+        Command::Bench(BenchCommand::Planner(a)) => crate::cli::bench::planner::run(&a)?,
+        Command::Bench(BenchCommand::Matcher(a)) => crate::cli::bench::matcher::run(&a)?,
+        Command::Plan(a) => crate::cli::plan::run(&a)?,
+        Command::Replay(a) => crate::cli::replay::run(&a)?,
         Command::Eval(a) => {
-            crate::eval::run(&a)?;
+            crate::cli::eval::run(&a)?;
         }
     }
     Ok(ExitCode::SUCCESS)

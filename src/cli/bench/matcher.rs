@@ -7,8 +7,8 @@
 //! previous scan's estimate (the paper's search centre). Brute force and fast exact see the
 //! same points, guess and grid, so their optima must agree on every scan.
 
-use crate::bench::median_p90;
-use crate::sim_cmd::{load_sim, load_sim_or_default, scenario_name};
+use crate::cli::bench::median_p90;
+use crate::scenario::{load_sim, load_sim_or_default, scenario_name};
 use anyhow::Context;
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Drive, Laser, LaserSpec, Pose2, Scan, WheelCmd};

@@ -3,9 +3,9 @@
 //! `odoless sweep merge` reads the `runs.jsonl` of shards back into one CSV and one ranking.
 
 use crate::nav::Outcome;
-use crate::run_cmd::scenario_files;
 use crate::scenario::report::RunReport;
 use crate::scenario::run::{load_with_overrides, run_scenario};
+use crate::scenario::scenario_files;
 use anyhow::Context;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

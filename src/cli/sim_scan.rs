@@ -1,14 +1,13 @@
-//! `odoless sim scan` and `odoless sim drive`: the simulator without the algorithms.
+//! `odoless sim scan`: one simulated scan from the scenario's start pose, as CSV and PNG (the
+//! simulator without the algorithms).
 
 use crate::picture::{Canvas, colour};
-use crate::scenario::Scenario;
-use anyhow::Context;
 use odoless_robot::nalgebra::Point2;
-use odoless_robot::{Drive, Laser, Scan, WheelCmd};
+use odoless_robot::{Laser, Scan};
 use odoless_sim::{BeamLabel, Sim};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `odoless sim scan`.
 #[derive(clap::Args, Debug)]
@@ -23,60 +22,9 @@ pub struct ScanArgs {
     pub seed: Option<u64>,
 }
 
-/// Arguments of `odoless sim drive`.
-#[derive(clap::Args, Debug)]
-pub struct DriveArgs {
-    /// Scenario file (TOML).
-    pub scenario: PathBuf,
-    /// Left wheel speed, m/s (clamped to the robot's limit).
-    #[arg(long, allow_hyphen_values = true)]
-    pub left: f64,
-    /// Right wheel speed, m/s (clamped to the robot's limit).
-    #[arg(long, allow_hyphen_values = true)]
-    pub right: f64,
-    /// Simulated time to drive, seconds (at most 3600).
-    #[arg(long)]
-    pub seconds: f64,
-    /// Seed; default: the scenario's seed.
-    #[arg(long)]
-    pub seed: Option<u64>,
-}
-
-/// Loads a scenario (the built-in paper arena when `path` is `None`) and builds its
-/// simulation.
-pub fn load_sim_or_default(
-    path: Option<&Path>,
-    seed: Option<u64>,
-) -> anyhow::Result<(Scenario, Sim)> {
-    match path {
-        Some(p) => load_sim(p, seed),
-        None => {
-            let name = Path::new(crate::scenario::PAPER_ARENA_NAME);
-            let scenario = Scenario::from_toml(crate::scenario::PAPER_ARENA_TOML, name)?;
-            let sim = Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed))?;
-            Ok((scenario, sim))
-        }
-    }
-}
-
-/// The name of a scenario argument in messages: the file, or the built-in paper arena.
-pub fn scenario_name(path: Option<&Path>) -> String {
-    path.map_or(crate::scenario::PAPER_ARENA_NAME.into(), |p| {
-        p.display().to_string()
-    })
-}
-
-/// Loads a scenario and builds its simulation.
-pub fn load_sim(path: &Path, seed: Option<u64>) -> anyhow::Result<(Scenario, Sim)> {
-    let scenario = Scenario::from_file(path)?;
-    let sim = Sim::new(&scenario.sim_config(), seed.unwrap_or(scenario.seed))
-        .with_context(|| format!("{}: cannot build the simulation", path.display()))?;
-    Ok((scenario, sim))
-}
-
 /// Takes one scan at the start pose and writes `scan.csv` and `scan.png`.
-pub fn scan(args: &ScanArgs) -> anyhow::Result<()> {
-    let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
+pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
+    let (scenario, mut sim) = crate::scenario::load_sim(&args.scenario, args.seed)?;
     crate::output::prepare_dir(&args.out, &["scan.csv", "scan.png"])?;
     let scan = sim.next_scan()?;
     let csv = args.out.join("scan.csv");
@@ -167,39 +115,4 @@ pub fn draw_world(canvas: &mut Canvas, sim: &Sim, min: Point2<f64>, max: Point2<
         }
         y += step;
     }
-}
-
-/// The longest open-loop drive `sim drive` takes, simulated seconds (an hour).
-pub const MAX_DRIVE_S: f64 = 3600.0;
-
-/// Drives open loop and prints the final true pose and the contacts.
-pub fn drive(args: &DriveArgs) -> anyhow::Result<()> {
-    if !(args.seconds.is_finite() && (0.0..=MAX_DRIVE_S).contains(&args.seconds)) {
-        anyhow::bail!(
-            "--seconds must lie in 0..={MAX_DRIVE_S} (simulated seconds), got {}",
-            args.seconds
-        );
-    }
-    for (name, v) in [("--left", args.left), ("--right", args.right)] {
-        anyhow::ensure!(
-            v.is_finite(),
-            "{name} must be a finite speed in m/s, got {v}"
-        );
-    }
-    let (scenario, mut sim) = load_sim(&args.scenario, args.seed)?;
-    let start = sim.true_pose();
-    sim.command(WheelCmd::new(args.left, args.right))?;
-    sim.advance(args.seconds);
-    sim.stop()?;
-    let c = sim.contacts();
-    outln!("{}: drove {:.3} s simulated", scenario.name, sim.time_s())?;
-    outln!("start pose: {start}")?;
-    outln!("final pose: {}", sim.true_pose())?;
-    outln!(
-        "contacts: {} (steps in contact {}, touching now: {})",
-        c.events,
-        c.steps_in_contact,
-        if c.touching { "yes" } else { "no" }
-    )?;
-    Ok(())
 }

@@ -4,35 +4,12 @@
 //! any `Laser`; here it is wired to the scenario's `Sim`. The simulator advances one scan period
 //! for each scan the device measures (scip2.md §10: one per 25 ms while a client scans).
 
+use crate::cli::exit::{served_exit_code, stop_on_ctrl_c};
 use anyhow::Context;
 use odoless_hw::{PtyDevice, VirtualUtm, serve_pty, serve_tcp};
 use std::net::TcpListener;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
-/// A flag that Ctrl-C sets, so that a server stops, drops its pty (removing the link it made)
-/// and exits 130; a second Ctrl-C exits at once.
-pub fn stop_on_ctrl_c() -> anyhow::Result<&'static AtomicBool> {
-    ctrlc::set_handler(|| {
-        if INTERRUPTED.swap(true, Ordering::SeqCst) {
-            std::process::exit(i32::from(crate::cli::exit::INTERRUPTED));
-        }
-    })
-    .context("cannot install the Ctrl-C handler")?;
-    Ok(&INTERRUPTED)
-}
-
-/// The exit code of a server that ended: 130 when Ctrl-C ended it.
-pub fn served_exit_code(stop: &AtomicBool) -> ExitCode {
-    ExitCode::from(if stop.load(Ordering::SeqCst) {
-        crate::cli::exit::INTERRUPTED
-    } else {
-        crate::cli::exit::SUCCESS
-    })
-}
 
 /// Arguments of `odoless sim laser`.
 #[derive(clap::Args, Debug)]
@@ -54,7 +31,7 @@ pub struct SimLaserArgs {
 /// Serves until Ctrl-C (exit 130; the pty's link removed) or killed. The first line on stdout
 /// says where (`listening on ADDR` or `serving on PATH`), for scripts and tests.
 pub fn run(args: &SimLaserArgs) -> anyhow::Result<ExitCode> {
-    let (scenario, sim) = crate::sim_cmd::load_sim(&args.scenario, args.seed)?;
+    let (scenario, sim) = crate::scenario::load_sim(&args.scenario, args.seed)?;
     let mut device = VirtualUtm::new(sim);
     let stop = stop_on_ctrl_c()?;
     let end = if let Some(path) = &args.pty {

@@ -1,0 +1,42 @@
+//! The exit codes, the same for every command (README, "Command line"), and the Ctrl-C flag
+//! of the commands that serve devices until interrupted.
+
+use anyhow::Context;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The command did what it was asked, every expectation held.
+pub const SUCCESS: u8 = 0;
+/// It ran, but an expectation or the outcome was not met: a scenario failed its
+/// expectations, `drive` did not reach its goals.
+pub const NOT_MET: u8 = 1;
+/// The command line or an input was wrong: an unknown option, a missing, malformed or
+/// impossible scenario, configuration, log or trajectory.
+pub const INPUT: u8 = 2;
+/// An output could not be written, or a device (laser, motors, pty) failed or was lost.
+pub const IO: u8 = 3;
+/// Ctrl-C.
+pub const INTERRUPTED: u8 = 130;
+
+static CTRL_C: AtomicBool = AtomicBool::new(false);
+
+/// A flag that Ctrl-C sets, so that a server stops, drops its pty (removing the link it made)
+/// and exits 130; a second Ctrl-C exits at once.
+pub fn stop_on_ctrl_c() -> anyhow::Result<&'static AtomicBool> {
+    ctrlc::set_handler(|| {
+        if CTRL_C.swap(true, Ordering::SeqCst) {
+            std::process::exit(i32::from(INTERRUPTED));
+        }
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    Ok(&CTRL_C)
+}
+
+/// The exit code of a server that ended: 130 when Ctrl-C ended it.
+pub fn served_exit_code(stop: &AtomicBool) -> ExitCode {
+    ExitCode::from(if stop.load(Ordering::SeqCst) {
+        INTERRUPTED
+    } else {
+        SUCCESS
+    })
+}
