@@ -40,6 +40,7 @@ pub fn exit_code_of(e: &anyhow::Error) -> u8 {
         }
         if cause.is::<crate::scenario::ScenarioError>()
             || cause.is::<crate::logs::LogError>()
+            || cause.is::<crate::logs::replay::ReplayError>()
             || cause.is::<crate::eval::EvalError>()
             || cause.is::<crate::cli::sweep::MergeError>()
             || cause.is::<crate::nav::NavError>()

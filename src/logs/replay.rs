@@ -9,7 +9,7 @@
 //! consecutive uncertain estimates; the report lists every such run.
 
 use crate::eval::{StampedPose, write_tum_file};
-use crate::logs::{Log, LogFormat, Odometry, ReadOptions, SkippedLine, read_log};
+use crate::logs::{Log, LogError, LogFormat, Odometry, ReadOptions, SkippedLine, read_log};
 use crate::picture::{Canvas, colour};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2};
@@ -340,11 +340,30 @@ pub struct Replay {
     pub report: ReplayReport,
 }
 
+/// Why a log could not be replayed (each an input error: the log, the overrides, or a
+/// configuration the SLAM refuses).
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// A `--set` override, or the configuration it makes, is wrong (the key is named).
+    #[error("{0}")]
+    Config(String),
+    /// The log could not be read.
+    #[error(transparent)]
+    Log(#[from] LogError),
+    /// The SLAM refused its parameters or the log's laser.
+    #[error(transparent)]
+    Slam(#[from] odoless_slam::SlamError),
+}
+
 /// Reads `path` with the configuration of its format and the overrides `sets` (the format
 /// decides the defaults; the reader options come from the overrides).
-pub fn load_log(path: &Path, sets: &[String], strict: bool) -> anyhow::Result<(Log, ReplayConfig)> {
-    let probe = ReplayConfig::with_overrides(LogFormat::Carmen, sets)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+pub fn load_log(
+    path: &Path,
+    sets: &[String],
+    strict: bool,
+) -> Result<(Log, ReplayConfig), ReplayError> {
+    let probe =
+        ReplayConfig::with_overrides(LogFormat::Carmen, sets).map_err(ReplayError::Config)?;
     let options = ReadOptions {
         strict,
         carmen_no_return_m: probe.reader.no_return_m,
@@ -353,7 +372,7 @@ pub fn load_log(path: &Path, sets: &[String], strict: bool) -> anyhow::Result<(L
     let log = read_log(path, &options)?;
     let mut config = ReplayConfig::for_log(&log)
         .overridden(sets)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(ReplayError::Config)?;
     // The start used, so that config.toml holds it.
     config.start.get_or_insert([0.0; 3]);
     Ok((log, config))
@@ -365,7 +384,7 @@ pub fn replay_log(
     sets: &[String],
     strict: bool,
     progress: impl FnMut(usize, usize),
-) -> anyhow::Result<(Replay, ReplayConfig)> {
+) -> Result<(Replay, ReplayConfig), ReplayError> {
     let (log, config) = load_log(path, sets, strict)?;
     replay_loaded(path, log, config, progress)
 }
@@ -376,7 +395,7 @@ pub fn replay_loaded(
     log: Log,
     config: ReplayConfig,
     mut progress: impl FnMut(usize, usize),
-) -> anyhow::Result<(Replay, ReplayConfig)> {
+) -> Result<(Replay, ReplayConfig), ReplayError> {
     let [x, y, heading_deg] = config.start.unwrap_or_default();
     let mut slam = Slam::new(
         config.slam.clone(),
