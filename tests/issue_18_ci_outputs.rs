@@ -1012,30 +1012,22 @@ fn defect_9_sweep_merge_ranks_the_shards_together() {
             .count(),
         4
     );
-    // The same shard twice, and a line that is not a run.
-    let o = odoless()
-        .args(["sweep", "merge"])
-        .arg(dir.join("a"))
-        .arg(dir.join("a"))
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("runs.jsonl:1 and again in"),
-        "{}",
-        text(&o)
-    );
+    // The same shard twice, and a line that is not a run: input errors naming file and line.
+    let refused = |shards: &[PathBuf], named: &str| {
+        let o = odoless()
+            .args(["sweep", "merge"])
+            .args(shards)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(named),
+            "{}",
+            text(&o)
+        );
+    };
+    refused(&[dir.join("a"), dir.join("a")], "runs.jsonl:1 and again in");
     let bad = dir.join("bad.jsonl");
     std::fs::write(&bad, "{\"index\": 0}\n").unwrap();
-    let o = odoless()
-        .args(["sweep", "merge"])
-        .arg(&bad)
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("bad.jsonl:1: not a sweep run"),
-        "{}",
-        text(&o)
-    );
+    refused(&[bad], "bad.jsonl:1: not a sweep run");
 }

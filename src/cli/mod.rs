@@ -20,50 +20,9 @@ pub mod sweep;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;
 
-/// The exit codes as `--help` lists them.
-pub const EXIT_CODES_HELP: &str = "Exit codes: 0 success; 1 an expectation or the outcome not \
-met (a scenario's expectations, drive's goals); 2 usage or input error (command line, scenario, \
-configuration, log, trajectory); 3 I/O or device error (an output not written, the laser or the \
-motors failed); 130 interrupted (Ctrl-C).";
-
-/// The exit code of an error: the outermost cause of a known kind decides (a recording that
-/// cannot be read is an input error even though a file read failed beneath it); an error of
-/// no known kind is the command line's (a value out of range, a file with nothing to use).
-pub fn exit_code_of(e: &anyhow::Error) -> u8 {
-    use crate::scenario::run::RunError;
-    for cause in e.chain() {
-        if let Some(r) = cause.downcast_ref::<RunError>() {
-            return match r {
-                RunError::Output { .. } => exit::IO,
-                _ => exit::INPUT,
-            };
-        }
-        if cause.is::<crate::scenario::ScenarioError>()
-            || cause.is::<crate::logs::LogError>()
-            || cause.is::<crate::logs::replay::ReplayError>()
-            || cause.is::<crate::eval::EvalError>()
-            || cause.is::<crate::cli::sweep::MergeError>()
-            || cause.is::<crate::nav::NavError>()
-            || cause.is::<odoless_sim::SimError>()
-            || cause.is::<odoless_planner::MapError>()
-        {
-            return exit::INPUT;
-        }
-        if cause.is::<crate::output::OutputError>()
-            || cause.is::<crate::logs::record::RecordError>()
-            || cause.is::<odoless_robot::DeviceError>()
-            || cause.is::<odoless_hw::ServeError>()
-            || cause.is::<std::io::Error>()
-        {
-            return exit::IO;
-        }
-    }
-    exit::INPUT
-}
-
 /// Adds the exit codes to the help of `cmd` and of each of its subcommands.
 fn with_exit_codes(cmd: clap::Command) -> clap::Command {
-    cmd.after_help(EXIT_CODES_HELP)
+    cmd.after_help(exit::EXIT_CODES_HELP)
         .mut_subcommands(with_exit_codes)
 }
 
@@ -147,7 +106,7 @@ pub fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             errln!("error: {}", error_message(&e));
-            ExitCode::from(exit_code_of(&e))
+            ExitCode::from(exit::exit_code_of(&e))
         }
     }
 }

@@ -160,7 +160,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 let message = crate::cli::error_message(&e);
                 errln!("error: {message}");
                 done(&format!("{}: ERROR", file.display()));
-                errored = errored.max(Some(crate::cli::exit_code_of(&e)));
+                errored = errored.max(Some(crate::cli::exit::exit_code_of(&e)));
                 cases.push(errored_case(message));
                 continue;
             }
