@@ -30,6 +30,13 @@ motors failed); 130 interrupted (Ctrl-C).";
 pub fn exit_code_of(e: &anyhow::Error) -> u8 {
     use crate::scenario::run::RunError;
     for cause in e.chain() {
+        if let Some(c) = cause.downcast_ref::<crate::eval::consistency::ConsistencyError>() {
+            use crate::eval::consistency::ConsistencyError as C;
+            return match c {
+                C::Write { .. } | C::Picture { .. } => IO,
+                C::Replay(_) | C::Slam(_) | C::Invalid(_) => INPUT,
+            };
+        }
         if let Some(r) = cause.downcast_ref::<RunError>() {
             return match r {
                 RunError::Output { .. } => IO,

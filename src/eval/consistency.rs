@@ -5,9 +5,8 @@
 //! the scans agree with, which a relative-pose figure between them cannot.
 
 use crate::eval::{StampedPose, find_stamp, write_tum};
-use crate::logs::replay::{Summary, load_log};
+use crate::logs::replay::{ReplayError, Summary, load_log};
 use crate::picture::{Canvas, colour};
-use anyhow::Context;
 use image::Rgb;
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -87,17 +86,51 @@ pub struct ConsistencyReport {
     pub corrections: Vec<ScanCorrection>,
 }
 
+/// Why the consistency could not be measured.
+#[derive(Debug, thiserror::Error)]
+pub enum ConsistencyError {
+    /// The options or the inputs cannot be scored (the message says which).
+    #[error("{0}")]
+    Invalid(String),
+    /// The log could not be read or its configuration is wrong.
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    /// The SLAM refused its parameters, the laser or the scans.
+    #[error(transparent)]
+    Slam(#[from] odoless_slam::SlamError),
+    /// An output file could not be written.
+    #[error("cannot {action} {path}: {source}")]
+    Write {
+        /// `create` or `write`.
+        action: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The picture could not be written.
+    #[error("cannot write {path}: {source}")]
+    Picture {
+        /// The file.
+        path: PathBuf,
+        /// What the encoder said.
+        #[source]
+        source: image::ImageError,
+    },
+}
+
 /// Re-matches every scan of `options.log` that has a pose in `trajectory`.
 pub fn consistency(
     trajectory: &[StampedPose],
     options: &ConsistencyOptions,
-) -> anyhow::Result<ConsistencyReport> {
-    anyhow::ensure!(
-        options.window_m > 0.0 && options.window_deg > 0.0,
-        "--window-m and --window-deg must be positive (got {} m, {}°)",
-        options.window_m,
-        options.window_deg
-    );
+) -> Result<ConsistencyReport, ConsistencyError> {
+    if !(options.window_m > 0.0 && options.window_deg > 0.0) {
+        return Err(ConsistencyError::Invalid(format!(
+            "--window-m and --window-deg must be positive (got {} m, {}°)",
+            options.window_m, options.window_deg
+        )));
+    }
     let (log, config) = load_log(&options.log, &options.sets, false)?;
     // Only the scans with a pose take part, and they are each other's neighbours.
     let paired: Vec<(usize, &crate::logs::LogRecord, StampedPose)> = log
@@ -109,12 +142,13 @@ pub fn consistency(
                 .map(|j| (i, r, trajectory[j]))
         })
         .collect();
-    anyhow::ensure!(
-        !paired.is_empty(),
-        "no scan of {} has a pose in the trajectory (stamps matched within {} s): is it the trajectory of this log?",
-        options.log.display(),
-        options.tolerance_s
-    );
+    if paired.is_empty() {
+        return Err(ConsistencyError::Invalid(format!(
+            "no scan of {} has a pose in the trajectory (stamps matched within {} s): is it the trajectory of this log?",
+            options.log.display(),
+            options.tolerance_s
+        )));
+    }
     let scans: Vec<_> = paired.iter().map(|(_, r, _)| r.scan.clone()).collect();
     let poses: Vec<_> = paired.iter().map(|(_, _, p)| p.pose).collect();
     let params = config.slam.clone();
@@ -130,7 +164,7 @@ pub fn consistency(
         indicatif::ProgressStyle::with_template(
             "{spinner} re-match [{bar:40}] {pos}/{len} scans {elapsed_precise} (eta {eta})",
         )
-        .map_err(|e| anyhow::anyhow!("{e}"))?,
+        .map_err(|e| ConsistencyError::Invalid(e.to_string()))?,
     );
     let found: Vec<_> = (0..c.len())
         .into_par_iter()
@@ -166,18 +200,28 @@ pub fn consistency(
                 pose: m.map_or(p.pose, |m| m.pose),
             })
             .collect();
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(path)
-                .with_context(|| format!("cannot create {}", path.display()))?,
-        );
+        let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(|source| {
+            ConsistencyError::Write {
+                action: "create",
+                path: path.clone(),
+                source,
+            }
+        })?);
         write_tum(&mut f, &rematched)
             .and_then(|()| f.flush())
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|source| ConsistencyError::Write {
+                action: "write",
+                path: path.clone(),
+                source,
+            })?;
     }
     if let Some(path) = &options.picture {
         picture(&c.map(), &poses, &found)
             .save(path)
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|source| ConsistencyError::Picture {
+                path: path.clone(),
+                source,
+            })?;
     }
     let t: Vec<f64> = corrections.iter().map(|c| c.translation_m).collect();
     let r: Vec<f64> = corrections.iter().map(|c| c.rotation_deg).collect();
