@@ -2,6 +2,7 @@
 //! third trajectory (the three-cornered hat) or its own scans (laser consistency), printed
 //! and, with `--json`, written as one object. The scoring itself is [`crate::eval`].
 
+use crate::eval::consistency::{ConsistencyReport, ScanCorrection};
 use crate::eval::*;
 use serde::Serialize;
 use std::io::Write;
@@ -511,13 +512,60 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<EvalReport> {
             picture: args.picture.clone(),
         };
         let c = crate::eval::consistency::consistency(&sorted, &options)?;
-        crate::eval::consistency::print(&c, &args.trajectory)?;
+        print_consistency(&c, &args.trajectory)?;
         report.consistency = Some(c);
     }
     if let Some(out) = &args.json {
         crate::output::write_json(out, &report)?;
     }
     Ok(report)
+}
+
+/// The lines printed for a consistency report.
+fn print_consistency(report: &ConsistencyReport, trajectory: &Path) -> std::io::Result<()> {
+    for w in crate::logs::skipped_warnings(&report.log, &report.skipped_lines) {
+        errln!("{w}");
+    }
+    outln!(
+        "laser consistency of {} with {} (each scan re-matched against {} neighbours a side, window ±{} m ±{}°): {} scans re-matched ({} without a pose, {} without a match, {} on the window's border)",
+        trajectory.display(),
+        report.log.display(),
+        report.neighbours,
+        report.window_m,
+        report.window_deg,
+        report.corrections.len(),
+        report.without_pose,
+        report.without_match,
+        report.on_border
+    )?;
+    let (t, r) = (&report.translation_m, &report.rotation_deg);
+    outln!(
+        "  correction: translation {:.4} m mean, {:.4} median, {:.4} p95, {:.4} max; rotation {:.3}° mean, {:.3}° median, {:.3}° p95, {:.3}° max",
+        t.mean,
+        t.median,
+        t.p95,
+        t.max,
+        r.mean,
+        r.median,
+        r.p95,
+        r.max
+    )?;
+    let mut worst: Vec<&ScanCorrection> = report.corrections.iter().collect();
+    worst.sort_by(|a, b| b.translation_m.total_cmp(&a.translation_m));
+    let listed: Vec<String> = worst
+        .iter()
+        .take(5)
+        .map(|c| {
+            format!(
+                "scan {} (line {}, t={:.3} s) {:.3} m {:.2}°",
+                c.scan, c.line, c.stamp_s, c.translation_m, c.rotation_deg
+            )
+        })
+        .collect();
+    if !listed.is_empty() {
+        outln!("  largest: {}", listed.join("; "))?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

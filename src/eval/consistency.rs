@@ -1,4 +1,4 @@
-//! `odoless eval TRAJ --scans LOG`: a trajectory's laser consistency, with no reference. Each
+//! A trajectory's laser consistency, with no reference (`odoless eval TRAJ --scans LOG`). Each
 //! scan of the log is matched again against its neighbours placed at the trajectory's poses
 //! (`odoless_slam::consistency`), and the corrections the matches ask for are summarised. Run on
 //! a replay's `trajectory.tum` and on the log's own `reference.tum`, it says which of the two
@@ -14,7 +14,7 @@ use odoless_slam::{Consistency, Correction, Map, SearchWindow};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// What to re-match, and how.
 #[derive(Clone, Debug)]
@@ -288,51 +288,4 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
         c.dot(p.position(), 1, shade(k));
     }
     c
-}
-
-/// The lines `odoless eval` prints for a consistency report.
-pub fn print(report: &ConsistencyReport, trajectory: &Path) -> std::io::Result<()> {
-    for w in crate::logs::skipped_warnings(&report.log, &report.skipped_lines) {
-        errln!("{w}");
-    }
-    outln!(
-        "laser consistency of {} with {} (each scan re-matched against {} neighbours a side, window ±{} m ±{}°): {} scans re-matched ({} without a pose, {} without a match, {} on the window's border)",
-        trajectory.display(),
-        report.log.display(),
-        report.neighbours,
-        report.window_m,
-        report.window_deg,
-        report.corrections.len(),
-        report.without_pose,
-        report.without_match,
-        report.on_border
-    )?;
-    let (t, r) = (&report.translation_m, &report.rotation_deg);
-    outln!(
-        "  correction: translation {:.4} m mean, {:.4} median, {:.4} p95, {:.4} max; rotation {:.3}° mean, {:.3}° median, {:.3}° p95, {:.3}° max",
-        t.mean,
-        t.median,
-        t.p95,
-        t.max,
-        r.mean,
-        r.median,
-        r.p95,
-        r.max
-    )?;
-    let mut worst: Vec<&ScanCorrection> = report.corrections.iter().collect();
-    worst.sort_by(|a, b| b.translation_m.total_cmp(&a.translation_m));
-    let listed: Vec<String> = worst
-        .iter()
-        .take(5)
-        .map(|c| {
-            format!(
-                "scan {} (line {}, t={:.3} s) {:.3} m {:.2}°",
-                c.scan, c.line, c.stamp_s, c.translation_m, c.rotation_deg
-            )
-        })
-        .collect();
-    if !listed.is_empty() {
-        outln!("  largest: {}", listed.join("; "))?;
-    }
-    Ok(())
 }
