@@ -5,7 +5,7 @@
 
 use odoless::eval::{RelationError, read_tum, relation_error, relations_k_apart};
 use odoless::logs::LogFormat;
-use odoless::replay::{ReplayConfig, replay_log, write_outputs};
+use odoless::logs::replay::{ReplayConfig, replay_log, write_outputs};
 use std::path::{Path, PathBuf};
 
 fn data(rel: &str) -> PathBuf {
@@ -183,7 +183,7 @@ fn the_cli_skips_or_rejects_a_malformed_line() {
 /// more consistent than the poses it came from.
 #[test]
 fn the_scans_agree_with_the_replay_better_than_with_the_gmapping_poses() {
-    use odoless::consistency::{ConsistencyOptions, consistency};
+    use odoless::eval::consistency::{ConsistencyOptions, consistency};
     for (name, scans) in [
         ("freiburg-101-corrected.log.gz", 292),
         ("aces-corrected.log.gz", 440),

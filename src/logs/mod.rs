@@ -1,5 +1,5 @@
 //! Readers for laser logs recorded by others: CARMEN (`FLASER`, `ROBOTLASER1`; plain or gzip)
-//! and BreezySLAM `.dat` (and, through [`crate::record`], odoless's own MCAP recordings). Each turns a file into [`Scan`]s with one [`LaserSpec`], in the
+//! and BreezySLAM `.dat` (and, through [`crate::logs::record`], odoless's own MCAP recordings). Each turns a file into [`Scan`]s with one [`LaserSpec`], in the
 //! device encoding the seam uses (u32 millimetres, error codes below `dmin_mm`).
 //!
 //! What a log says besides the ranges — the laser pose a SLAM of its own produced, wheel
@@ -9,6 +9,8 @@
 
 pub mod breezy;
 pub mod carmen;
+pub mod record;
+pub mod replay;
 pub mod ros2;
 
 use odoless_robot::{LaserSpec, Pose2, Scan};
@@ -44,7 +46,7 @@ pub enum LogError {
     },
     /// An odoless MCAP recording that could not be read.
     #[error(transparent)]
-    Recording(#[from] crate::record::RecordError),
+    Recording(#[from] crate::logs::record::RecordError),
     /// The file's format could not be told from its name or its first lines.
     #[error("{path}: unknown log format (expected a CARMEN .log/.clf[.gz] or a BreezySLAM .dat)")]
     UnknownFormat {
@@ -62,7 +64,7 @@ pub enum LogFormat {
     /// BreezySLAM / CoreSLAM `.dat`.
     Breezy,
     /// odoless's own MCAP recording (`odoless run --record`, `odoless scan --out`), read by
-    /// [`crate::record::read_scans`].
+    /// [`crate::logs::record::read_scans`].
     Mcap,
     /// A ROS 2 bag in MCAP with `sensor_msgs/msg/LaserScan` in CDR ([`ros2::read_ros2_bag`]).
     Ros2,
@@ -105,6 +107,36 @@ pub struct SkippedLine {
     pub message: String,
 }
 
+/// Skipped lines named one by one in the warnings of [`skipped_warnings`]; the rest are counted.
+pub const MAX_WARNINGS: usize = 10;
+
+/// The warnings for the lines skipped in `file`: the first [`MAX_WARNINGS`] by line number and
+/// message, then one line counting the rest, so that a log with hundreds of bad lines does not
+/// bury the command's output (every skipped line is still in the report the command writes).
+pub fn skipped_warnings(file: &Path, skipped: &[SkippedLine]) -> Vec<String> {
+    let mut lines: Vec<String> = skipped
+        .iter()
+        .take(MAX_WARNINGS)
+        .map(|s| {
+            format!(
+                "warning: {}:{}: skipped: {}",
+                file.display(),
+                s.line,
+                s.message
+            )
+        })
+        .collect();
+    if skipped.len() > MAX_WARNINGS {
+        lines.push(format!(
+            "warning: {}: {} more malformed lines skipped ({} in all)",
+            file.display(),
+            skipped.len() - MAX_WARNINGS,
+            skipped.len()
+        ));
+    }
+    lines
+}
+
 /// A whole log.
 #[derive(Clone, Debug)]
 pub struct Log {
@@ -117,7 +149,7 @@ pub struct Log {
     /// Malformed lines skipped (empty in strict mode).
     pub skipped: Vec<SkippedLine>,
     /// An odoless recording: the run's start pose and SLAM parameters.
-    pub setup: Option<crate::record::Setup>,
+    pub setup: Option<crate::logs::record::Setup>,
     /// An odoless recording of a simulated run: the true poses, `(stamp_s, pose)`.
     pub truth: Vec<(f64, Pose2)>,
 }
@@ -160,7 +192,7 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
     if format == LogFormat::Mcap {
         // An odoless recording, or else a ROS 2 bag with LaserScans.
         return match read_mcap(path) {
-            Err(LogError::Recording(crate::record::RecordError::Content { .. })) => {
+            Err(LogError::Recording(crate::logs::record::RecordError::Content { .. })) => {
                 ros2::read_ros2_bag(path, options.ros2_topic.as_deref(), options.strict)
             }
             other => other,
@@ -182,12 +214,12 @@ pub fn read_log(path: &Path, options: &ReadOptions) -> Result<Log, LogError> {
 
 /// An odoless recording: its lossless scans and laser spec, nothing else.
 fn read_mcap(path: &Path) -> Result<Log, LogError> {
-    let crate::record::Recorded {
+    let crate::logs::record::Recorded {
         spec,
         scans,
         setup,
         truth,
-    } = crate::record::read_scans(path)?;
+    } = crate::logs::record::read_scans(path)?;
     if scans.is_empty() {
         return Err(LogError::Empty {
             path: path.to_path_buf(),

@@ -1,10 +1,9 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
 use crate::progress::Progress;
-use crate::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
-use crate::run::load_with_overrides;
+use crate::scenario::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
+use crate::scenario::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
-use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -36,31 +35,6 @@ pub struct RunArgs {
     pub json: bool,
 }
 
-/// Expands folders into their `*.toml` files, sorted.
-pub fn scenario_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("cannot read {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "toml"))
-                .collect();
-            if files.is_empty() {
-                anyhow::bail!(
-                    "{}: a folder with no *.toml scenario file in it",
-                    p.display()
-                );
-            }
-            files.sort();
-            out.extend(files);
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
-}
-
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
 pub fn run_one(
     file: &Path,
@@ -80,11 +54,11 @@ pub fn run_one(
     };
     let mut tick = |t: f64| progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"));
     let mut recorder = match record {
-        Some(p) => Some(crate::record::Recorder::create(p)?),
+        Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };
     let (report, art) =
-        crate::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
+        crate::scenario::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -102,7 +76,7 @@ pub fn run_one(
 /// table and the JUnit report, and the others run. Exit code 0 when every expectation held (or
 /// failed as a known failure), 1 when one failed, 2 when a scenario could not run.
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let files = scenario_files(&args.scenarios)?;
+    let files = crate::scenario::scenario_files(&args.scenarios)?;
     if files.is_empty() {
         anyhow::bail!("no scenario files found in {:?}", args.scenarios);
     }
@@ -186,7 +160,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 let message = crate::cli::error_message(&e);
                 errln!("error: {message}");
                 done(&format!("{}: ERROR", file.display()));
-                errored = errored.max(Some(crate::cli::exit_code_of(&e)));
+                errored = errored.max(Some(crate::cli::exit::exit_code_of(&e)));
                 cases.push(errored_case(message));
                 continue;
             }
@@ -279,7 +253,7 @@ pub fn print_table(cases: &[SuiteCase]) -> std::io::Result<()> {
             r.struck_while_still,
             r.movers_tracked,
             r.replans,
-            crate::report::factor(r.realtime_factor)
+            crate::scenario::report::factor(r.realtime_factor)
         )?;
     }
     outln!(

@@ -1,13 +1,12 @@
-//! `odoless eval TRAJ --scans LOG`: a trajectory's laser consistency, with no reference. Each
+//! A trajectory's laser consistency, with no reference (`odoless eval TRAJ --scans LOG`). Each
 //! scan of the log is matched again against its neighbours placed at the trajectory's poses
 //! (`odoless_slam::consistency`), and the corrections the matches ask for are summarised. Run on
 //! a replay's `trajectory.tum` and on the log's own `reference.tum`, it says which of the two
 //! the scans agree with, which a relative-pose figure between them cannot.
 
 use crate::eval::{StampedPose, find_stamp, write_tum};
+use crate::logs::replay::{ReplayError, Summary, load_log};
 use crate::picture::{Canvas, colour};
-use crate::replay::{Summary, load_log};
-use anyhow::Context;
 use image::Rgb;
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -15,7 +14,7 @@ use odoless_slam::{Consistency, Correction, Map, SearchWindow};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// What to re-match, and how.
 #[derive(Clone, Debug)]
@@ -87,17 +86,51 @@ pub struct ConsistencyReport {
     pub corrections: Vec<ScanCorrection>,
 }
 
+/// Why the consistency could not be measured.
+#[derive(Debug, thiserror::Error)]
+pub enum ConsistencyError {
+    /// The options or the inputs cannot be scored (the message says which).
+    #[error("{0}")]
+    Invalid(String),
+    /// The log could not be read or its configuration is wrong.
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    /// The SLAM refused its parameters, the laser or the scans.
+    #[error(transparent)]
+    Slam(#[from] odoless_slam::SlamError),
+    /// An output file could not be written.
+    #[error("cannot {action} {path}: {source}")]
+    Write {
+        /// `create` or `write`.
+        action: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The picture could not be written.
+    #[error("cannot write {path}: {source}")]
+    Picture {
+        /// The file.
+        path: PathBuf,
+        /// What the encoder said.
+        #[source]
+        source: image::ImageError,
+    },
+}
+
 /// Re-matches every scan of `options.log` that has a pose in `trajectory`.
 pub fn consistency(
     trajectory: &[StampedPose],
     options: &ConsistencyOptions,
-) -> anyhow::Result<ConsistencyReport> {
-    anyhow::ensure!(
-        options.window_m > 0.0 && options.window_deg > 0.0,
-        "--window-m and --window-deg must be positive (got {} m, {}°)",
-        options.window_m,
-        options.window_deg
-    );
+) -> Result<ConsistencyReport, ConsistencyError> {
+    if !(options.window_m > 0.0 && options.window_deg > 0.0) {
+        return Err(ConsistencyError::Invalid(format!(
+            "--window-m and --window-deg must be positive (got {} m, {}°)",
+            options.window_m, options.window_deg
+        )));
+    }
     let (log, config) = load_log(&options.log, &options.sets, false)?;
     // Only the scans with a pose take part, and they are each other's neighbours.
     let paired: Vec<(usize, &crate::logs::LogRecord, StampedPose)> = log
@@ -109,12 +142,13 @@ pub fn consistency(
                 .map(|j| (i, r, trajectory[j]))
         })
         .collect();
-    anyhow::ensure!(
-        !paired.is_empty(),
-        "no scan of {} has a pose in the trajectory (stamps matched within {} s): is it the trajectory of this log?",
-        options.log.display(),
-        options.tolerance_s
-    );
+    if paired.is_empty() {
+        return Err(ConsistencyError::Invalid(format!(
+            "no scan of {} has a pose in the trajectory (stamps matched within {} s): is it the trajectory of this log?",
+            options.log.display(),
+            options.tolerance_s
+        )));
+    }
     let scans: Vec<_> = paired.iter().map(|(_, r, _)| r.scan.clone()).collect();
     let poses: Vec<_> = paired.iter().map(|(_, _, p)| p.pose).collect();
     let params = config.slam.clone();
@@ -130,7 +164,7 @@ pub fn consistency(
         indicatif::ProgressStyle::with_template(
             "{spinner} re-match [{bar:40}] {pos}/{len} scans {elapsed_precise} (eta {eta})",
         )
-        .map_err(|e| anyhow::anyhow!("{e}"))?,
+        .map_err(|e| ConsistencyError::Invalid(e.to_string()))?,
     );
     let found: Vec<_> = (0..c.len())
         .into_par_iter()
@@ -166,18 +200,28 @@ pub fn consistency(
                 pose: m.map_or(p.pose, |m| m.pose),
             })
             .collect();
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(path)
-                .with_context(|| format!("cannot create {}", path.display()))?,
-        );
+        let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(|source| {
+            ConsistencyError::Write {
+                action: "create",
+                path: path.clone(),
+                source,
+            }
+        })?);
         write_tum(&mut f, &rematched)
             .and_then(|()| f.flush())
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|source| ConsistencyError::Write {
+                action: "write",
+                path: path.clone(),
+                source,
+            })?;
     }
     if let Some(path) = &options.picture {
         picture(&c.map(), &poses, &found)
             .save(path)
-            .with_context(|| format!("cannot write {}", path.display()))?;
+            .map_err(|source| ConsistencyError::Picture {
+                path: path.clone(),
+                source,
+            })?;
     }
     let t: Vec<f64> = corrections.iter().map(|c| c.translation_m).collect();
     let r: Vec<f64> = corrections.iter().map(|c| c.rotation_deg).collect();
@@ -244,56 +288,4 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
         c.dot(p.position(), 1, shade(k));
     }
     c
-}
-
-/// The lines `odoless eval` prints for a consistency report.
-pub fn print(report: &ConsistencyReport, trajectory: &Path) -> std::io::Result<()> {
-    for s in &report.skipped_lines {
-        errln!(
-            "warning: {}:{}: skipped: {}",
-            report.log.display(),
-            s.line,
-            s.message
-        );
-    }
-    outln!(
-        "laser consistency of {} with {} (each scan re-matched against {} neighbours a side, window ±{} m ±{}°): {} scans re-matched ({} without a pose, {} without a match, {} on the window's border)",
-        trajectory.display(),
-        report.log.display(),
-        report.neighbours,
-        report.window_m,
-        report.window_deg,
-        report.corrections.len(),
-        report.without_pose,
-        report.without_match,
-        report.on_border
-    )?;
-    let (t, r) = (&report.translation_m, &report.rotation_deg);
-    outln!(
-        "  correction: translation {:.4} m mean, {:.4} median, {:.4} p95, {:.4} max; rotation {:.3}° mean, {:.3}° median, {:.3}° p95, {:.3}° max",
-        t.mean,
-        t.median,
-        t.p95,
-        t.max,
-        r.mean,
-        r.median,
-        r.p95,
-        r.max
-    )?;
-    let mut worst: Vec<&ScanCorrection> = report.corrections.iter().collect();
-    worst.sort_by(|a, b| b.translation_m.total_cmp(&a.translation_m));
-    let listed: Vec<String> = worst
-        .iter()
-        .take(5)
-        .map(|c| {
-            format!(
-                "scan {} (line {}, t={:.3} s) {:.3} m {:.2}°",
-                c.scan, c.line, c.stamp_s, c.translation_m, c.rotation_deg
-            )
-        })
-        .collect();
-    if !listed.is_empty() {
-        outln!("  largest: {}", listed.join("; "))?;
-    }
-    Ok(())
 }
