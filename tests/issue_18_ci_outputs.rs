@@ -663,6 +663,25 @@ fn defect_7_bench_defaults_do_not_depend_on_the_working_folder() {
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
 
+/// Defect 6: `bench matcher` was silent for its whole run; on a terminal (a pty that Python's
+/// `pty` module opens, since a test's stderr is a pipe) it draws a bar over its matches.
+#[test]
+fn defect_6_bench_matcher_draws_a_bar_on_a_terminal() {
+    let script = "import os, pty, sys\n\
+                  status = pty.spawn(sys.argv[1:])\n\
+                  sys.exit(os.waitstatus_to_exitcode(status))\n";
+    let o = std::process::Command::new("python3")
+        .args(["-c", script, env!("CARGO_BIN_EXE_odoless")])
+        .args(["bench", "matcher", "--scans", "2"])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    let terminal = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(terminal.contains("bench matcher ["), "{terminal}");
+    assert!(terminal.contains("/16 matches"), "{terminal}");
+}
+
 /// Defect 8: what cannot be meant is refused with the key named, before any work: a sweep
 /// grid of 2⁶⁴ runs (it aborted allocating), wheel speeds that are not numbers and a drive of
 /// 30 years (they ran), a negative goal tolerance, a start outside the arena, an arena whose

@@ -311,8 +311,15 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
         wide_guesses.push((all.clone(), wide_guess));
         scans_in.push((all, guess, wide_guess));
     }
-    for (v, f) in variants.iter().zip(figures.iter_mut()) {
-        for (all, guess, wide_guess) in &scans_in {
+    let per_variant = scans_in.len() as u64;
+    let mut progress = crate::progress::Progress::new(
+        "bench matcher",
+        variants.len() as u64 * per_variant,
+        "{prefix} [{bar:40}] {pos}/{len} matches {elapsed_precise} {msg}",
+    );
+    for (k, (v, f)) in variants.iter().zip(figures.iter_mut()).enumerate() {
+        for (j, (all, guess, wide_guess)) in scans_in.iter().enumerate() {
+            progress.set(k as u64 * per_variant + j as u64 + 1, || v.name.to_string());
             let pts: Vec<Point2<f64>> = all.iter().step_by(v.stride).copied().collect();
             let grid = if v.score == ScoreKind::Binary {
                 &binary
@@ -335,6 +342,7 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
             f.results.push(r);
         }
     }
+    progress.finish("done".to_string());
     for k in 0..scans_in.len() {
         for j in 0..variants.len() {
             if let Some(r) = variants[j].reference {
