@@ -8,6 +8,7 @@
 pub mod stdout;
 pub mod cli;
 pub mod eval;
+pub mod inputs;
 pub mod logs;
 pub mod nav;
 pub mod output;

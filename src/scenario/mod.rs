@@ -278,33 +278,15 @@ pub enum ScenarioError {
 /// no scenario file in it is an error (a folder named like a file, `suite.toml/`, said only
 /// "no scenario files found").
 pub fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, ScenarioError> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let io = |source| ScenarioError::Io {
-                path: p.clone(),
-                source,
-            };
-            let mut files = Vec::new();
-            for entry in std::fs::read_dir(p).map_err(io)? {
-                let f = entry.map_err(io)?.path();
-                if f.extension().is_some_and(|x| x == "toml") {
-                    files.push(f);
-                }
-            }
-            if files.is_empty() {
-                return Err(ScenarioError::Invalid {
-                    path: p.clone(),
-                    message: "a folder with no *.toml scenario file in it".into(),
-                });
-            }
-            files.sort();
-            out.extend(files);
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
+    use crate::inputs::{InputsError, expand_folders, has_extension};
+    expand_folders(paths, |f| has_extension(f, "toml"), "*.toml scenario file").map_err(|e| match e
+    {
+        InputsError::Io { path, source } => ScenarioError::Io { path, source },
+        InputsError::Empty { path, what } => ScenarioError::Invalid {
+            path,
+            message: format!("a folder with no {what} in it"),
+        },
+    })
 }
 
 /// Loads a scenario and builds its simulation (`seed` in place of the scenario's own).

@@ -12,13 +12,13 @@
 //! diagonal, as OMPL's default range) except for the iteration limit.
 
 use crate::cli::bench::median_p90;
-use anyhow::{Context, bail};
+use anyhow::bail;
 use odoless_planner::audit::path_is_exactly_free;
 use odoless_planner::{
     Occupancy, Planner, PlannerParams, load_map, path_length, search, smooth_result,
 };
 use serde::Serialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Arguments of `odoless bench planner`.
@@ -41,28 +41,12 @@ pub struct PlannerBenchArgs {
     pub json: bool,
 }
 
-/// The PGM files of `paths`: each file as given, each folder's `*.pgm` in name order.
+/// The PGM files of `paths`: each file as given, each folder's `*.pgm` in name order but the
+/// uninflated twins of inflated maps (`NAME.raw.pgm` beside `NAME.pgm`).
 fn map_files(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(p)
-                .with_context(|| format!("cannot read {}", p.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "pgm"))
-                // The uninflated twins of inflated maps (`NAME.raw.pgm` beside `NAME.pgm`).
-                .filter(|f| !f.to_string_lossy().ends_with(".raw.pgm"))
-                .collect();
-            if files.is_empty() {
-                bail!("{}: no *.pgm map in this folder", p.display());
-            }
-            files.sort();
-            out.extend(files);
-        } else {
-            out.push(p.clone());
-        }
-    }
-    Ok(out)
+    use crate::inputs::{expand_folders, has_extension};
+    let map = |f: &Path| has_extension(f, "pgm") && !f.to_string_lossy().ends_with(".raw.pgm");
+    Ok(expand_folders(paths, map, "*.pgm map")?)
 }
 
 /// One map × planner row.
