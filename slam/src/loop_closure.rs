@@ -540,10 +540,8 @@ impl LoopCloser {
             // window, done for the matches that passed the others: the same closures as a
             // search of the whole window, which would have turned such a place away as too far
             // or on the border.
-            let narrowed = p.max_correction_sigmas > 0.0
-                && p.ambiguity_ratio < 1.0
-                && p.ambiguity_elsewhere_m > 0.0;
-            let near = if narrowed {
+            let elsewhere_test = p.ambiguity_ratio < 1.0 && p.ambiguity_elsewhere_m > 0.0;
+            let near = if p.max_correction_sigmas > 0.0 && elsewhere_test {
                 let cells = (allowed_m / res).ceil() as i32 + 2;
                 SearchWindow {
                     linear_cells: window.linear_cells.min(cells),
@@ -591,8 +589,7 @@ impl LoopCloser {
                 continue;
             }
             let r = (p.ambiguity_elsewhere_m / res).round() as i32;
-            if p.ambiguity_ratio < 1.0
-                && p.ambiguity_elsewhere_m > 0.0
+            if elsewhere_test
                 && at_least(
                     &if near == window {
                         prepared

@@ -431,23 +431,26 @@ pub struct Navigator {
 /// range noise and a lone noisy or mixed return is not (with 25 mm of noise, a wall 17 cm
 /// away returns under 15 cm on one beam in five); infinity when there is none.
 fn near_surface_m(ranges: &[f64], min_range_m: f64) -> f64 {
-    let mut best = f64::INFINITY;
-    let mut window = [0.0; NEAR_RUN];
-    for run in ranges.windows(NEAR_RUN) {
-        if run.iter().filter(|r| **r < min_range_m).count() <= NEAR_RUN / 2 {
-            continue;
-        }
-        window.copy_from_slice(run);
-        window.sort_by(f64::total_cmp);
-        best = best.min(window[NEAR_RUN / 2]);
+    ranges
+        .windows(NEAR_RUN)
+        .filter(|run| run.iter().filter(|r| **r < min_range_m).count() > NEAR_RUN / 2)
+        .map(|run| median_of::<NEAR_RUN>(run.iter().copied()))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The median of the `N` (odd) values of `run`.
+fn median_of<const N: usize>(run: impl Iterator<Item = f64>) -> f64 {
+    let mut window = [0.0; N];
+    for (w, v) in window.iter_mut().zip(run) {
+        *w = v;
     }
-    best
+    window.sort_by(f64::total_cmp);
+    window[N / 2]
 }
 
 /// The returns (`(angle, range)`, laser frame) within `radius_m`, each at the median range of
 /// the [`GUARD_RUN`] returns around it.
 fn denoised_points(returns: &[(f64, f64)], radius_m: f64) -> Vec<Point2<f64>> {
-    let mut window = [0.0; GUARD_RUN];
     returns
         .windows(GUARD_RUN)
         .filter_map(|run| {
@@ -455,11 +458,7 @@ fn denoised_points(returns: &[(f64, f64)], radius_m: f64) -> Vec<Point2<f64>> {
             if r > radius_m + 0.05 {
                 return None;
             }
-            for (w, (_, r)) in window.iter_mut().zip(run) {
-                *w = *r;
-            }
-            window.sort_by(f64::total_cmp);
-            let r = window[GUARD_RUN / 2];
+            let r = median_of::<GUARD_RUN>(run.iter().map(|&(_, r)| r));
             let (s, c) = a.sin_cos();
             (r <= radius_m).then(|| Point2::new(r * c, r * s))
         })
