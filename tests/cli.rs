@@ -1,6 +1,6 @@
 //! The command line as a user runs it.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn odoless() -> Command {
@@ -129,6 +129,65 @@ fn every_subcommand_has_help() {
         let text = String::from_utf8_lossy(&o.stdout);
         assert!(text.contains("Usage:"), "{args:?}: {text}");
     }
+}
+
+/// `odoless bench loop --json` on a scenario file: one object per scenario, the closed loop's
+/// and the open loop's real-time factors measured, their ratio, the stages, the run passed;
+/// `--set` reaches the scenario as in `run`, and a bad key is a usage error.
+#[test]
+fn bench_loop_reports_the_ratio_to_the_open_loop() {
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/narrow-passage.toml");
+    let o = odoless()
+        .args([
+            "bench",
+            "loop",
+            "--runs",
+            "1",
+            "--drive-seconds",
+            "1",
+            "--json",
+        ])
+        .arg(&scenario)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 1, "{text}");
+    let v: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
+    assert_eq!(v["scenario"], "narrow-passage");
+    assert_eq!(v["passed"], true);
+    let closed = v["closed_loop_realtime_factor"].as_f64().unwrap();
+    let open = v["open_loop_realtime_factor"].as_f64().unwrap();
+    assert!(closed > 0.0 && open > 0.0, "{v}");
+    assert!(
+        (v["ratio"].as_f64().unwrap() - closed / open).abs() < 1e-9,
+        "{v}"
+    );
+    assert!(
+        v["stage_ms_per_scan"]["slam"].as_f64().unwrap() > 0.0,
+        "{v}"
+    );
+    assert!(v["scans"].as_u64().unwrap() > 100, "{v}");
+    let bad = odoless()
+        .args([
+            "bench",
+            "loop",
+            "--runs",
+            "1",
+            "--set",
+            "slam.no_such_key=1",
+        ])
+        .arg(&scenario)
+        .output()
+        .unwrap();
+    assert_eq!(
+        bad.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no_such_key"));
 }
 
 /// `odoless eval … | head -1`: a reader that closes the pipe ends the output, not in a panic.

@@ -2,12 +2,18 @@
 //! SLAM to the identical trajectory, and carries what Foxglove needs to play it: `/tf` and the
 //! map on `/map`.
 
-use odoless::logs::record::{GRID_OCCUPIED, GRID_PERIOD_S, Recorder, read_scans};
+use odoless::logs::packed::unpack;
+use odoless::logs::record::{
+    DISPLAY_SCAN_PERIOD_S, GRID_OCCUPIED, GRID_PERIOD_S, Recorder, read_scans,
+};
 use odoless::scenario::run::{load_with_overrides, nav_config, run_scenario_recorded};
 use odoless_robot::{Cell, Pose2};
 use odoless_slam::Slam;
 use serde_json::Value;
 use std::path::Path;
+
+mod mcap_copy;
+use mcap_copy::{chunk_compressions, copy_compressed, copy_rewritten};
 
 /// A recorded message: its topic, schema (name, encoding, title in the schema), message
 /// encoding, log time and JSON body.
@@ -250,5 +256,140 @@ fn a_recorded_run_replays_to_the_identical_trajectory() {
     }
     let marked = data.iter().filter(|&&v| v == GRID_OCCUPIED).count();
     assert_eq!(marked, occupied.len(), "only the occupied cells are marked");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 17: recordings are written in zstd-compressed chunks with their scans packed, and a
+/// recording as odoless wrote them before (stored uncompressed, each scan's ranges and
+/// intensities as JSON arrays, every scan on `/scan` too) still reads back to the same scans,
+/// setup and truth.
+#[test]
+fn recordings_are_compressed_and_old_uncompressed_ones_still_read() {
+    let file = Path::new("scenarios/hidden-obstacle.toml");
+    let scenario = load_with_overrides(file, &["time_limit_s=1".into()]).unwrap();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_compressed");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let new = dir.join("run.mcap");
+    let mut rec = Recorder::create(&new).unwrap();
+    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    rec.finish().unwrap();
+    let chunks = chunk_compressions(&new);
+    assert!(
+        !chunks.is_empty() && chunks.iter().all(|c| c == "zstd"),
+        "{chunks:?}"
+    );
+    let scans: Vec<Value> = messages(&new)
+        .into_iter()
+        .filter(|m| m.topic == "/odoless/scan")
+        .map(|m| m.body)
+        .collect();
+    assert!(
+        scans
+            .iter()
+            .all(|s| s["ranges_mm_packed"].is_string() && s.get("ranges_mm").is_none()),
+        "the lossless scans are packed"
+    );
+
+    // The same recording in the old form: the scans unpacked into arrays, stored as they are.
+    let old = dir.join("old.mcap");
+    copy_rewritten(&new, &old, None, |topic, data| {
+        if topic != "/odoless/scan" {
+            return Some(data.to_vec());
+        }
+        let mut v: Value = serde_json::from_slice(data).unwrap();
+        let o = v.as_object_mut().unwrap();
+        for (packed, plain) in [
+            ("ranges_mm_packed", "ranges_mm"),
+            ("intensities_packed", "intensities"),
+        ] {
+            let values = o
+                .remove(packed)
+                .map(|p| unpack(p.as_str().unwrap()).unwrap());
+            o.insert(plain.into(), serde_json::json!(values));
+        }
+        Some(serde_json::to_vec(&v).unwrap())
+    });
+    assert!(chunk_compressions(&old).iter().all(String::is_empty));
+    assert!(
+        messages(&old)
+            .iter()
+            .filter(|m| m.topic == "/odoless/scan")
+            .all(|m| m.body["ranges_mm"].is_array() && m.body.get("ranges_mm_packed").is_none())
+    );
+    let (a, b) = (read_scans(&new).unwrap(), read_scans(&old).unwrap());
+    assert!(!a.scans.is_empty() && a.setup.is_some() && !a.truth.is_empty());
+    assert!(a == b, "the old form reads back differently");
+    // Recompressed by another tool with lz4, it reads the same too.
+    let lz4 = dir.join("lz4.mcap");
+    copy_compressed(&new, &lz4, Some(mcap::Compression::Lz4));
+    assert!(
+        read_scans(&lz4).unwrap() == a,
+        "the lz4 copy reads back differently"
+    );
+    // The lossless message holds exactly one form of the ranges.
+    let both = dir.join("both.mcap");
+    copy_rewritten(&new, &both, None, |topic, data| {
+        let mut v: Value = serde_json::from_slice(data).unwrap();
+        if topic == "/odoless/scan" {
+            v["ranges_mm"] = serde_json::json!([1, 2, 3]);
+        }
+        Some(serde_json::to_vec(&v).unwrap())
+    });
+    let e = read_scans(&both).unwrap_err().to_string();
+    assert!(
+        e.contains("on /odoless/scan: needs one of ranges_mm"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 17: `/scan`, for Foxglove, holds the first scan of each tenth of a second of scan time,
+/// with the scan's ranges in metres (0 for the device's error codes).
+#[test]
+fn the_display_scans_are_ten_a_second() {
+    let file = Path::new("scenarios/paper-arena.toml");
+    let scenario = load_with_overrides(file, &["time_limit_s=2".into()]).unwrap();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_display");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.mcap");
+    let mut rec = Recorder::create(&path).unwrap();
+    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    rec.finish().unwrap();
+    let recorded = read_scans(&path).unwrap();
+    let msgs = messages(&path);
+    let shown: Vec<&Msg> = msgs.iter().filter(|m| m.topic == "/scan").collect();
+    let stamps: Vec<f64> = shown
+        .iter()
+        .map(|m| stamp_s(&m.body["timestamp"]))
+        .collect();
+    // The lossless scans each tenth of a second begins with.
+    let expected: Vec<&odoless_robot::Scan> = recorded
+        .scans
+        .iter()
+        .enumerate()
+        .filter(|(i, s)| {
+            *i == 0
+                || (s.stamp_s / DISPLAY_SCAN_PERIOD_S).floor()
+                    > (recorded.scans[i - 1].stamp_s / DISPLAY_SCAN_PERIOD_S).floor()
+        })
+        .map(|(_, s)| s)
+        .collect();
+    assert_eq!(shown.len(), expected.len(), "{stamps:?}");
+    assert!(shown.len() * 3 < recorded.scans.len(), "{stamps:?}");
+    for (m, s) in shown.iter().zip(&expected) {
+        assert!((stamp_s(&m.body["timestamp"]) - s.stamp_s).abs() < 1e-9);
+        let ranges = m.body["ranges"].as_array().unwrap();
+        assert_eq!(ranges.len(), s.ranges_mm.len());
+        for (r, mm) in ranges.iter().zip(&s.ranges_mm) {
+            let want = if *mm >= recorded.spec.dmin_mm {
+                f64::from(*mm) / 1000.0
+            } else {
+                0.0
+            };
+            assert_eq!(f(r), want);
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,8 +6,26 @@ use odoless_robot::{Drive, Laser, WheelCmd};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+mod mcap_copy;
 mod ros2_common;
+use mcap_copy::{chunk_compressions, copy_compressed};
+use odoless::logs::replay::replay_log;
+use odoless_robot::{LaserSpec, Scan};
 use ros2_common::{bag_writer, cdr, write_message};
+
+/// A scan's ranges as a ROS 2 driver publishes them: metres, `inf` for no return.
+fn ros2_ranges(spec: &LaserSpec, s: &Scan) -> Vec<f32> {
+    s.ranges_mm
+        .iter()
+        .map(|r| {
+            if *r >= spec.dmin_mm {
+                *r as f32 / 1000.0
+            } else {
+                f32::INFINITY
+            }
+        })
+        .collect()
+}
 
 #[test]
 fn a_ros2_bag_of_laser_scans_reads_and_replays() {
@@ -29,17 +47,7 @@ fn a_ros2_bag_of_laser_scans_reads_and_replays() {
     let amin = spec.angle_rad(spec.amin) as f32;
     let inc = spec.angle_increment_rad() as f32;
     for (k, s) in scans.iter().enumerate() {
-        let ranges: Vec<f32> = s
-            .ranges_mm
-            .iter()
-            .map(|r| {
-                if *r >= spec.dmin_mm {
-                    *r as f32 / 1000.0
-                } else {
-                    f32::INFINITY
-                }
-            })
-            .collect();
+        let ranges = ros2_ranges(&spec, s);
         let t = (s.stamp_s * 1e9) as u64;
         for (ch, data) in [
             (scan_ch, cdr(s.stamp_s, amin, inc, &ranges)),
@@ -105,4 +113,65 @@ fn a_ros2_bag_of_laser_scans_reads_and_replays() {
         scans.len()
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 17: `ros2 bag record -s mcap` and the official writers compress their chunks (zstd by
+/// default, lz4 on request); such a bag replays to the very trajectory of the same bag stored
+/// uncompressed.
+#[test]
+fn zstd_and_lz4_bags_replay_to_the_trajectory_of_the_uncompressed_bag() {
+    let (_, mut sim) = load_sim(Path::new("scenarios/paper-arena.toml"), None).unwrap();
+    sim.command(WheelCmd::new(-0.05, 0.05)).unwrap();
+    let spec = sim.spec().clone();
+    let scans: Vec<_> = (0..40).map(|_| sim.next_scan().unwrap()).collect();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay_ros2_compressed");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let plain = dir.join("plain.mcap");
+    let (mut w, schema) = bag_writer(&plain);
+    let ch = w
+        .add_channel(schema, "/scan", "cdr", &BTreeMap::new())
+        .unwrap();
+    let amin = spec.angle_rad(spec.amin) as f32;
+    let inc = spec.angle_increment_rad() as f32;
+    for (k, s) in scans.iter().enumerate() {
+        let data = cdr(s.stamp_s, amin, inc, &ros2_ranges(&spec, s));
+        write_message(&mut w, ch, k as u32, (s.stamp_s * 1e9) as u64, &data);
+    }
+    w.finish().unwrap();
+    assert!(chunk_compressions(&plain).iter().all(String::is_empty));
+
+    let sets = [
+        "slam.resolution_m=0.01".to_string(),
+        "start=[1.0, 0.2, 90.0]".into(),
+    ];
+    let trajectory = |bag: &Path| {
+        let (replay, _) = replay_log(bag, &sets, false, |_, _| {}).unwrap();
+        replay.slam.trajectory().to_vec()
+    };
+    let expected = trajectory(&plain);
+    assert_eq!(expected.len(), scans.len());
+    for (name, compression) in [
+        ("zstd", mcap::Compression::Zstd),
+        ("lz4", mcap::Compression::Lz4),
+    ] {
+        let bag = dir.join(format!("{name}.mcap"));
+        copy_compressed(&plain, &bag, Some(compression));
+        let chunks = chunk_compressions(&bag);
+        assert!(
+            !chunks.is_empty() && chunks.iter().all(|c| c == name),
+            "{chunks:?}"
+        );
+        let got = trajectory(&bag);
+        assert_eq!(got.len(), expected.len(), "{name}");
+        for (a, b) in got.iter().zip(&expected) {
+            assert!(
+                a.stamp_s == b.stamp_s && a.pose == b.pose,
+                "{name}: at {} s {} against {} uncompressed",
+                b.stamp_s,
+                a.pose,
+                b.pose
+            );
+        }
+    }
 }

@@ -1,6 +1,6 @@
 //! A closed-loop run in the simulator recorded with `odoless run --record` replays to the
 //! trajectory the run estimated: the recording holds the scenario's SLAM parameters and start
-//! pose, and the replay starts from them.
+//! pose, and the replay starts from them. The recording takes at most 3 MB.
 
 use odoless::logs::replay::replay_log;
 use std::path::Path;
@@ -44,6 +44,10 @@ fn a_sim_recording_replays_to_the_identical_trajectory() {
         .output()
         .unwrap();
     assert!(rec.exists(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Issue 17: compressed, with its scans packed, the whole run takes at most 3 MB (it took
+    // 21.8 MB before).
+    let size = std::fs::metadata(&rec).unwrap().len();
+    assert!(size <= 3_000_000, "the recording takes {size} bytes");
     // The recording holds the run's SLAM parameters and start pose: no override needed.
     let (replay, _) = replay_log(&rec, &[], false, |_, _| {}).unwrap();
     let recorded = estimated_poses(&rec);

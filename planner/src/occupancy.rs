@@ -72,6 +72,13 @@ impl Update {
         self.changed_cells == 0
     }
 
+    /// Adds what `other` changed.
+    fn absorb(&mut self, other: Update) {
+        self.changed_cells += other.changed_cells;
+        self.newly_blocked += other.newly_blocked;
+        self.newly_free += other.newly_free;
+    }
+
     fn record(&mut self, before: CellClass, after: CellClass) {
         if before != after {
             self.changed_cells += 1;
@@ -142,6 +149,9 @@ fn any_set(bits: &[u64], i0: usize, i1: usize) -> bool {
 /// error instead of an allocation failure.
 const MAX_CELLS: usize = 1 << 27;
 
+/// The side of the blocks [`Occupancy::set_obstacles`] recomputes a window for, cells.
+const SET_BLOCK: usize = 64;
+
 /// Slack on the squared radius so that a cell exactly at the radius counts as inside.
 const RADIUS_SLACK: f64 = 1e-9;
 
@@ -149,6 +159,18 @@ impl Occupancy {
     /// An empty matrix: every cell never observed, hence free (or [`CellClass::Unknown`] when
     /// `unknown_blocked`). `inflation_m` is the safety-zone radius, metres.
     pub fn new(
+        geometry: GridGeometry,
+        inflation_m: f64,
+        unknown_blocked: bool,
+    ) -> Result<Self, PlanError> {
+        let mut occ = Self::unclassified(geometry, inflation_m, unknown_blocked)?;
+        occ.rebuild();
+        Ok(occ)
+    }
+
+    /// [`Self::new`] before its classes are computed (every cell free): what the
+    /// constructors fill in before the one distance transform they need.
+    fn unclassified(
         geometry: GridGeometry,
         inflation_m: f64,
         unknown_blocked: bool,
@@ -190,7 +212,7 @@ impl Occupancy {
             }
         }
         let n = geometry.len();
-        let mut occ = Self {
+        Ok(Self {
             geometry,
             inflation_m,
             unknown_blocked,
@@ -201,9 +223,7 @@ impl Occupancy {
             radius2_cells,
             disc,
             components: OnceLock::new(),
-        };
-        occ.rebuild();
-        Ok(occ)
+        })
     }
 
     /// An empty matrix using the params' inflation (robot radius + margin) and unknown-cell policy.
@@ -220,7 +240,7 @@ impl Occupancy {
         inflation_m: f64,
         unknown_blocked: bool,
     ) -> Result<Self, PlanError> {
-        let mut occ = Self::new(geometry, inflation_m, unknown_blocked)?;
+        let mut occ = Self::unclassified(geometry, inflation_m, unknown_blocked)?;
         for p in points {
             if let Some(i) = occ.index_of_point(*p) {
                 occ.seen[i] = Seen::Obstacle;
@@ -245,7 +265,7 @@ impl Occupancy {
                 geometry.height
             )));
         }
-        let mut occ = Self::new(geometry, inflation_m, false)?;
+        let mut occ = Self::unclassified(geometry, inflation_m, false)?;
         for (s, b) in occ.seen.iter_mut().zip(blocked) {
             *s = if *b { Seen::Obstacle } else { Seen::Free };
         }
@@ -424,14 +444,17 @@ impl Occupancy {
     }
 
     /// Recomputes every class from what was observed (a full distance transform).
-    fn rebuild(&mut self) {
+    fn rebuild(&mut self) -> Update {
         let (w, h) = (self.geometry.width as usize, self.geometry.height as usize);
         let d2 = squared_edt(w, h, |i| self.is_source(self.seen[i]));
+        let mut update = Update::default();
         for (i, d) in d2.iter().enumerate() {
             let class = self.class_for(self.seen[i], *d);
+            update.record(self.class[i], class);
             self.set_class(i, class);
         }
         self.components = OnceLock::new();
+        update
     }
 
     /// Adds obstacle points (world metres); only the cells within the inflation radius of new
@@ -475,6 +498,55 @@ impl Occupancy {
         update
     }
 
+    /// Makes `points` (world metres; outside the grid ignored) the only obstacles and every
+    /// other cell never observed: the matrix [`Self::from_points`] would build on this one's
+    /// geometry, computed only around the cells that change, a window per block of
+    /// [`SET_BLOCK`] cells that holds such cells. A map re-read after a few scans has lost or
+    /// gained a few cells near the robot, and a distance transform over the whole matrix
+    /// (3 million cells on a 30 m floor) is what re-reading cost.
+    pub fn set_obstacles(&mut self, points: &[Point2<f64>]) -> Update {
+        let n = self.seen.len();
+        let mut wanted = vec![0u64; n.div_ceil(64)];
+        for p in points {
+            if let Some(i) = self.index_of_point(*p) {
+                wanted[i >> 6] |= 1 << (i & 63);
+            }
+        }
+        let w = self.geometry.width as usize;
+        let mut blocks: std::collections::BTreeMap<(usize, usize), [i32; 4]> =
+            std::collections::BTreeMap::new();
+        for (i, s) in self.seen.iter_mut().enumerate() {
+            let want = if wanted[i >> 6] >> (i & 63) & 1 != 0 {
+                Seen::Obstacle
+            } else {
+                Seen::Never
+            };
+            if *s == want {
+                continue;
+            }
+            *s = want;
+            let (c, r) = ((i % w) as i32, (i / w) as i32);
+            let b = blocks
+                .entry((i / w / SET_BLOCK, i % w / SET_BLOCK))
+                .or_insert([c, r, c, r]);
+            *b = [b[0].min(c), b[1].min(r), b[2].max(c), b[3].max(r)];
+        }
+        // Windows that would cover the matrix more than once over cost more than one
+        // transform of it (a small arena, or changes everywhere).
+        let side = SET_BLOCK + 4 * self.reach_cells() as usize;
+        if blocks.len() * side * side >= n {
+            return self.rebuild();
+        }
+        let mut update = Update::default();
+        for b in blocks.into_values() {
+            update.absorb(self.recompute_window(b));
+        }
+        if !update.is_empty() {
+            self.components = OnceLock::new();
+        }
+        update
+    }
+
     /// Marks cells as observed (e.g. swept by a laser beam without a return). Obstacle cells stay
     /// obstacles. When unknown cells are blocked, each newly observed cell stops being blocked
     /// and the safety zone is recomputed in a window around the changed cells only.
@@ -506,12 +578,17 @@ impl Occupancy {
         update
     }
 
+    /// Cells from a changed cell beyond which no class can change: the radius, rounded up.
+    fn reach_cells(&self) -> i32 {
+        self.radius2_cells.sqrt().floor() as i32 + 1
+    }
+
     /// Recomputes the classes of the cells within the inflation radius of the cell box `b`
     /// (`[c0, r0, c1, r1]`), from a distance transform over a window twice as wide: any source
     /// within the radius of a recomputed cell lies in that window, so the result is exact.
     fn recompute_window(&mut self, b: [i32; 4]) -> Update {
         let (w, h) = (self.geometry.width as i32, self.geometry.height as i32);
-        let reach = self.radius2_cells.sqrt().floor() as i32 + 1;
+        let reach = self.reach_cells();
         let clip = |b: [i32; 4], m: i32| {
             [
                 (b[0] - m).max(0),
@@ -687,6 +764,33 @@ mod tests {
             prop_assert_eq!(&inc.blocked_t, &reference.blocked_t);
             let changed = before.iter().zip(inc.classes()).filter(|(a, b)| a != b).count();
             prop_assert!(changed <= u1.changed_cells + u2.changed_cells);
+        }
+
+        /// Setting the obstacles of a matrix that has been added to and observed gives the
+        /// matrix built afresh from them: obstacles that went are gone with their zones,
+        /// observations forgotten, new ones in.
+        #[test]
+        fn set_obstacles_equals_building_afresh(
+            w in 5u32..160, h in 5u32..160, r_m in 0.0..0.08f64, unknown_blocked: bool,
+            first in proptest::collection::vec((0.0..1.6f64, 0.0..1.6f64), 0..40),
+            then in proptest::collection::vec((0.0..1.6f64, 0.0..1.6f64), 0..40),
+            observed in proptest::collection::vec((0i32..160, 0i32..160), 0..60),
+        ) {
+            let g = geom(w, h);
+            let to_pts = |v: &[(f64, f64)]| v.iter().map(|&(x, y)| Point2::new(x, y)).collect::<Vec<_>>();
+            let (first, then) = (to_pts(&first), to_pts(&then));
+            let cells: Vec<Cell> = observed.iter().map(|&(c, r)| Cell::new(c, r)).collect();
+            let mut inc = Occupancy::from_points(g, &first, r_m, unknown_blocked).unwrap();
+            inc.mark_observed(&cells);
+            let before = inc.classes().to_vec();
+            let u = inc.set_obstacles(&then);
+            let fresh = Occupancy::from_points(g, &then, r_m, unknown_blocked).unwrap();
+            prop_assert_eq!(inc.classes(), fresh.classes());
+            prop_assert_eq!(&inc.seen, &fresh.seen);
+            prop_assert_eq!(&inc.blocked, &fresh.blocked);
+            prop_assert_eq!(&inc.blocked_t, &fresh.blocked_t);
+            let changed = before.iter().zip(inc.classes()).filter(|(a, b)| a != b).count();
+            prop_assert!(changed <= u.changed_cells);
         }
     }
 }

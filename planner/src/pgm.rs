@@ -35,6 +35,28 @@ pub enum MapError {
         /// What is wrong.
         reason: String,
     },
+    /// A ROS `map.yaml` line is malformed or holds a value out of range.
+    #[error("{path}:{line}: `{key}`: {reason}")]
+    BadYaml {
+        /// The yaml file.
+        path: PathBuf,
+        /// Its line, from 1.
+        line: usize,
+        /// The key on that line (the whole line when it has none).
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A ROS `map.yaml` lacks a key it must have.
+    #[error("{path}: no `{key}` key (a ROS map.yaml needs {needed})")]
+    MissingYamlKey {
+        /// The yaml file.
+        path: PathBuf,
+        /// The missing key.
+        key: &'static str,
+        /// Every key it needs.
+        needed: &'static str,
+    },
     /// The JSON sidecar is malformed or disagrees with the image.
     #[error("bad map sidecar {path}: {reason}")]
     BadSidecar {
@@ -48,9 +70,10 @@ pub enum MapError {
 /// A map read from disk.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MapFile {
-    /// The map's name: the file stem (without `.pgm`).
+    /// The map's name: the file stem (without `.pgm`, or `.yaml` for a ROS map).
     pub name: String,
-    /// Grid placement: origin (0, 0), the sidecar's resolution.
+    /// Grid placement: for a bare PGM origin (0, 0) and the sidecar's resolution; for a ROS
+    /// `map.yaml` its origin and resolution.
     pub geometry: GridGeometry,
     /// Blocked cells, row-major in grid order (row 0 at the bottom).
     pub blocked: Vec<bool>,
@@ -78,6 +101,31 @@ struct Sidecar {
 /// Parses binary PGM bytes into `(width, height, blocked)`, blocked in *image* order (row 0 at
 /// the top).
 pub fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<bool>), String> {
+    let image = parse_pgm_samples(bytes)?;
+    let blocked = image
+        .samples
+        .iter()
+        .map(|&v| 2 * u32::from(v) < image.maxval + 1)
+        .collect();
+    Ok((image.width, image.height, blocked))
+}
+
+/// A binary PGM's samples as stored, for readers that apply their own thresholds (a ROS
+/// `map.yaml`'s `occupied_thresh` and `free_thresh`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PgmImage {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// The largest sample value the header allows (255 for 8-bit files).
+    pub maxval: u32,
+    /// The samples in *image* order (row 0 at the top).
+    pub samples: Vec<u16>,
+}
+
+/// Parses binary PGM bytes into their samples.
+pub fn parse_pgm_samples(bytes: &[u8]) -> Result<PgmImage, String> {
     let mut pos = 0usize;
     let mut token = || -> Result<String, String> {
         loop {
@@ -133,17 +181,30 @@ pub fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<bool>), String> {
             data.len()
         ));
     }
-    let blocked = (0..n)
+    let samples = (0..n)
         .map(|i| {
-            let v = if bytes_per == 1 {
-                u32::from(data[i])
+            if bytes_per == 1 {
+                u16::from(data[i])
             } else {
-                u32::from(data[2 * i]) << 8 | u32::from(data[2 * i + 1])
-            };
-            2 * v < maxval + 1
+                u16::from(data[2 * i]) << 8 | u16::from(data[2 * i + 1])
+            }
         })
         .collect();
-    Ok((width, height, blocked))
+    Ok(PgmImage {
+        width,
+        height,
+        maxval,
+        samples,
+    })
+}
+
+/// Cells in image order (row 0 at the top) reordered into grid order (row 0 at the bottom).
+pub(crate) fn image_to_grid_order<T: Copy>(width: u32, height: u32, image: &[T]) -> Vec<T> {
+    let (w, h) = (width as usize, height as usize);
+    (0..h)
+        .rev()
+        .flat_map(|row| image[row * w..(row + 1) * w].iter().copied())
+        .collect()
 }
 
 /// The sidecar path for a map: `NAME.json` beside `NAME.pgm`, or for `NAME.raw.pgm` also
@@ -203,12 +264,7 @@ pub fn load_map(pgm: &Path) -> Result<MapFile, MapError> {
         }
     };
     let resolution_m = meta.as_ref().map_or(DEFAULT_RESOLUTION_M, |m| m.resolution);
-    let (w, h) = (width as usize, height as usize);
-    let mut blocked = vec![false; w * h];
-    for row in 0..h {
-        let iy = h - 1 - row;
-        blocked[iy * w..(iy + 1) * w].copy_from_slice(&image[row * w..(row + 1) * w]);
-    }
+    let blocked = image_to_grid_order(width, height, &image);
     let name = pgm
         .file_name()
         .and_then(|s| s.to_str())

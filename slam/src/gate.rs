@@ -43,9 +43,12 @@ pub fn constraint_ratio(points: &[ScanPoint]) -> f64 {
     const RUN_POINTS: usize = 5;
     let neighbours = |a: &ScanPoint, b: &ScanPoint| {
         let gap = (b.local - a.local).norm();
-        let arc = a.range_m.min(b.range_m)
-            * (b.local.y.atan2(b.local.x) - a.local.y.atan2(a.local.x)).abs();
-        gap < 0.05_f64.max(2.5 * arc)
+        // Most neighbours lie within 5 cm: the arc (two arc tangents) only for the others.
+        gap < 0.05
+            || gap
+                < 2.5
+                    * a.range_m.min(b.range_m)
+                    * (b.local.y.atan2(b.local.x) - a.local.y.atan2(a.local.x)).abs()
     };
     let mut info = Matrix2::<f64>::zeros();
     let mut start = 0;

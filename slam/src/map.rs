@@ -98,6 +98,17 @@ struct Tile {
     stamps: Option<Box<[u32; TILE_CELLS]>>,
 }
 
+/// The cells whose occupancy changed since the score grid last read them.
+#[derive(Clone, Debug, Default)]
+struct Dirty {
+    /// Everything (the grid was re-laid).
+    all: bool,
+    /// Per tile slot, the rectangle of its changed cells.
+    rects: Vec<Option<CellRect>>,
+    /// The slots with a rectangle, in the order they were first marked.
+    slots: Vec<usize>,
+}
+
 /// What every tile holds, in one allocation.
 #[derive(Clone, Debug)]
 struct TileCells {
@@ -123,17 +134,20 @@ impl Tile {
         }
     }
 
-    /// Sets the value of cell `i` and its occupancy bit against threshold `above`.
+    /// Sets the value of cell `i` and its occupancy bit against threshold `above`; whether
+    /// the bit changed.
     #[inline]
-    fn set(&mut self, i: usize, value: f32, above: f32) {
+    fn set(&mut self, i: usize, value: f32, above: f32) -> bool {
         self.cells.values[i] = value;
         let word = &mut self.cells.occupied[i >> TILE_BITS];
         let bit = 1u64 << (i & TILE_MASK);
+        let was = *word & bit != 0;
         if value > above {
             *word |= bit;
         } else {
             *word &= !bit;
         }
+        was != (value > above)
     }
 
     /// Heap bytes held.
@@ -184,7 +198,9 @@ pub struct Map {
     clamp: f32,
     occupied_above: f32,
     scans: u32,
-    dirty: Option<CellRect>,
+    dirty: Dirty,
+    /// The cells the last scan's returns and surfaces fell in (inside the grid).
+    last_scan_cells: Vec<Cell>,
     grow_margin_m: f64,
     free_margin_m: f64,
 }
@@ -215,7 +231,8 @@ impl Map {
                 MapKind::LogOdds => params.log_odds_occupied,
             },
             scans: 0,
-            dirty: None,
+            dirty: Dirty::default(),
+            last_scan_cells: Vec::new(),
             grow_margin_m: 0.5,
             free_margin_m: params.log_odds_free_margin_m,
         }
@@ -413,10 +430,57 @@ impl Map {
             .collect()
     }
 
-    /// Returns and clears the rectangle of cells changed since the last call, in the current
-    /// grid's cells. After growth it covers the whole grid.
-    pub fn take_dirty(&mut self) -> Option<CellRect> {
-        self.dirty.take()
+    /// Returns and clears the cells whose occupancy changed since the last call, in the
+    /// current grid's cells: one rectangle per tile that holds such cells, in tile order, or
+    /// the whole grid after growth; empty when nothing changed. What the score grid reads
+    /// is the occupancy alone, and once the walls are known a scan flips a few cells along
+    /// them: a rectangle of every cell a scan touched would be the whole room each time.
+    pub fn take_dirty(&mut self) -> Vec<CellRect> {
+        let d = &mut self.dirty;
+        if std::mem::take(&mut d.all) {
+            for slot in d.slots.drain(..) {
+                d.rects[slot] = None;
+            }
+            return (!self.geometry.is_empty())
+                .then(|| CellRect {
+                    min: Cell::new(0, 0),
+                    max: Cell::new(
+                        self.geometry.width as i32 - 1,
+                        self.geometry.height as i32 - 1,
+                    ),
+                })
+                .into_iter()
+                .collect();
+        }
+        d.slots.sort_unstable();
+        d.slots
+            .drain(..)
+            .filter_map(|slot| d.rects[slot].take())
+            .collect()
+    }
+
+    /// The cells the last scan written fell in, its returns' and its surfaces' (grid cells,
+    /// in the order written, repeats kept): the only cells whose value that scan raised, so
+    /// that a reader of the obstacles can look at them instead of the whole map.
+    pub fn last_scan_cells(&self) -> &[Cell] {
+        &self.last_scan_cells
+    }
+
+    /// Notes that grid cell `c` (inside the grid) changed its occupancy.
+    fn mark_dirty(&mut self, c: Cell) {
+        let d = &mut self.dirty;
+        if d.all {
+            return;
+        }
+        let (x, y) = (c.ix as usize + self.shift.0, c.iy as usize + self.shift.1);
+        let slot = (y >> TILE_BITS) * self.tile_cols + (x >> TILE_BITS);
+        match &mut d.rects[slot] {
+            Some(r) => r.include(c),
+            none => {
+                *none = Some(CellRect::of(c));
+                d.slots.push(slot);
+            }
+        }
     }
 
     /// Writes one scan: `points` in the sensor frame, the sensor at `pose` (paper eq. 1).
@@ -446,59 +510,63 @@ impl Map {
         self.scans = self.scans.wrapping_add(1).max(1);
         let stamp = self.scans;
         let g = self.geometry;
-        let mut touched = CellRect::of(g.cell_of(world[0]));
+        self.last_scan_cells.clear();
+        for p in world.iter().chain(&surface) {
+            let c = g.cell_of(*p);
+            if g.contains(c) {
+                self.last_scan_cells.push(c);
+            }
+        }
         match self.kind {
             MapKind::Hits => {
                 let above = self.occupied_above;
-                for p in world.iter().chain(&surface) {
-                    let c = g.cell_of(*p);
-                    if let Some((tile, i)) = self.tile_mut(c) {
-                        tile.set(i, tile.cells.values[i] + 1.0, above);
-                        touched.include(c);
+                for i in 0..self.last_scan_cells.len() {
+                    let c = self.last_scan_cells[i];
+                    if let Some((tile, i)) = self.tile_mut(c)
+                        && tile.set(i, tile.cells.values[i] + 1.0, above)
+                    {
+                        self.mark_dirty(c);
                     }
                 }
             }
             MapKind::LogOdds => {
                 let (hit, miss, clamp) = (self.hit, self.miss, self.clamp);
-                for p in world.iter().chain(&surface) {
-                    let c = g.cell_of(*p);
+                for i in 0..self.last_scan_cells.len() {
+                    let c = self.last_scan_cells[i];
                     if self.update_once(c, stamp, |v| (v + hit).min(clamp)) {
-                        touched.include(c);
+                        self.mark_dirty(c);
                     }
                 }
                 let start = g.cell_of(origin);
-                touched.include(start);
                 for k in 0..world.len() {
                     let Some(free_end) = free_end(&world, k, origin, self.free_margin_m) else {
                         continue;
                     };
                     let end = g.cell_of(free_end);
                     trace_ray(start, end, |c| {
-                        self.update_once(c, stamp, |v| (v + miss).max(-clamp));
+                        if self.update_once(c, stamp, |v| (v + miss).max(-clamp)) {
+                            self.mark_dirty(c);
+                        }
                     });
                 }
             }
         }
-        self.dirty = Some(match self.dirty {
-            Some(d) => d.union(&touched),
-            None => touched,
-        });
     }
 
     /// Log-odds: applies `change` to grid cell `c` unless scan `stamp` already changed it, so
-    /// that a cell moves at most once per scan however many beams cross it. Whether `c` lies
-    /// in the grid.
+    /// that a cell moves at most once per scan however many beams cross it. Whether the cell's
+    /// occupancy changed (false outside the grid).
     fn update_once(&mut self, c: Cell, stamp: u32, change: impl Fn(f32) -> f32) -> bool {
         let above = self.occupied_above;
         let Some((tile, i)) = self.tile_mut(c) else {
             return false;
         };
         let stamps = tile.stamps.get_or_insert_with(zeroed_stamps);
-        if stamps[i] != stamp {
-            stamps[i] = stamp;
-            tile.set(i, change(tile.cells.values[i]), above);
+        if stamps[i] == stamp {
+            return false;
         }
-        true
+        stamps[i] = stamp;
+        tile.set(i, change(tile.cells.values[i]), above)
     }
 
     /// Grows the grid, by whole cells, so that every point and the sensor lie inside it.
@@ -593,10 +661,11 @@ impl Map {
             offset.iy.rem_euclid(TILE) as usize,
         );
         self.cells_width = (geometry.len(), geometry.width as usize);
-        self.dirty = Some(CellRect {
-            min: Cell::new(0, 0),
-            max: Cell::new(geometry.width as i32 - 1, geometry.height as i32 - 1),
-        });
+        self.dirty = Dirty {
+            all: true,
+            rects: vec![None; self.tiles.len()],
+            slots: Vec::new(),
+        };
     }
 }
 
@@ -905,10 +974,10 @@ mod tests {
                     assert_eq!(grew, only, "{kind:?} {res}: {old:?} {new:?}");
                     assert_eq!(
                         m.take_dirty(),
-                        Some(CellRect {
+                        vec![CellRect {
                             min: Cell::new(0, 0),
                             max: Cell::new(new.width as i32 - 1, new.height as i32 - 1),
-                        })
+                        }]
                     );
                     for iy in 0..old.height as i32 {
                         for ix in 0..old.width as i32 {

@@ -123,16 +123,18 @@ pub struct SlamParams {
     /// centimetres: thinning by distance keeps every far point (unlike a stride) and drops only
     /// near points that land in the same square. Default 0.015 (paper: 0).
     pub localisation_voxel_m: f64,
-    /// Half-width of a small window searched first around the prediction, m; 0 (default)
-    /// searches the normal window straight away. Where consecutive poses are far apart (a
-    /// log that keeps a scan per metre) the normal window must hold every step, and a window
-    /// that wide costs most of the update and holds the wrong answers of a corridor or a
+    /// Half-width of a small window searched first around the prediction, m; 0 searches the
+    /// normal window straight away (the paper). Default 0.02: at 40 Hz the constant-velocity
+    /// prediction is millimetres off, and a window of ±2 cm and ±1° holds 11 rotations where
+    /// the normal one holds 51, which is most of a closed-loop update's cost. Where
+    /// consecutive poses are far apart (a log that keeps a scan per metre) the normal window
+    /// must hold every step, and a window that wide costs most of the update and holds the wrong answers of a corridor or a
     /// rectilinear room; most steps are predicted to within a few decimetres, and the small
     /// window finds them at a fraction of the cost. Its answer stands when its optimum lies
     /// inside it and its fit is at least `first_window_fit_ratio` of the recent fits; otherwise
     /// the normal window is searched as without it.
     pub first_window_linear_m: f64,
-    /// Half-width of the first window's rotation, rad. Default 0 (no first window).
+    /// Half-width of the first window's rotation, rad. Default 1° (paper: 0, no first window).
     pub first_window_angular_rad: f64,
     /// The first window's answer stands when its fit is at least this fraction of the median
     /// fit of the last 5 trusted matches. Default 0.9.
@@ -243,8 +245,8 @@ impl Default for SlamParams {
             insert_min_rotation_rad: 0.35,
             localisation_stride: 1,
             localisation_voxel_m: 0.015,
-            first_window_linear_m: 0.0,
-            first_window_angular_rad: 0.0,
+            first_window_linear_m: 0.02,
+            first_window_angular_rad: 1f64.to_radians(),
             first_window_fit_ratio: 0.9,
             first_window_check_ratio: 0.7,
             window_linear_m: 0.05,
@@ -294,6 +296,8 @@ impl SlamParams {
             min_points: 1,
             border_searches: 0,
             relocalise: false,
+            first_window_linear_m: 0.0,
+            first_window_angular_rad: 0.0,
             surface_max_gap_m: 0.0,
             insert_min_translation_m: 0.0,
             insert_min_rotation_rad: 0.0,

@@ -431,7 +431,7 @@ impl ScoreGrid {
         );
         grid.relayout(*map.geometry(), map.lattice_offset());
         if let Some(all) = grid.lattice.all() {
-            grid.recompute(map, all);
+            grid.recompute(map, &[all]);
         }
         grid
     }
@@ -484,28 +484,32 @@ impl ScoreGrid {
             }
             grid.levels[0].write(&lattice, slot, &span, &scratch, nonzero);
         }
-        grid.pool(all);
+        grid.pool(&[all]);
         grid
     }
 
-    /// Brings the grid up to date with `map` after inserts: only the changed rectangle (and what
-    /// depends on it) is recomputed, unless the map grew.
+    /// Brings the grid up to date with `map` after inserts: only around the cells whose
+    /// occupancy changed (and what depends on them) is recomputed, unless the map grew.
     pub fn update(&mut self, map: &mut Map) {
-        let Some(dirty) = map.take_dirty() else {
+        let dirty = map.take_dirty();
+        if dirty.is_empty() {
             return;
-        };
+        }
         let (geometry, offset) = (*map.geometry(), map.lattice_offset());
         if geometry != self.geometry || offset != self.lattice.offset {
             self.relayout(geometry, offset);
             if let Some(all) = self.lattice.all() {
-                self.recompute(map, all);
+                self.recompute(map, &[all]);
             }
             return;
         }
         let reach = self.kernel.reach;
-        if let Some(r) = dirty.expanded(reach, reach).clipped(&self.geometry) {
-            self.recompute(map, r);
-        }
+        let rects = merged(
+            dirty
+                .iter()
+                .filter_map(|d| d.expanded(reach, reach).clipped(&self.geometry)),
+        );
+        self.recompute(map, &rects);
     }
 
     /// Lays the grid out over `geometry` (the map's cell (0, 0) at `offset` on the lattice),
@@ -529,16 +533,16 @@ impl ScoreGrid {
         self.lattice = new;
     }
 
-    /// Recomputes level 0 on `rect` (grid cells, inside the grid) from the map, then the
-    /// pyramid above it.
-    fn recompute(&mut self, map: &Map, rect: CellRect) {
+    /// Recomputes level 0 on `rects` (grid cells, inside the grid) from the map, then the
+    /// pyramid above them.
+    fn recompute(&mut self, map: &Map, rects: &[CellRect]) {
         let lattice = self.lattice;
         let k = self.kernel.reach as usize;
         // The grid in the index frame, inclusive.
         let (gx0, gy0) = lattice.shift;
         let (gx1, gy1) = (gx0 + lattice.width - 1, gy0 + lattice.height - 1);
         let mut scratch = zeroed_tile::<u8>();
-        for (slot, span) in lattice.tiles_of(rect) {
+        for (slot, span) in rects.iter().flat_map(|&r| lattice.tiles_of(r)) {
             // The occupied cells that can reach the span: within the kernel's reach, in the
             // grid, read a tile row (one word) at a time.
             let (sx0, sx1) = (span.x0.saturating_sub(k).max(gx0), (span.x1 + k).min(gx1));
@@ -567,158 +571,161 @@ impl ScoreGrid {
             let nonzero = stamped && any_nonzero(&scratch[..], &span);
             self.levels[0].write(&lattice, slot, &span, &scratch, nonzero);
         }
-        self.pool(rect);
+        self.pool(rects);
     }
 
     /// Recomputes the pooled levels and the quads over everything that depends on level-0
-    /// cells in `rect`: level h on `rect` grown by 2^h − 1 cells towards −x and −y.
-    fn pool(&mut self, rect: CellRect) {
-        if self.is_tiled() {
-            self.pool_tiled(rect);
-        } else {
-            self.pool_dense(rect);
-        }
-    }
-
-    /// [`Self::pool`] on dense planes, row by row over slices, so that the maxima vectorise.
-    fn pool_dense(&mut self, rect: CellRect) {
-        let g = self.geometry;
-        let (w, h) = (g.width as usize, g.height as usize);
-        let zeros = vec![0u8; w];
+    /// cells in `rects`: level h on each grown by 2^h − 1 cells towards −x and −y (merged
+    /// where they overlap, so that no cell is pooled twice over).
+    fn pool(&mut self, rects: &[CellRect]) {
+        // The tiled pooling's scratch tiles, for every level and rectangle.
+        let mut scratch = self
+            .is_tiled()
+            .then(|| (zeroed_tile::<u8>(), zeroed_tile::<u32>()));
         for level in 1..=self.levels.len() {
-            let half = 1usize << (level - 1);
             let reach = (1i32 << level) - 1;
-            let Some(r) = rect.expanded(reach, 0).clipped(&g) else {
-                continue;
-            };
-            let (x0, x1) = (r.min.ix as usize, r.max.ix as usize + 1);
-            let (lower, upper) = self.levels.split_at_mut(level);
-            let prev = dense(&lower[level - 1]);
-            let mut cur = upper.first_mut().map(dense_mut);
-            let quads = dense_mut(&mut self.quads[level - 1]);
-            for iy in r.min.iy as usize..=r.max.iy as usize {
-                let (a, b) = (
-                    padded_row(prev, iy, w, h, &zeros),
-                    padded_row(prev, iy + half, w, h, &zeros),
-                );
-                // Columns whose right half lies inside the grid, then the rest.
-                let split = x1.min(w.saturating_sub(half)).max(x0);
-                if let Some(cur) = cur.as_mut() {
-                    let out = &mut cur[iy * w..(iy + 1) * w];
-                    for x in x0..split {
-                        out[x] = a[x].max(a[x + half]).max(b[x]).max(b[x + half]);
-                    }
-                    for x in split..x1 {
-                        out[x] = a[x].max(b[x]);
-                    }
-                }
-                let out = &mut quads[iy * w..(iy + 1) * w];
-                for x in x0..split {
-                    out[x] = pack(a[x], a[x + half], b[x], b[x + half]);
-                }
-                for x in split..x1 {
-                    out[x] = pack(a[x], 0, b[x], 0);
+            let grown = merged(
+                rects
+                    .iter()
+                    .filter_map(|r| r.expanded(reach, 0).clipped(&self.geometry)),
+            );
+            for r in grown {
+                match scratch.as_mut() {
+                    Some(scratch) => self.pool_tiled(level, r, scratch),
+                    None => self.pool_dense(level, r),
                 }
             }
         }
     }
 
-    /// [`Self::pool`] on tiled planes, a tile at a time. The cells `c + (2^(h−1), 0)` etc. of
-    /// a tile's cells lie in the tiles `q` and `q + 1` columns (rows) on, `q` = 2^(h−1) / 64,
-    /// at a fixed column (row) offset: each source row is two tile rows side by side, and a
+    /// [`Self::pool`] of level `level` over `r` on dense planes, row by row over slices, so
+    /// that the maxima vectorise.
+    fn pool_dense(&mut self, level: usize, r: CellRect) {
+        let g = self.geometry;
+        let (w, h) = (g.width as usize, g.height as usize);
+        let zeros = vec![0u8; w];
+        let half = 1usize << (level - 1);
+        let (x0, x1) = (r.min.ix as usize, r.max.ix as usize + 1);
+        let (lower, upper) = self.levels.split_at_mut(level);
+        let prev = dense(&lower[level - 1]);
+        let mut cur = upper.first_mut().map(dense_mut);
+        let quads = dense_mut(&mut self.quads[level - 1]);
+        for iy in r.min.iy as usize..=r.max.iy as usize {
+            let (a, b) = (
+                padded_row(prev, iy, w, h, &zeros),
+                padded_row(prev, iy + half, w, h, &zeros),
+            );
+            // Columns whose right half lies inside the grid, then the rest.
+            let split = x1.min(w.saturating_sub(half)).max(x0);
+            if let Some(cur) = cur.as_mut() {
+                let out = &mut cur[iy * w..(iy + 1) * w];
+                for x in x0..split {
+                    out[x] = a[x].max(a[x + half]).max(b[x]).max(b[x + half]);
+                }
+                for x in split..x1 {
+                    out[x] = a[x].max(b[x]);
+                }
+            }
+            let out = &mut quads[iy * w..(iy + 1) * w];
+            for x in x0..split {
+                out[x] = pack(a[x], a[x + half], b[x], b[x + half]);
+            }
+            for x in split..x1 {
+                out[x] = pack(a[x], 0, b[x], 0);
+            }
+        }
+    }
+
+    /// [`Self::pool`] of level `level` over `r` on tiled planes, a tile at a time (`scratch`:
+    /// two tiles to compute unallocated ones in). The cells `c + (2^(h−1), 0)` etc. of a
+    /// tile's cells lie in the tiles `q` and `q + 1` columns (rows) on, `q` = 2^(h−1) / 64, at
+    /// a fixed column (row) offset: each source row is two tile rows side by side, and a
     /// row of the tile is computed from four slices in one vectorised pass. Cells outside the
     /// grid hold 0 in every allocated tile (nothing writes there), as the dense pooling's zero
     /// padding has it. A tile whose sources are all unallocated and that holds nothing itself
     /// stays unallocated.
-    fn pool_tiled(&mut self, rect: CellRect) {
+    fn pool_tiled(&mut self, level: usize, r: CellRect, scratch: &mut (Tile<u8>, Tile<u32>)) {
         let lattice = self.lattice;
         let (cols, rows) = (lattice.cols, lattice.rows);
-        let mut level_tile = zeroed_tile::<u8>();
-        let mut quad_tile = zeroed_tile::<u32>();
-        for level in 1..=self.levels.len() {
-            let half = 1usize << (level - 1);
-            let (q, m) = (half >> TILE_BITS, half & TILE_MASK);
-            let reach = (1i32 << level) - 1;
-            let Some(r) = rect.expanded(reach, 0).clipped(&self.geometry) else {
+        let (level_tile, quad_tile) = scratch;
+        let half = 1usize << (level - 1);
+        let (q, m) = (half >> TILE_BITS, half & TILE_MASK);
+        let (lower, upper) = self.levels.split_at_mut(level);
+        let Plane::Tiled(prev) = &lower[level - 1] else {
+            unreachable!("every plane has the grid's layout")
+        };
+        let mut cur = upper.first_mut();
+        let quads = &mut self.quads[level - 1];
+        let tile = |tx: usize, ty: usize| -> &[u8; TILE_CELLS] {
+            if tx < cols && ty < rows {
+                prev[lattice.slot_of(tx, ty)]
+                    .as_deref()
+                    .unwrap_or(&ZERO_LEVEL)
+            } else {
+                &ZERO_LEVEL
+            }
+        };
+        for (slot, span) in lattice.tiles_of(r) {
+            let (tx, ty) = (
+                slot & ((1 << lattice.stride_bits) - 1),
+                slot >> lattice.stride_bits,
+            );
+            let held = quads.holds(slot) || cur.as_ref().is_some_and(|l| l.holds(slot));
+            let source_cols = [tx, tx + q, tx + q + 1];
+            let unallocated = [ty, ty + q, ty + q + 1].iter().all(|&y| {
+                source_cols
+                    .iter()
+                    .all(|&x| std::ptr::eq(tile(x, y), &ZERO_LEVEL))
+            });
+            if !held && unallocated {
                 continue;
+            }
+            let (c0, c1) = (span.x0 & TILE_MASK, (span.x1 & TILE_MASK) + 1);
+            // Allocated tiles are computed in place; others in the scratch tiles first, to
+            // be allocated only if the span turns out non-zero.
+            let direct = quads.holds(slot) && cur.as_ref().is_none_or(|l| l.holds(slot));
+            let mut nonzero = false;
+            let mut dst_quads = direct.then(|| tiled_mut(quads, slot));
+            let mut dst_level = if direct {
+                cur.as_mut().map(|l| tiled_mut(l, slot))
+            } else {
+                None
             };
-            let (lower, upper) = self.levels.split_at_mut(level);
-            let Plane::Tiled(prev) = &lower[level - 1] else {
-                unreachable!("every plane has the grid's layout")
-            };
-            let mut cur = upper.first_mut();
-            let quads = &mut self.quads[level - 1];
-            let tile = |tx: usize, ty: usize| -> &[u8; TILE_CELLS] {
-                if tx < cols && ty < rows {
-                    prev[lattice.slot_of(tx, ty)]
-                        .as_deref()
-                        .unwrap_or(&ZERO_LEVEL)
-                } else {
-                    &ZERO_LEVEL
-                }
-            };
-            for (slot, span) in lattice.tiles_of(r) {
-                let (tx, ty) = (
-                    slot & ((1 << lattice.stride_bits) - 1),
-                    slot >> lattice.stride_bits,
+            for y in span.y0..=span.y1 {
+                let row = y & TILE_MASK;
+                let (yb, rb) = (ty + q + ((row + m) >> TILE_BITS), (row + m) & TILE_MASK);
+                let a1 = joined(
+                    tile_row(tile(tx + q, ty), row),
+                    tile_row(tile(tx + q + 1, ty), row),
                 );
-                let held = quads.holds(slot) || cur.as_ref().is_some_and(|l| l.holds(slot));
-                let source_cols = [tx, tx + q, tx + q + 1];
-                let unallocated = [ty, ty + q, ty + q + 1].iter().all(|&y| {
-                    source_cols
-                        .iter()
-                        .all(|&x| std::ptr::eq(tile(x, y), &ZERO_LEVEL))
-                });
-                if !held && unallocated {
-                    continue;
-                }
-                let (c0, c1) = (span.x0 & TILE_MASK, (span.x1 & TILE_MASK) + 1);
-                // Allocated tiles are computed in place; others in the scratch tiles first, to
-                // be allocated only if the span turns out non-zero.
-                let direct = quads.holds(slot) && cur.as_ref().is_none_or(|l| l.holds(slot));
-                let mut nonzero = false;
-                let mut dst_quads = direct.then(|| tiled_mut(quads, slot));
-                let mut dst_level = if direct {
-                    cur.as_mut().map(|l| tiled_mut(l, slot))
-                } else {
-                    None
-                };
-                for y in span.y0..=span.y1 {
-                    let row = y & TILE_MASK;
-                    let (yb, rb) = (ty + q + ((row + m) >> TILE_BITS), (row + m) & TILE_MASK);
-                    let a1 = joined(
-                        tile_row(tile(tx + q, ty), row),
-                        tile_row(tile(tx + q + 1, ty), row),
-                    );
-                    let b1 = joined(
-                        tile_row(tile(tx + q, yb), rb),
-                        tile_row(tile(tx + q + 1, yb), rb),
-                    );
-                    let sources = [
-                        &tile_row(tile(tx, ty), row)[c0..c1],
-                        &a1[m + c0..m + c1],
-                        &tile_row(tile(tx, yb), rb)[c0..c1],
-                        &b1[m + c0..m + c1],
-                    ];
-                    let cells = (row << TILE_BITS) + c0..(row << TILE_BITS) + c1;
-                    match (&mut dst_quads, &mut dst_level) {
-                        (Some(quads), level) => {
-                            let level = level.as_mut().map(|l| &mut l[cells.clone()]);
-                            pool_row(sources, level, &mut quads[cells]);
-                        }
-                        (None, _) => {
-                            let lt = &mut level_tile[cells.clone()];
-                            pool_row(sources, Some(&mut *lt), &mut quad_tile[cells]);
-                            nonzero |= lt.iter().fold(0, |acc, &v| acc | v) != 0;
-                        }
+                let b1 = joined(
+                    tile_row(tile(tx + q, yb), rb),
+                    tile_row(tile(tx + q + 1, yb), rb),
+                );
+                let sources = [
+                    &tile_row(tile(tx, ty), row)[c0..c1],
+                    &a1[m + c0..m + c1],
+                    &tile_row(tile(tx, yb), rb)[c0..c1],
+                    &b1[m + c0..m + c1],
+                ];
+                let cells = (row << TILE_BITS) + c0..(row << TILE_BITS) + c1;
+                match (&mut dst_quads, &mut dst_level) {
+                    (Some(quads), level) => {
+                        let level = level.as_mut().map(|l| &mut l[cells.clone()]);
+                        pool_row(sources, level, &mut quads[cells]);
+                    }
+                    (None, _) => {
+                        let lt = &mut level_tile[cells.clone()];
+                        pool_row(sources, Some(&mut *lt), &mut quad_tile[cells]);
+                        nonzero |= lt.iter().fold(0, |acc, &v| acc | v) != 0;
                     }
                 }
-                if !direct {
-                    if let Some(cur) = cur.as_mut() {
-                        cur.write(&lattice, slot, &span, &level_tile, nonzero);
-                    }
-                    quads.write(&lattice, slot, &span, &quad_tile, nonzero);
+            }
+            if !direct {
+                if let Some(cur) = cur.as_mut() {
+                    cur.write(&lattice, slot, &span, level_tile, nonzero);
                 }
+                quads.write(&lattice, slot, &span, quad_tile, nonzero);
             }
         }
     }
@@ -982,6 +989,31 @@ fn kernel(params: &SlamParams) -> (Vec<(i32, i32, u8)>, u8) {
     }
 }
 
+/// `rects` with every pair whose bounding rectangle is no larger than the two together
+/// replaced by it, until no such pair is left: a cover of the same cells in which no cell is
+/// counted much more than once, and no large empty area is added.
+fn merged(rects: impl Iterator<Item = CellRect>) -> Vec<CellRect> {
+    let area =
+        |r: &CellRect| i64::from(r.max.ix - r.min.ix + 1) * i64::from(r.max.iy - r.min.iy + 1);
+    let mut out: Vec<CellRect> = Vec::new();
+    for mut r in rects {
+        // Absorb every rectangle that merges with r; the grown r may absorb more.
+        let mut i = 0;
+        while i < out.len() {
+            let u = r.union(&out[i]);
+            if area(&u) <= area(&r) + area(&out[i]) {
+                r = u;
+                out.swap_remove(i);
+                i = 0;
+            } else {
+                i += 1;
+            }
+        }
+        out.push(r);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1083,6 +1115,53 @@ mod tests {
                 let fresh = ScoreGrid::build_in(&map, &p, Layout::Dense);
                 assert_same(&grid, &fresh, &format!("{score:?} {layout:?}"));
             }
+        }
+    }
+
+    /// Log-odds: walls far apart (their changes in tiles of their own), one seen again and
+    /// again until its cells stop changing, then seen through until they turn free; after
+    /// every scan the incrementally updated grid equals one built afresh, in both layouts.
+    #[test]
+    fn changes_in_separate_tiles_and_cleared_walls_update_as_a_rebuild() {
+        let wall = |x: f64, y0: f64| -> Vec<Point2<f64>> {
+            (0..120)
+                .map(|i| Point2::new(x, y0 + 0.01 * f64::from(i)))
+                .collect()
+        };
+        for layout in [Layout::Dense, Layout::Tiled] {
+            let p = SlamParams {
+                map_kind: MapKind::LogOdds,
+                ..params(ScoreKind::Likelihood)
+            };
+            let mut map = Map::new(&p);
+            // The first scan spans the whole area, so that no later scan grows the grid.
+            let corners = [
+                Point2::new(-2.5, -2.5),
+                Point2::new(2.5, -2.5),
+                Point2::new(-2.5, 2.5),
+                Point2::new(2.5, 2.5),
+            ];
+            map.insert(&Pose2::identity(), &corners);
+            let mut grid = ScoreGrid::build_in(&map, &p, layout);
+            let mut scans: Vec<Vec<Point2<f64>>> = Vec::new();
+            for _ in 0..6 {
+                scans.push([wall(1.0, -0.6), wall(-1.8, 1.0)].concat());
+            }
+            // Beams through the near wall to one behind it: its cells lose their hits.
+            for _ in 0..12 {
+                scans.push(wall(2.0, -0.6));
+            }
+            let geometry = *map.geometry();
+            for (k, scan) in scans.iter().enumerate() {
+                map.insert(&Pose2::identity(), scan);
+                assert_eq!(*map.geometry(), geometry, "scan {k} grew the map");
+                grid.update(&mut map);
+                let fresh = ScoreGrid::build_in(&map, &p, Layout::Dense);
+                assert_same(&grid, &fresh, &format!("{layout:?} scan {k}"));
+            }
+            let near = map.geometry().cell_of(Point2::new(1.0, 0.0));
+            assert!(!map.is_occupied(near), "the near wall was cleared");
+            assert!(map.take_dirty().is_empty());
         }
     }
 

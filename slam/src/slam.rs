@@ -684,6 +684,8 @@ mod tests {
             window_linear_m: 0.2,
             window_angular_rad: 10f64.to_radians(),
             insert_min_translation_m: 0.05,
+            first_window_linear_m: 0.0,
+            first_window_angular_rad: 0.0,
             ..SlamParams::default()
         };
         let with_first = SlamParams {

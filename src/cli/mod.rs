@@ -50,7 +50,8 @@ pub enum Command {
     /// Benchmarks: side-by-side figures from one run (use a release build).
     #[command(subcommand)]
     Bench(BenchCommand),
-    /// Plan once on a PGM map with RRT and smoothing; draw it as the paper's Figs. 15–16.
+    /// Plan once on a map (a PGM, or a ROS map.yaml such as `run` writes) with RRT and
+    /// smoothing; draw it as the paper's Figs. 15–16.
     Plan(crate::cli::plan::PlanArgs),
     /// The laser over SCIP 2.0 (/dev/ttyACM0 or tcp://HOST:PORT): identity and live statistics.
     Scan(crate::cli::scan::ScanArgs),
@@ -92,6 +93,9 @@ pub enum BenchCommand {
     Planner(crate::cli::bench::planner::PlannerBenchArgs),
     /// The scan matchers: the paper's brute force beside the fast exact one, on recorded scans.
     Matcher(crate::cli::bench::matcher::MatcherBenchArgs),
+    /// The closed loop's real-time factor beside the open-loop simulator's in the same world,
+    /// with the closed loop's cost per stage.
+    Loop(crate::cli::bench::closed_loop::LoopBenchArgs),
 }
 
 /// Parses the command line, runs it, prints any error with its causes; the exit code follows
@@ -139,6 +143,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Sim(SimCommand::Robot(a)) => return crate::cli::sim_robot::run(&a),
         Command::Sim(SimCommand::Calibrate(a)) => crate::cli::calibrate::run(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::cli::bench::sim::run(&a)?,
+        Command::Bench(BenchCommand::Loop(a)) => crate::cli::bench::closed_loop::run(&a)?,
         Command::Bench(BenchCommand::Planner(a)) => crate::cli::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::cli::bench::matcher::run(&a)?,
         Command::Plan(a) => crate::cli::plan::run(&a)?,

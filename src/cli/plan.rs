@@ -1,4 +1,5 @@
-//! `odoless plan`: plan once on a PGM map and draw it as the paper's Figs. 15–16 — obstacles
+//! `odoless plan`: plan once on a map (a PGM, or a ROS `map.yaml` such as `odoless run` writes)
+//! and draw it as the paper's Figs. 15–16 — obstacles
 //! black, safety zone gray, the RRT tree in thin lines, the raw path thin, the smoothed path
 //! thick blue, start and goal marked — into `DIR/plan.png`, with the effective parameters and
 //! the paths in `DIR/plan.json`.
@@ -7,8 +8,8 @@ use crate::picture::{Canvas, colour};
 use anyhow::{Context, bail};
 use odoless_planner::pgm::sidecar_path;
 use odoless_planner::{
-    CellClass, Occupancy, Plan, Planner, PlannerParams, load_map, path_length, search,
-    smooth_result,
+    CellClass, Occupancy, Plan, Planner, PlannerParams, load_any_map, load_map, path_length,
+    search, smooth_result,
 };
 use odoless_robot::nalgebra::Point2;
 use serde::Serialize;
@@ -17,8 +18,9 @@ use std::path::{Path, PathBuf};
 /// Arguments of `odoless plan`.
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
-    /// The map: a binary PGM (dark = blocked), with an optional JSON sidecar (resolution, start,
-    /// goal) beside it.
+    /// The map: a binary PGM (dark = blocked, origin at 0, 0), with an optional JSON sidecar
+    /// (resolution, start, goal) beside it; or a ROS map.yaml (image, resolution, origin,
+    /// negate, thresholds), which places the map in world coordinates as `run` wrote it.
     pub map: PathBuf,
     /// Start `X,Y`, metres (default: the sidecar's).
     #[arg(long, value_parser = parse_xy, allow_hyphen_values = true)]
@@ -86,7 +88,7 @@ fn xy(p: &Point2<f64>) -> [f64; 2] {
 
 /// Plans, draws and summarises.
 pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
-    let map = load_map(&args.map)?;
+    let map = load_any_map(&args.map)?;
     crate::output::prepare_dir(&args.out, &["plan.png", "plan.json"])?;
     let pick = |given: Option<[f64; 2]>, from_sidecar: Option<Point2<f64>>, which: &str| {
         given
@@ -237,8 +239,11 @@ fn draw(
     canvas
 }
 
-/// `NAME.raw.pgm` beside `NAME.pgm`, if it exists.
+/// `NAME.raw.pgm` beside `NAME.pgm`, if it exists (a ROS map.yaml has none).
 fn raw_twin_of(map: &Path) -> Option<PathBuf> {
+    if map.extension().is_some_and(|e| e == "yaml" || e == "yml") {
+        return None;
+    }
     let stem = map.file_stem()?.to_str()?;
     if stem.ends_with(".raw") {
         return None;

@@ -9,6 +9,8 @@
 
 pub mod breezy;
 pub mod carmen;
+pub mod mcap_chunks;
+pub mod packed;
 pub mod record;
 pub mod replay;
 pub mod ros2;

@@ -2,18 +2,20 @@
 //! poses and the SLAM's map, so that a run on the robot can be replayed at a desk, bit for bit,
 //! and watched in Foxglove.
 //!
-//! Every scan is written twice: once losslessly as `odoless.Scan` (the device's millimetres and
-//! error codes, on `/odoless/scan`), and once as the well-known `foxglove.LaserScan` (metres, in
-//! frame `laser`, on `/scan`). The laser spec is written once as `odoless.LaserSpec`. Poses are
-//! `foxglove.PoseInFrame` in frame `map` (`/odoless/pose_estimate`, `/odoless/pose_true`), and
+//! Every scan is written losslessly as `odoless.Scan` (the device's millimetres and error codes,
+//! packed: [`super::packed`], on `/odoless/scan`), and ten a second as the well-known
+//! `foxglove.LaserScan` (metres, in frame `laser`, on `/scan`; [`DISPLAY_SCAN_PERIOD_S`]). The
+//! laser spec is written once as `odoless.LaserSpec`. Poses are `foxglove.PoseInFrame` in frame `map` (`/odoless/pose_estimate`, `/odoless/pose_true`), and
 //! each is also a `foxglove.FrameTransform` on `/tf`: `map` → `laser` for the estimate,
 //! `map` → `laser_truth` for the simulator's truth, so that Foxglove draws each scan at the pose
 //! the SLAM estimated. The map is a `foxglove.Grid` on `/map` in frame `map`, one byte per cell
 //! (field `occupancy`: 255 occupied, 0 free or unknown, so Foxglove's colour map shows the
 //! obstacles at its hot end), written with the first scan of each [`GRID_PERIOD_S`] of scan
-//! time and once at the end of a run. All messages are JSON with a JSON schema; [`read_scans`]
-//! reads back the lossless scans and ignores every other topic.
+//! time and once at the end of a run. All messages are JSON with a JSON schema, in zstd-compressed
+//! chunks; [`read_scans`] reads back the lossless scans and ignores every other topic, from a
+//! compressed recording or an uncompressed one (as written before issue 17).
 
+use super::packed::{base64, pack, unpack};
 use odoless_robot::{LaserSpec, Pose2, Scan, WheelCmd};
 use odoless_slam::{Map, SlamParams};
 use serde::{Deserialize, Serialize};
@@ -43,6 +45,13 @@ pub const MAP_FRAME: &str = "map";
 pub const LASER_FRAME: &str = "laser";
 /// The laser at its true pose (simulation only).
 pub const LASER_TRUTH_FRAME: &str = "laser_truth";
+/// Scan time between two scans written for display on `/scan`, s: 10 Hz, a quarter of the
+/// UTM-30LX's 40 Hz, and without their intensities (Foxglove draws them in one colour). Every
+/// scan is on `/odoless/scan` with its intensities. A second copy of each at full rate in
+/// Foxglove's format would take paper-arena's recording from 2.6 to 5.5 MB (3.3 MB compressed,
+/// half of it the intensities, noisy in their last digits), and 10 Hz is what a person watching
+/// the playback sees.
+pub const DISPLAY_SCAN_PERIOD_S: f64 = 0.1;
 /// Scan time between two maps written by [`Recorder::grid_if_due`], s.
 pub const GRID_PERIOD_S: f64 = 1.0;
 /// The value of an occupied cell in the `/map` grid (every other cell is 0).
@@ -101,13 +110,54 @@ pub struct Recorded {
     pub truth: Vec<(f64, Pose2)>,
 }
 
-/// The lossless scan message.
-#[derive(Serialize, Deserialize)]
+/// The lossless scan message. Recordings since issue 17 pack the ranges and intensities
+/// ([`super::packed`]); earlier ones hold them as JSON arrays, and both read back.
+#[derive(Default, Serialize, Deserialize)]
 struct ScanMsg {
     stamp_s: f64,
     first_step: u32,
-    ranges_mm: Vec<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ranges_mm: Option<Vec<u32>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     intensities: Option<Vec<u32>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    ranges_mm_packed: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    intensities_packed: Option<String>,
+}
+
+impl ScanMsg {
+    fn packed(scan: &Scan) -> Self {
+        Self {
+            stamp_s: scan.stamp_s,
+            first_step: scan.first_step,
+            ranges_mm_packed: Some(pack(&scan.ranges_mm)),
+            intensities_packed: scan.intensities.as_deref().map(pack),
+            ..Self::default()
+        }
+    }
+
+    /// The scan, from either form (a message with both or neither is malformed).
+    fn into_scan(self) -> Result<Scan, String> {
+        let ranges_mm = match (self.ranges_mm, self.ranges_mm_packed) {
+            (Some(r), None) => r,
+            (None, Some(p)) => unpack(&p).map_err(|e| format!("ranges_mm_packed: {e}"))?,
+            _ => return Err("needs one of ranges_mm and ranges_mm_packed".into()),
+        };
+        let intensities = match (self.intensities, self.intensities_packed) {
+            (i, None) => i,
+            (None, Some(p)) => Some(unpack(&p).map_err(|e| format!("intensities_packed: {e}"))?),
+            (Some(_), Some(_)) => {
+                return Err("holds both intensities and intensities_packed".into());
+            }
+        };
+        Ok(Scan {
+            stamp_s: self.stamp_s,
+            first_step: self.first_step,
+            ranges_mm,
+            intensities,
+        })
+    }
 }
 
 /// An MCAP file being written.
@@ -119,6 +169,9 @@ pub struct Recorder {
     spec: Option<LaserSpec>,
     /// The stamp of the last map written, s.
     last_grid_s: Option<f64>,
+    /// When [`Recorder::scan`] writes the next `/scan` for display: the next whole multiple of
+    /// [`DISPLAY_SCAN_PERIOD_S`] after the last one, s.
+    next_display_s: Option<f64>,
     /// When [`Recorder::grid_if_due`] writes the next map: the next whole multiple of
     /// [`GRID_PERIOD_S`] after the last map, s.
     next_grid_s: Option<f64>,
@@ -126,7 +179,7 @@ pub struct Recorder {
 
 const LASER_SCAN_SCHEMA: &str = r#"{"title":"foxglove.LaserScan","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object"},"start_angle":{"type":"number"},"end_angle":{"type":"number"},"ranges":{"type":"array","items":{"type":"number"}},"intensities":{"type":"array","items":{"type":"number"}}}}"#;
 const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}}}}"#;
-const ODOLESS_SCAN_SCHEMA: &str = r#"{"title":"odoless.Scan","type":"object","properties":{"stamp_s":{"type":"number"},"first_step":{"type":"integer"},"ranges_mm":{"type":"array","items":{"type":"integer"}},"intensities":{"type":["array","null"],"items":{"type":"integer"}}}}"#;
+const ODOLESS_SCAN_SCHEMA: &str = r#"{"title":"odoless.Scan","type":"object","properties":{"stamp_s":{"type":"number"},"first_step":{"type":"integer"},"ranges_mm_packed":{"type":"string","description":"the ranges, mm: differences to the previous range (the first to 0), zigzag, LEB128 varints, base64"},"intensities_packed":{"type":"string","description":"the intensities, packed as the ranges"},"ranges_mm":{"type":"array","items":{"type":"integer"},"description":"unpacked ranges, in recordings before issue 17"},"intensities":{"type":["array","null"],"items":{"type":"integer"}}}}"#;
 const ODOLESS_SPEC_SCHEMA: &str = r#"{"title":"odoless.LaserSpec","type":"object"}"#;
 const FRAME_TRANSFORM_SCHEMA: &str = r#"{"title":"foxglove.FrameTransform","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"parent_frame_id":{"type":"string"},"child_frame_id":{"type":"string"},"translation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"rotation":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}"#;
 const GRID_SCHEMA: &str = r#"{"title":"foxglove.Grid","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object","properties":{"position":{"type":"object"},"orientation":{"type":"object"}}},"column_count":{"type":"integer"},"cell_size":{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"}}},"row_stride":{"type":"integer"},"cell_stride":{"type":"integer"},"fields":{"type":"array","items":{"type":"object","properties":{"name":{"type":"string"},"offset":{"type":"integer"},"type":{"type":"integer"}}}},"data":{"type":"string","contentEncoding":"base64"}}}"#;
@@ -155,29 +208,6 @@ fn pose_json(p: &Pose2) -> serde_json::Value {
     })
 }
 
-/// Standard base64 with padding (RFC 4648 §4), as Foxglove's JSON encoding of `bytes` fields
-/// wants.
-fn base64(bytes: &[u8]) -> String {
-    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let b = [
-            chunk[0],
-            chunk.get(1).copied().unwrap_or(0),
-            chunk.get(2).copied().unwrap_or(0),
-        ];
-        let n = u32::from(b[0]) << 16 | u32::from(b[1]) << 8 | u32::from(b[2]);
-        for k in 0..4 {
-            if k <= chunk.len() {
-                out.push(char::from(ALPHABET[(n >> (18 - 6 * k) & 63) as usize]));
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
-}
-
 /// The map as `foxglove.Grid` cells: one byte per cell, rows of increasing y, each row of
 /// increasing x; [`GRID_OCCUPIED`] where the map holds an obstacle, 0 elsewhere.
 fn grid_bytes(map: &Map) -> Vec<u8> {
@@ -191,6 +221,18 @@ fn grid_bytes(map: &Map) -> Vec<u8> {
     data
 }
 
+/// How a recording is written: in chunks of about 1 MiB of messages, each zstd-compressed, as
+/// `ros2 bag record -s mcap` writes by default, so that Foxglove and the `mcap` tools read it as
+/// they read a bag. zstd's default level (3): on paper-arena's messages level 9 took 6× as long
+/// for 14 % less. One compression thread: a run's own threads (the loop
+/// closure's worker, a sweep's runs) have the cores, and a chunk compresses in a few
+/// milliseconds.
+fn write_options() -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+}
+
 impl Recorder {
     /// Creates `path` (overwriting it).
     pub fn create(path: &Path) -> Result<Self, RecordError> {
@@ -198,10 +240,13 @@ impl Recorder {
             path: path.to_path_buf(),
             source,
         })?;
-        let writer = mcap::Writer::new(BufWriter::new(file)).map_err(|e| RecordError::Mcap {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let writer =
+            write_options()
+                .create(BufWriter::new(file))
+                .map_err(|e| RecordError::Mcap {
+                    path: path.to_path_buf(),
+                    message: e.to_string(),
+                })?;
         Ok(Self {
             path: path.to_path_buf(),
             writer,
@@ -209,6 +254,7 @@ impl Recorder {
             sequence: 0,
             spec: None,
             last_grid_s: None,
+            next_display_s: None,
             next_grid_s: None,
         })
     }
@@ -261,8 +307,8 @@ impl Recorder {
         self.write(SETUP_TOPIC, ("odoless.Setup", SETUP_SCHEMA), 0.0, &v)
     }
 
-    /// Records a scan (lossless and as `foxglove.LaserScan`); the spec is written with the
-    /// first scan.
+    /// Records a scan losslessly, and the first scan of each [`DISPLAY_SCAN_PERIOD_S`] of scan
+    /// time also as `foxglove.LaserScan` on `/scan`; the spec is written with the first scan.
     pub fn scan(&mut self, spec: &LaserSpec, scan: &Scan) -> Result<(), RecordError> {
         if self.spec.as_ref() != Some(spec) {
             let v = serde_json::to_value(spec).map_err(|e| self.err(e))?;
@@ -274,19 +320,18 @@ impl Recorder {
             )?;
             self.spec = Some(spec.clone());
         }
-        let raw = serde_json::to_value(ScanMsg {
-            stamp_s: scan.stamp_s,
-            first_step: scan.first_step,
-            ranges_mm: scan.ranges_mm.clone(),
-            intensities: scan.intensities.clone(),
-        })
-        .map_err(|e| self.err(e))?;
+        let raw = serde_json::to_value(ScanMsg::packed(scan)).map_err(|e| self.err(e))?;
         self.write(
             SCAN_TOPIC,
             ("odoless.Scan", ODOLESS_SCAN_SCHEMA),
             scan.stamp_s,
             &raw,
         )?;
+        if self.next_display_s.is_some_and(|next| scan.stamp_s < next) {
+            return Ok(());
+        }
+        self.next_display_s =
+            Some(((scan.stamp_s / DISPLAY_SCAN_PERIOD_S).floor() + 1.0) * DISPLAY_SCAN_PERIOD_S);
         let n = scan.ranges_mm.len().max(1) as u32;
         let ranges: Vec<f64> = scan
             .ranges_mm
@@ -306,7 +351,7 @@ impl Recorder {
             "start_angle": spec.angle_rad(scan.first_step),
             "end_angle": spec.angle_rad(scan.first_step + n - 1),
             "ranges": ranges,
-            "intensities": scan.intensities.clone().unwrap_or_default(),
+            "intensities": [],
         });
         self.write(
             "/scan",
@@ -430,6 +475,10 @@ pub fn read_scans(path: &Path) -> Result<Recorded, RecordError> {
     let mut scans = Vec::new();
     let mut setup = None;
     let mut truth = Vec::new();
+    super::mcap_chunks::check_records(&bytes).map_err(|message| RecordError::Mcap {
+        path: path.to_path_buf(),
+        message,
+    })?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordError::Mcap {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -454,12 +503,10 @@ pub fn read_scans(path: &Path) -> Result<Recorded, RecordError> {
             }
             SCAN_TOPIC => {
                 let s: ScanMsg = serde_json::from_slice(&m.data).map_err(bad)?;
-                scans.push(Scan {
-                    stamp_s: s.stamp_s,
-                    first_step: s.first_step,
-                    ranges_mm: s.ranges_mm,
-                    intensities: s.intensities,
-                });
+                scans.push(s.into_scan().map_err(|e| RecordError::Content {
+                    path: path.to_path_buf(),
+                    message: format!("message {} on {}: {e}", m.sequence, m.channel.topic),
+                })?);
             }
             _ => {}
         }
@@ -565,24 +612,6 @@ impl<R: odoless_robot::Drive> odoless_robot::Drive for Recording<'_, R> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn base64_matches_the_rfc_4648_vectors() {
-        for (plain, encoded) in [
-            ("", ""),
-            ("f", "Zg=="),
-            ("fo", "Zm8="),
-            ("foo", "Zm9v"),
-            ("foob", "Zm9vYg=="),
-            ("fooba", "Zm9vYmE="),
-            ("foobar", "Zm9vYmFy"),
-        ] {
-            assert_eq!(base64(plain.as_bytes()), encoded, "{plain:?}");
-        }
-        // The last two letters of the alphabet, and bytes with the high bit set.
-        assert_eq!(base64(&[0xfb, 0xef, 0xbe, 0xff, 0xff, 0xff]), "++++////");
-        assert_eq!(base64(&[0xff, 0xfe, 0x00, 0x10]), "//4AEA==");
-    }
 
     #[test]
     fn scans_round_trip_bit_for_bit() {

@@ -148,6 +148,7 @@ pub fn read_ros2_bag(
         line,
         message,
     };
+    super::mcap_chunks::check_records(&bytes).map_err(|e| bad(0, e))?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|e| bad(0, e.to_string()))?;
     let mut spec: Option<(LaserSpec, LaserScanMsg)> = None;
     let mut chosen: Option<String> = None;

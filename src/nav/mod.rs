@@ -307,6 +307,8 @@ pub struct NavStats {
     pub goals_reached: usize,
     /// Scans on which the SLAM flagged its estimate uncertain.
     pub uncertain_scans: u64,
+    /// Scans the SLAM placed by its small first window alone.
+    pub first_window_scans: u64,
     /// Failed planning attempts.
     pub plan_failures: u64,
     /// Scans on which the reactive stop held the robot.
@@ -469,9 +471,26 @@ fn denoised_points(returns: &[(f64, f64)], radius_m: f64) -> Vec<Point2<f64>> {
 /// no occupied neighbour.
 fn without_specks(map: &odoless_slam::Map, speck_log_odds: f32) -> Vec<Point2<f64>> {
     map.occupied_cells()
-        .filter(|&c| map.value(c) >= speck_log_odds || occupied_neighbour(map, c))
+        .filter(|&c| not_a_speck(map, c, speck_log_odds))
         .map(|c| map.geometry().center_of(c))
         .collect()
+}
+
+/// Which occupied cells of the navigation map the occupancy matrices take as obstacles.
+#[derive(Clone, Copy, Debug)]
+enum ObstacleRule {
+    /// Every one (a hits map).
+    Occupied,
+    /// Those whose log-odds are at least this (`nav.obstacle_min_log_odds`).
+    AtLeast(f32),
+    /// All but specks below this many log-odds (see [`without_specks`]).
+    NoSpecks(f32),
+}
+
+/// Whether occupied `cell` is hit often enough or has an occupied neighbour (see
+/// [`without_specks`]).
+fn not_a_speck(map: &odoless_slam::Map, cell: Cell, speck_log_odds: f32) -> bool {
+    map.value(cell) >= speck_log_odds || occupied_neighbour(map, cell)
 }
 
 /// Whether one of the 8 cells around `cell` is occupied.
@@ -685,6 +704,7 @@ impl Navigator {
         profiler.begin(Stage::Slam);
         let estimate = self.slam.update(masked.as_ref().unwrap_or(&scan));
         profiler.end(Stage::Slam);
+        self.stats.first_window_scans += u64::from(estimate.first_window);
 
         // 3. Occupancy: the map's new obstacle cells, inflated (paper §4). When loop closure
         // has corrected the map, the matrices are rebuilt from the corrected one and the path
@@ -1086,9 +1106,12 @@ impl Navigator {
         if self.navigation_map().kind() == odoless_slam::MapKind::LogOdds
             && self.inserts.is_multiple_of(every)
         {
-            self.rebuild_occupancy();
-        } else {
+            // The same matrices as a rebuild, recomputed only where cells came or went.
             let points = self.obstacle_points();
+            self.occupancy.set_obstacles(&points);
+            self.plan_occupancy.set_obstacles(&points);
+        } else {
+            let points = self.new_obstacle_points();
             self.occupancy.add_points(&points);
             self.plan_occupancy.add_points(&points);
         }
@@ -1113,21 +1136,76 @@ impl Navigator {
     /// least `nav.obstacle_min_log_odds` when that is set).
     fn obstacle_points(&self) -> Vec<Point2<f64>> {
         let map = self.navigation_map();
-        let fading = map.kind() == odoless_slam::MapKind::LogOdds;
-        match self.cfg.nav.obstacle_min_log_odds {
-            Some(min) if fading => map
+        match self.obstacle_rule(map) {
+            ObstacleRule::AtLeast(min) => map
                 .occupied_cells()
                 .filter(|c| map.value(*c) >= min)
                 .map(|c| map.geometry().center_of(c))
                 .collect(),
+            ObstacleRule::NoSpecks(speck) => without_specks(map, speck),
+            ObstacleRule::Occupied => map.obstacle_points_m(),
+        }
+    }
+
+    /// Which of `map`'s occupied cells are obstacles for the matrices.
+    fn obstacle_rule(&self, map: &odoless_slam::Map) -> ObstacleRule {
+        let fading = map.kind() == odoless_slam::MapKind::LogOdds;
+        match self.cfg.nav.obstacle_min_log_odds {
+            Some(min) if fading => ObstacleRule::AtLeast(min),
             // A speck: one cell hit about once, with no occupied neighbour. A real surface
             // makes a chain of cells at 1 cm or is hit again by the next scan written; a lone
             // return in free space is a mixed pixel the filter let through (hidden-obstacle
             // seed 17: one such cell 4 cm from the goal made it unreachable). The reactive
             // layer still sees what the matrix leaves out.
-            None if fading => without_specks(map, 1.5 * self.cfg.slam.log_odds_hit),
-            _ => map.obstacle_points_m(),
+            None if fading => ObstacleRule::NoSpecks(1.5 * self.cfg.slam.log_odds_hit),
+            _ => ObstacleRule::Occupied,
         }
+    }
+
+    /// What [`Self::obstacle_points`] holds now that the last insertion may have added: the
+    /// obstacles among the cells the scan fell in and their neighbours, the only cells whose
+    /// value or whose neighbours' occupancy it raised (a speck that gains a neighbour is one
+    /// no more). The matrices only gain cells between rebuilds, so adding these gives what
+    /// adding every obstacle of the map would, at the cost of the scan rather than of the map
+    /// (building-30m: some 100 000 cells each insertion). The loop closure's corrected map
+    /// takes its scans in at other poses: then the whole map is read.
+    fn new_obstacle_points(&self) -> Vec<Point2<f64>> {
+        if self.slam.corrected().is_some() {
+            return self.obstacle_points();
+        }
+        let map = self.slam.map();
+        // Many returns share a cell: each once.
+        let mut hit: Vec<Cell> = map.last_scan_cells().to_vec();
+        hit.sort_unstable_by_key(|c| (c.iy, c.ix));
+        hit.dedup();
+        hit.retain(|&c| map.is_occupied(c));
+        let rule = self.obstacle_rule(map);
+        let mut cells = Vec::with_capacity(hit.len());
+        for &c in &hit {
+            match rule {
+                ObstacleRule::AtLeast(min) => {
+                    if map.value(c) >= min {
+                        cells.push(c);
+                    }
+                }
+                ObstacleRule::NoSpecks(speck) => {
+                    if not_a_speck(map, c, speck) {
+                        cells.push(c);
+                    }
+                    // An occupied neighbour of an occupied cell is no speck.
+                    cells.extend(
+                        (-1..=1)
+                            .flat_map(|dy| (-1..=1).map(move |dx| Cell::new(c.ix + dx, c.iy + dy)))
+                            .filter(|&n| n != c && map.is_occupied(n)),
+                    );
+                }
+                ObstacleRule::Occupied => cells.push(c),
+            }
+        }
+        cells
+            .into_iter()
+            .map(|c| map.geometry().center_of(c))
+            .collect()
     }
 
     /// The map the robot navigates in: the loop closure's corrected map once there is one,

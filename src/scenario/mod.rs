@@ -227,6 +227,12 @@ pub const PAPER_ARENA_TOML: &str = include_str!("../../scenarios/paper-arena.tom
 /// The name the built-in paper arena goes by in messages.
 pub const PAPER_ARENA_NAME: &str = "paper-arena (built in)";
 
+/// The 8 m room of `odoless bench loop`, `scenarios/bench/room-8m.toml`, built in likewise.
+pub const ROOM_8M_TOML: &str = include_str!("../../scenarios/bench/room-8m.toml");
+
+/// The name the built-in 8 m room goes by in messages.
+pub const ROOM_8M_NAME: &str = "room-8m (built in)";
+
 fn default_time_limit_s() -> f64 {
     120.0
 }

@@ -31,6 +31,32 @@ pub struct StageTimes {
     pub follow: f64,
 }
 
+impl StageTimes {
+    /// The stages in the loop's order: scan, SLAM, occupancy, movers, plan, follow.
+    pub fn values(&self) -> [f64; 6] {
+        [
+            self.scan,
+            self.slam,
+            self.occupancy,
+            self.movers,
+            self.plan,
+            self.follow,
+        ]
+    }
+
+    /// The inverse of [`Self::values`].
+    pub fn from_values([scan, slam, occupancy, movers, plan, follow]: [f64; 6]) -> Self {
+        Self {
+            scan,
+            slam,
+            occupancy,
+            movers,
+            plan,
+            follow,
+        }
+    }
+}
+
 /// One expectation and whether it held.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Check {
@@ -116,6 +142,9 @@ pub struct RunReport {
     pub scans: u64,
     /// Scans the SLAM flagged uncertain.
     pub uncertain_scans: u64,
+    /// Scans the SLAM placed by its small first window alone (`slam.first_window_*`): the
+    /// rest took the normal window's search as well.
+    pub first_window_scans: u64,
     /// Mean time per scan of each stage, ms.
     pub stage_ms_per_scan: StageTimes,
     /// The expectations and whether they held.

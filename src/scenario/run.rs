@@ -52,12 +52,18 @@ pub fn load_with_overrides(path: &Path, sets: &[String]) -> Result<Scenario, Sce
         path: path.to_path_buf(),
         source,
     })?;
+    with_overrides(&text, path, sets)
+}
+
+/// [`load_with_overrides`] on a scenario's text (`path` names it in errors): what a built-in
+/// scenario takes its overrides by.
+pub fn with_overrides(text: &str, path: &Path, sets: &[String]) -> Result<Scenario, ScenarioError> {
     if sets.is_empty() {
-        return Scenario::from_toml(&text, path);
+        return Scenario::from_toml(text, path);
     }
     // Check the file itself first, so its errors carry its own line numbers.
-    Scenario::from_toml(&text, path)?;
-    let mut doc: toml::Table = toml::from_str(&text).map_err(|e| ScenarioError::Invalid {
+    Scenario::from_toml(text, path)?;
+    let mut doc: toml::Table = toml::from_str(text).map_err(|e| ScenarioError::Invalid {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
@@ -332,6 +338,7 @@ pub fn run_scenario_recorded(
         heading_rmse_deg: errors.heading_rmse_rad.to_degrees(),
         scans: stats.scans,
         uncertain_scans: stats.uncertain_scans,
+        first_window_scans: stats.first_window_scans,
         stage_ms_per_scan: StageTimes {
             scan: stage(Stage::Scan),
             slam: stage(Stage::Slam),

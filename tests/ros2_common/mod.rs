@@ -3,9 +3,12 @@
 use std::io::BufWriter;
 use std::path::Path;
 
-/// An MCAP writer at `path` with the LaserScan schema added, and the schema's id.
+/// An MCAP writer at `path`, uncompressed, with the LaserScan schema added, and the schema's id.
 pub fn bag_writer(path: &Path) -> (mcap::Writer<BufWriter<std::fs::File>>, u16) {
-    let mut w = mcap::Writer::new(BufWriter::new(std::fs::File::create(path).unwrap())).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(BufWriter::new(std::fs::File::create(path).unwrap()))
+        .unwrap();
     let schema = w
         .add_schema(
             "sensor_msgs/msg/LaserScan",

@@ -57,14 +57,8 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
     let t = Instant::now();
     sim.advance(args.drive_seconds);
     let rtf = args.drive_seconds / t.elapsed().as_secs_f64();
-    let (_, mut sim) = load_sim_or_default(args.scenario.as_deref(), None)?;
-    sim.command(WheelCmd::new(0.2, 0.25))?;
-    let n = (args.drive_seconds / sim.spec().period_s()).round() as usize;
-    let t = Instant::now();
-    for _ in 0..n {
-        std::hint::black_box(sim.next_scan()?);
-    }
-    let rtf_laser = args.drive_seconds / t.elapsed().as_secs_f64();
+    let (_, sim) = load_sim_or_default(args.scenario.as_deref(), None)?;
+    let rtf_laser = open_loop_with_laser(sim, args.drive_seconds)?;
 
     if args.json {
         outln!(
@@ -111,4 +105,18 @@ pub fn run(args: &SimBenchArgs) -> anyhow::Result<()> {
         outln!("targets: scan ≤ 150 µs, open-loop driving ≥ 150× real time")?;
     }
     Ok(())
+}
+
+/// The real-time factor of open-loop driving with the laser scanning: `seconds` of simulated
+/// time on a slow arc, every scan cast (physics, 1081 beams, noise, mixed pixels), nothing
+/// done with them. What a closed loop in the same world could reach if its SLAM, planning and
+/// following cost nothing (issue 19's limit).
+pub fn open_loop_with_laser(mut sim: odoless_sim::Sim, seconds: f64) -> anyhow::Result<f64> {
+    sim.command(WheelCmd::new(0.2, 0.25))?;
+    let n = (seconds / sim.spec().period_s()).round() as usize;
+    let t = Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(sim.next_scan()?);
+    }
+    Ok(seconds / t.elapsed().as_secs_f64())
 }
