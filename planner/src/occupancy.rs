@@ -105,8 +105,9 @@ pub struct Occupancy {
     blocked_t: Vec<u64>,
     /// Squared inflation radius, cells².
     radius2_cells: f64,
-    /// Offsets `(dc, dr)` of the cells within the inflation radius of a cell.
-    disc: Vec<(i32, i32)>,
+    /// The cells within the inflation radius of a cell, row by row: `(dr, half)` for the
+    /// cells `(−half..=half, dr)` (a disc is one run of cells in each row).
+    disc_rows: Vec<(i32, i32)>,
     components: OnceLock<Components>,
 }
 
@@ -121,7 +122,7 @@ impl Clone for Occupancy {
             blocked: self.blocked.clone(),
             blocked_t: self.blocked_t.clone(),
             radius2_cells: self.radius2_cells,
-            disc: self.disc.clone(),
+            disc_rows: self.disc_rows.clone(),
             components: self
                 .components
                 .get()
@@ -203,14 +204,16 @@ impl Occupancy {
         }
         let radius2_cells = radius_cells * radius_cells;
         let reach = radius_cells.floor() as i32;
-        let mut disc = Vec::new();
-        for dr in -reach..=reach {
-            for dc in -reach..=reach {
-                if f64::from(dc * dc + dr * dr) <= radius2_cells + RADIUS_SLACK {
-                    disc.push((dc, dr));
-                }
-            }
-        }
+        // Row dr holds the cells |dc| ≤ half with dc² + dr² within the radius: the largest
+        // such dc, found from the reach down with the same test a cell-by-cell scan makes.
+        let disc_rows = (-reach..=reach)
+            .filter_map(|dr| {
+                (0..=reach)
+                    .rev()
+                    .find(|dc| f64::from(dc * dc + dr * dr) <= radius2_cells + RADIUS_SLACK)
+                    .map(|half| (dr, half))
+            })
+            .collect();
         let n = geometry.len();
         Ok(Self {
             geometry,
@@ -221,7 +224,7 @@ impl Occupancy {
             blocked: vec![0; n.div_ceil(64)],
             blocked_t: vec![0; n.div_ceil(64)],
             radius2_cells,
-            disc,
+            disc_rows,
             components: OnceLock::new(),
         })
     }
@@ -457,6 +460,26 @@ impl Occupancy {
         update
     }
 
+    /// Makes the free cells among `i0..=i1` (row-major, one row) safety zone, a word of the
+    /// blocked bits at a time: along a wall most of a new cell's disc is already blocked.
+    fn free_to_safety(&mut self, i0: usize, i1: usize, update: &mut Update) {
+        let mut i = i0;
+        while i <= i1 {
+            let word = i >> 6;
+            let last = i1.min(word << 6 | 63);
+            let bits = last - i + 1;
+            let mask = if bits == 64 { !0 } else { (1u64 << bits) - 1 } << (i & 63);
+            let mut free = !self.blocked[word] & mask;
+            while free != 0 {
+                let j = word << 6 | free.trailing_zeros() as usize;
+                update.record(CellClass::Free, CellClass::Safety);
+                self.set_class(j, CellClass::Safety);
+                free &= free - 1;
+            }
+            i = last + 1;
+        }
+    }
+
     /// Adds obstacle points (world metres); only the cells within the inflation radius of new
     /// obstacle cells are touched. Points outside the grid are ignored.
     pub fn add_points(&mut self, points: &[Point2<f64>]) -> Update {
@@ -479,16 +502,16 @@ impl Occupancy {
                 continue; // its disc is already in the safety zone
             }
             let (c, r) = ((i % w as usize) as i32, (i / w as usize) as i32);
-            for k in 0..self.disc.len() {
-                let (dc, dr) = self.disc[k];
-                let (cc, rr) = (c + dc, r + dr);
-                if cc < 0 || rr < 0 || cc >= w || rr >= h {
+            for k in 0..self.disc_rows.len() {
+                let (dr, half) = self.disc_rows[k];
+                let rr = r + dr;
+                if rr < 0 || rr >= h {
                     continue;
                 }
-                let j = rr as usize * w as usize + cc as usize;
-                if self.class[j] == CellClass::Free {
-                    update.record(CellClass::Free, CellClass::Safety);
-                    self.set_class(j, CellClass::Safety);
+                let (lo, hi) = ((c - half).max(0), (c + half).min(w - 1));
+                if lo <= hi {
+                    let row = rr as usize * w as usize;
+                    self.free_to_safety(row + lo as usize, row + hi as usize, &mut update);
                 }
             }
         }
@@ -662,7 +685,8 @@ mod tests {
         // (7, 7) is at 9.9 cells: inside; a square kernel would also take (10, 10) at 14.1.
         assert_eq!(occ.class(Cell::new(27, 27)), Some(CellClass::Safety));
         assert_eq!(occ.class(Cell::new(28, 28)), Some(CellClass::Free));
-        assert_eq!(occ.blocked_count(), occ.disc.len());
+        let disc_cells: i32 = occ.disc_rows.iter().map(|(_, half)| 2 * half + 1).sum();
+        assert_eq!(occ.blocked_count(), disc_cells as usize);
     }
 
     #[test]

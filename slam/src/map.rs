@@ -543,14 +543,64 @@ impl Map {
                         continue;
                     };
                     let end = g.cell_of(free_end);
-                    trace_ray(start, end, |c| {
-                        if self.update_once(c, stamp, |v| (v + miss).max(-clamp)) {
-                            self.mark_dirty(c);
-                        }
-                    });
+                    self.mark_free(start, end, stamp, miss, clamp);
                 }
             }
         }
+    }
+
+    /// Log-odds: the cells of the beam from `start` up to (not including) `end`, as
+    /// [`trace_ray`] walks them, each gain `miss` (not below −`clamp`) once per scan `stamp`:
+    /// `update_once` and `mark_dirty` for every cell, with the tile looked up only when the
+    /// beam enters a new one (a beam crosses tens of cells of each tile; the lookup per cell was
+    /// a good part of an insertion's cost). Cells outside the grid are skipped.
+    fn mark_free(&mut self, start: Cell, end: Cell, stamp: u32, miss: f32, clamp: f32) {
+        if !(self.geometry.contains(start) && self.geometry.contains(end)) {
+            // Not reached by insert_scan, which grows the grid round the sensor and the
+            // returns first; kept exact for any caller.
+            trace_ray(start, end, |c| {
+                if self.update_once(c, stamp, |v| (v + miss).max(-clamp)) {
+                    self.mark_dirty(c);
+                }
+            });
+            return;
+        }
+        // Both ends inside the grid: so is every cell between (trace_ray's cells stay within
+        // the ends' bounding box), and no cell needs a bounds check.
+        let (above, unknown_occupied) = (self.occupied_above, 0.0 > self.occupied_above);
+        let (shift, cols) = (self.shift, self.tile_cols);
+        let Self { tiles, dirty, .. } = self;
+        let mut current = usize::MAX;
+        trace_ray(start, end, |c| {
+            let (x, y) = (c.ix as usize + shift.0, c.iy as usize + shift.1);
+            let slot = (y >> TILE_BITS) * cols + (x >> TILE_BITS);
+            if slot != current {
+                let tile = tiles[slot].get_or_insert_with(|| Tile::new(unknown_occupied));
+                tile.stamps.get_or_insert_with(zeroed_stamps);
+                current = slot;
+            }
+            let Some(tile) = tiles[slot].as_mut() else {
+                return;
+            };
+            let Some(stamps) = tile.stamps.as_mut() else {
+                return;
+            };
+            let i = ((y & TILE_MASK) << TILE_BITS) | (x & TILE_MASK);
+            if stamps[i] == stamp {
+                return;
+            }
+            stamps[i] = stamp;
+            let value = (tile.cells.values[i] + miss).max(-clamp);
+            if tile.set(i, value, above) && !dirty.all {
+                match &mut dirty.rects[slot] {
+                    Some(r) => r.include(c),
+                    none => {
+                        *none = Some(CellRect::of(c));
+                        dirty.slots.push(slot);
+                    }
+                }
+            }
+        });
     }
 
     /// Log-odds: applies `change` to grid cell `c` unless scan `stamp` already changed it, so
@@ -711,6 +761,7 @@ fn free_end(
 
 /// Calls `visit` on every cell of the integer line from `from` to `to`, excluding `to`
 /// (Bresenham): the cells a beam crossed before it hit.
+#[inline]
 pub fn trace_ray(from: Cell, to: Cell, mut visit: impl FnMut(Cell)) {
     let (dx, dy) = ((to.ix - from.ix).abs(), -(to.iy - from.iy).abs());
     let (sx, sy) = ((to.ix - from.ix).signum(), (to.iy - from.iy).signum());
