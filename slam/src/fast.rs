@@ -375,7 +375,14 @@ impl<'a> Prepared<'a> {
             .filter(|n| !search.prunable(n))
             .copied()
             .collect();
-        search.order(&mut roots);
+        // Thousands of roots in a wide window: each one's key computed once, not at each
+        // comparison (the keys are unique, so the order is `order`'s).
+        roots.sort_by_cached_key(|n| {
+            (
+                std::cmp::Reverse(search.value_bound(n)),
+                search.lower_key(n),
+            )
+        });
         for n in roots {
             if !search.prunable(&n) {
                 search.descend(n);
