@@ -411,3 +411,65 @@ fn the_table_and_junit_list_the_movers() {
     assert!(xml.contains("tracks in map.png"), "{xml}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Scenarios run at once give each the run it gets alone: the same trajectories to the bit,
+/// the same figures, the table and the JSON lines in the files' order, whatever order the
+/// runs end in.
+#[test]
+fn a_suite_run_in_parallel_is_the_suite_run_one_by_one() {
+    let base = std::env::temp_dir().join(format!("odoless-jobs-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let files = [
+        "scenarios/paper-arena.toml",
+        "scenarios/moving-obstacle.toml",
+        "scenarios/unreachable.toml",
+    ];
+    let run = |jobs: &str| {
+        let out = base.join(format!("jobs-{jobs}"));
+        let o = odoless()
+            .arg("run")
+            .args(files)
+            .args(["--jobs", jobs, "--json", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let reports: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        (out, reports)
+    };
+    let (one_dir, one) = run("1");
+    let (two_dir, two) = run("2");
+    let names = |r: &[serde_json::Value]| -> Vec<String> {
+        r.iter()
+            .map(|v| v["scenario"].as_str().unwrap().to_owned())
+            .collect()
+    };
+    assert_eq!(
+        names(&one),
+        ["paper-arena", "moving-obstacle", "unreachable"],
+        "file order"
+    );
+    assert_eq!(names(&one), names(&two));
+    for (a, b) in one.iter().zip(&two) {
+        for key in [
+            "outcome",
+            "ate_rmse_m",
+            "sim_time_s",
+            "replans",
+            "goals_reached",
+        ] {
+            assert_eq!(a[key], b[key], "{key} of {}", a["scenario"]);
+        }
+    }
+    for stem in ["paper-arena", "moving-obstacle", "unreachable"] {
+        let read = |d: &Path| std::fs::read(d.join(stem).join("trajectory.tum")).unwrap();
+        assert!(
+            read(&one_dir) == read(&two_dir),
+            "{stem}'s trajectory differs"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}

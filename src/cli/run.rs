@@ -4,8 +4,11 @@ use crate::progress::Progress;
 use crate::scenario::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::scenario::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
+use anyhow::Context;
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Arguments of `odoless run`.
 #[derive(clap::Args, Debug)]
@@ -33,6 +36,11 @@ pub struct RunArgs {
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
+    /// Scenarios run at once in a suite; default: all cores. Every run is the same as alone
+    /// (seeded, no shared state); only its wall time and real-time factor share the machine,
+    /// so use `--jobs 1` to time runs one by one.
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }
 
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
@@ -133,10 +141,47 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     // The exit code of the cases that could not run: an input error, or an I/O error (an
     // output that could not be written) when there was one.
     let mut errored = (!bad.is_empty()).then_some(exit::INPUT);
-    let mut cases = Vec::new();
     let total = checked.len();
-    for (i, (file, scenario)) in checked.into_iter().enumerate() {
-        let done = |what: &str| Progress::done(format_args!("[{}/{total}] {what}", i + 1));
+    // The runs, in parallel when there are several: each one's line is printed as it ends,
+    // the reports below in file order.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(if several { args.jobs.unwrap_or(0) } else { 1 })
+        .build()
+        .context("cannot start the worker threads")?;
+    let parallel = pool.current_num_threads() > 1;
+    let finished = AtomicUsize::new(0);
+    let done = |what: &str| {
+        let k = finished.fetch_add(1, Ordering::Relaxed) + 1;
+        Progress::done(format_args!("[{k}/{total}] {what}"));
+    };
+    let outcomes: Vec<Option<anyhow::Result<RunReport>>> = pool.install(|| {
+        checked
+            .par_iter()
+            .map(|(file, scenario)| {
+                let Ok(scenario) = scenario else {
+                    done(&format!("{}: ERROR", file.display()));
+                    return None;
+                };
+                // One bar on the terminal at a time: with several runs at once, lines only.
+                let bar = progress && !parallel;
+                let result = run_one(file, scenario, &out_dir(file), bar, args.record.as_deref());
+                match &result {
+                    Ok(report) => done(&format!(
+                        "{}: {} — {} in {:.1} s simulated, {:.1} s wall",
+                        report.scenario,
+                        report.verdict(),
+                        report.outcome.as_str(),
+                        report.sim_time_s,
+                        report.wall_time_s
+                    )),
+                    Err(_) => done(&format!("{}: ERROR", file.display())),
+                }
+                Some(result)
+            })
+            .collect()
+    });
+    let mut cases = Vec::new();
+    for ((file, scenario), outcome) in checked.into_iter().zip(outcomes) {
         let stem = file
             .file_stem()
             .map_or("run".into(), |s| s.to_string_lossy().to_string());
@@ -145,40 +190,28 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             file: file.display().to_string(),
             message,
         };
-        let scenario = match scenario {
-            Ok(s) => s,
-            Err(e) => {
-                done(&format!("{}: ERROR", file.display()));
-                cases.push(errored_case(e.to_string()));
+        let report = match outcome {
+            // Not run: the file did not load.
+            None => {
+                let message = scenario.err().map_or_else(String::new, |e| e.to_string());
+                cases.push(errored_case(message));
                 continue;
             }
-        };
-        let out = out_dir(file);
-        let report = match run_one(file, &scenario, &out, progress, args.record.as_deref()) {
-            Ok(r) => r,
-            Err(e) if several || args.junit.is_some() => {
+            Some(Ok(r)) => r,
+            Some(Err(e)) if several || args.junit.is_some() => {
                 let message = crate::cli::error_message(&e);
                 errln!("error: {message}");
-                done(&format!("{}: ERROR", file.display()));
                 errored = errored.max(Some(crate::cli::exit::exit_code_of(&e)));
                 cases.push(errored_case(message));
                 continue;
             }
-            Err(e) => return Err(e),
+            Some(Err(e)) => return Err(e),
         };
-        done(&format!(
-            "{}: {} — {} in {:.1} s simulated, {:.1} s wall",
-            report.scenario,
-            report.verdict(),
-            report.outcome.as_str(),
-            report.sim_time_s,
-            report.wall_time_s
-        ));
         if args.json {
             outln!("{}", serde_json::to_string(&report)?)?;
         } else if !several {
             out!("{}", report.summary())?;
-            outln!("  wrote {}", out.display())?;
+            outln!("  wrote {}", out_dir(file).display())?;
         }
         cases.push(SuiteCase::Ran(Box::new(report)));
     }
