@@ -20,7 +20,7 @@ use crate::{Penalty, ScoreGrid, SearchWindow, WindowIndex};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Node {
     angle: usize,
     x0: i32,
@@ -192,6 +192,23 @@ impl Search<'_> {
     }
 }
 
+/// Point passes (angles × root groups × points) below which the roots are bounded on one
+/// thread: a few milliseconds of work, against some 20 µs to start a thread. The robot's
+/// small windows (11 to 51 angles, 50 000 passes) stay on one; a log's ±80° window (641
+/// angles, about a million passes) is split.
+const PARALLEL_MIN_PASSES: usize = 1 << 18;
+
+/// Threads to bound `passes` point passes of roots with: the cores there are (at most 4),
+/// one below [`PARALLEL_MIN_PASSES`].
+fn threads_for(passes: usize) -> usize {
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    if passes < PARALLEL_MIN_PASSES {
+        return 1;
+    }
+    let cores = *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    cores.min(4)
+}
+
 /// The pyramid level of the root nodes for `window` on `grid`: root blocks about a quarter of
 /// the translation span, at least 8 cells, and no more levels than the grid has. Measured on the
 /// paper-arena survey (`odoless bench matcher`): one root covering the whole window has bounds
@@ -288,6 +305,19 @@ impl<'a> Prepared<'a> {
         window: &SearchWindow,
         max_level: Option<u32>,
     ) -> Self {
+        Self::with_threads(grid, points, guess, window, max_level, None)
+    }
+
+    /// [`Self::new`] with the roots bounded on `threads` threads (`None`: as many as the
+    /// work is worth, see [`threads_for`]).
+    fn with_threads(
+        grid: &'a ScoreGrid,
+        points: &[Point2<f64>],
+        guess: &Pose2,
+        window: &SearchWindow,
+        max_level: Option<u32>,
+        threads: Option<usize>,
+    ) -> Self {
         let top =
             max_level.map_or_else(|| top_level(grid, window), |m| m.min(grid.pyramid_levels()));
         let size = 1i32 << top;
@@ -303,31 +333,63 @@ impl<'a> Prepared<'a> {
             .step_by(2 * size as usize)
             .flat_map(|y0| (-w..=w).step_by(2 * size as usize).map(move |x0| (x0, y0)))
             .collect();
-        let mut roots = Vec::with_capacity(4 * origins.len() * window.angular_count());
-        let mut root_lookups = 0;
-        for angle in 0..window.angular_count() {
-            for &(x0, y0) in &origins {
-                let bounds = scans.quad_scores(angle, grid, top + 1, (x0, y0));
-                let group = [
-                    (x0, y0),
-                    (x0 + size, y0),
-                    (x0, y0 + size),
-                    (x0 + size, y0 + size),
-                ];
-                for (k, &(rx, ry)) in group.iter().enumerate() {
-                    if rx <= w && ry <= w {
-                        root_lookups += scans.len(angle) as u64;
-                        roots.push(Node {
-                            angle,
-                            x0: rx,
-                            y0: ry,
-                            level: top,
-                            bound: bounds[k],
-                        });
+        // Each angle's roots are bounded on their own: in a wide window (hundreds of angles,
+        // each a pass over the points per 2 × 2 group of roots) the angles are split over
+        // the cores, and the roots joined in angle order, so the result is the same.
+        let angles = window.angular_count();
+        let bound_angles = |range: std::ops::Range<usize>| {
+            let mut roots = Vec::with_capacity(4 * origins.len() * range.len());
+            let mut lookups = 0;
+            for angle in range {
+                for &(x0, y0) in &origins {
+                    let bounds = scans.quad_scores(angle, grid, top + 1, (x0, y0));
+                    let group = [
+                        (x0, y0),
+                        (x0 + size, y0),
+                        (x0, y0 + size),
+                        (x0 + size, y0 + size),
+                    ];
+                    for (k, &(rx, ry)) in group.iter().enumerate() {
+                        if rx <= w && ry <= w {
+                            lookups += scans.len(angle) as u64;
+                            roots.push(Node {
+                                angle,
+                                x0: rx,
+                                y0: ry,
+                                level: top,
+                                bound: bounds[k],
+                            });
+                        }
                     }
                 }
             }
-        }
+            (roots, lookups)
+        };
+        let threads = threads.unwrap_or_else(|| threads_for(angles * origins.len() * points.len()));
+        let (roots, root_lookups) = if threads <= 1 {
+            bound_angles(0..angles)
+        } else {
+            let chunk = angles.div_ceil(threads);
+            std::thread::scope(|scope| {
+                let parts: Vec<_> = (0..angles)
+                    .step_by(chunk)
+                    .map(|a0| {
+                        let part = a0..(a0 + chunk).min(angles);
+                        let bound_angles = &bound_angles;
+                        scope.spawn(move || bound_angles(part))
+                    })
+                    .collect();
+                let mut roots = Vec::new();
+                let mut lookups = 0;
+                for part in parts {
+                    // A panic in a part is a bug of this function: passed on as it is.
+                    let (r, l) = part.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+                    roots.extend(r);
+                    lookups += l;
+                }
+                (roots, lookups)
+            })
+        };
         Self {
             grid,
             window: *window,
@@ -551,6 +613,13 @@ mod tests {
                     exclude
                 );
             }
+            // The roots bounded on several threads are the roots bounded on one, in order.
+            let one = Prepared::with_threads(&grid, &points, &guess, &window, None, Some(1));
+            let three = Prepared::with_threads(&grid, &points, &guess, &window, None, Some(3));
+            prop_assert_eq!(&one.roots, &three.roots);
+            prop_assert_eq!(one.root_lookups, three.root_lookups);
+            let found = three.search(&penalty, Only::default()).map(|f| (f.score, f.z));
+            prop_assert_eq!(found, Some((brute.score, brute.z)));
             // And with every possible cap on the pyramid.
             for cap in 0..=levels {
                 let f = fast_match(&grid, &points, &guess, &window, &penalty, Some(cap));
