@@ -16,6 +16,7 @@ pub struct Cell {
 
 impl Cell {
     /// The cell `(ix, iy)`.
+    #[inline]
     pub const fn new(ix: i32, iy: i32) -> Self {
         Self { ix, iy }
     }
@@ -50,6 +51,7 @@ impl GridGeometry {
 
     /// The cell containing the world point (cells are half-open: a point on a boundary belongs
     /// to the cell above/right of it). The cell may lie outside the grid.
+    #[inline]
     pub fn cell_of(&self, p: Point2<f64>) -> Cell {
         Cell {
             ix: ((p.x - self.origin_m[0]) / self.resolution_m).floor() as i32,
@@ -58,6 +60,7 @@ impl GridGeometry {
     }
 
     /// World position of the centre of `cell`, metres.
+    #[inline]
     pub fn center_of(&self, cell: Cell) -> Point2<f64> {
         Point2::new(
             self.origin_m[0] + (f64::from(cell.ix) + 0.5) * self.resolution_m,
@@ -66,6 +69,7 @@ impl GridGeometry {
     }
 
     /// Whether `cell` lies inside the grid.
+    #[inline]
     pub fn contains(&self, cell: Cell) -> bool {
         cell.ix >= 0
             && cell.iy >= 0
@@ -74,12 +78,14 @@ impl GridGeometry {
     }
 
     /// Row-major index of `cell` (`iy · width + ix`), or `None` outside the grid.
+    #[inline]
     pub fn index_of(&self, cell: Cell) -> Option<usize> {
         self.contains(cell)
             .then(|| cell.iy as usize * self.width as usize + cell.ix as usize)
     }
 
     /// The cell of a row-major index.
+    #[inline]
     pub fn cell_at(&self, index: usize) -> Cell {
         Cell {
             ix: (index % self.width as usize) as i32,
@@ -88,16 +94,19 @@ impl GridGeometry {
     }
 
     /// Number of cells.
+    #[inline]
     pub fn len(&self) -> usize {
         self.width as usize * self.height as usize
     }
 
     /// Whether the grid has no cells.
+    #[inline]
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
     /// World position of the upper-right corner of the grid, metres.
+    #[inline]
     pub fn max_m(&self) -> Point2<f64> {
         Point2::new(
             self.origin_m[0] + f64::from(self.width) * self.resolution_m,

@@ -12,31 +12,37 @@ pub struct Pose2(pub Isometry2<f64>);
 
 impl Pose2 {
     /// The pose at `(x_m, y_m)` with heading `theta_rad`.
+    #[inline]
     pub fn new(x_m: f64, y_m: f64, theta_rad: f64) -> Self {
         Self(Isometry2::new(Vector2::new(x_m, y_m), theta_rad))
     }
 
     /// The identity pose (origin, heading 0).
+    #[inline]
     pub fn identity() -> Self {
         Self(Isometry2::identity())
     }
 
     /// x position, metres.
+    #[inline]
     pub fn x(&self) -> f64 {
         self.0.translation.x
     }
 
     /// y position, metres.
+    #[inline]
     pub fn y(&self) -> f64 {
         self.0.translation.y
     }
 
     /// Heading in radians, normalised to (−π, π].
+    #[inline]
     pub fn theta(&self) -> f64 {
         self.0.rotation.angle()
     }
 
     /// Position as a point, metres.
+    #[inline]
     pub fn position(&self) -> Point2<f64> {
         Point2::new(self.x(), self.y())
     }
@@ -44,37 +50,44 @@ impl Pose2 {
     /// `self ∘ other`: first `other` (expressed in `self`'s frame), then `self`.
     /// With `self` the robot's pose in the world and `other` a motion in the robot frame,
     /// the result is the robot's pose after that motion.
+    #[inline]
     pub fn compose(&self, other: &Pose2) -> Pose2 {
         Pose2(self.0 * other.0)
     }
 
     /// The inverse pose: `p.compose(&p.inverse())` is the identity.
+    #[inline]
     pub fn inverse(&self) -> Pose2 {
         Pose2(self.0.inverse())
     }
 
     /// The pose of `other` expressed in `self`'s frame: `self.compose(&self.between(other)) == other`.
+    #[inline]
     pub fn between(&self, other: &Pose2) -> Pose2 {
         Pose2(self.0.inv_mul(&other.0))
     }
 
     /// Paper eq. 1: maps a point from this pose's frame (`ˢX, ˢY`) into the parent frame
     /// (`ᵐX, ᵐY`) by the rotation φ_r followed by the translation (x_r, y_r).
+    #[inline]
     pub fn transform_point(&self, p: &Point2<f64>) -> Point2<f64> {
         self.0.transform_point(p)
     }
 
     /// The inverse of [`Pose2::transform_point`]: a parent-frame point in this pose's frame.
+    #[inline]
     pub fn inverse_transform_point(&self, p: &Point2<f64>) -> Point2<f64> {
         self.0.inverse_transform_point(p)
     }
 
     /// Euclidean distance between the two positions, metres.
+    #[inline]
     pub fn distance_m(&self, other: &Pose2) -> f64 {
         (self.0.translation.vector - other.0.translation.vector).norm()
     }
 
     /// Smallest absolute heading difference, radians in [0, π].
+    #[inline]
     pub fn heading_error_rad(&self, other: &Pose2) -> f64 {
         self.between(other).theta().abs()
     }
