@@ -6,6 +6,7 @@
 // First, so that its `out!` and `outln!` macros are in scope in every module below.
 #[macro_use]
 pub mod stdout;
+pub mod animation;
 pub mod cli;
 pub mod eval;
 pub mod inputs;

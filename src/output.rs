@@ -89,11 +89,33 @@ pub fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), OutputError> {
     std::fs::write(path, bytes).map_err(at(path))
 }
 
-/// Saves a picture to `path` (the format from its extension).
-pub fn save_picture(canvas: &crate::picture::Canvas, path: &Path) -> Result<(), OutputError> {
-    canvas
+/// Saves a figure (framed, titled, with its legend) to `path` (the format from its extension);
+/// returns its size.
+pub fn save_picture(
+    figure: &crate::picture::Figure,
+    path: &Path,
+) -> Result<PictureSize, OutputError> {
+    let image = figure.render();
+    image
         .save(path)
-        .map_err(|e| at(path)(std::io::Error::other(e)))
+        .map_err(|e| at(path)(std::io::Error::other(e)))?;
+    Ok(PictureSize {
+        px_per_m: figure.canvas.px_per_m(),
+        width_px: image.width(),
+        height_px: image.height(),
+    })
+}
+
+/// The scale and size a picture was drawn at, for the report beside it: large maps are drawn
+/// large rather than silently shrunk.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct PictureSize {
+    /// Pixels per metre of the plot.
+    pub px_per_m: f64,
+    /// The whole picture's width, px.
+    pub width_px: u32,
+    /// The whole picture's height, px.
+    pub height_px: u32,
 }
 
 /// Serialises `value` as pretty JSON (with a final newline) into `path`.

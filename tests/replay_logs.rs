@@ -53,9 +53,12 @@ fn exp1_replays_completely_and_writes_every_output() {
     let yaml = std::fs::read_to_string(dir.join("map.yaml")).unwrap();
     assert!(yaml.contains("image: map.pgm") && yaml.contains("resolution: 0.05"));
     let png = image::open(dir.join("map.png")).unwrap();
-    assert_eq!(png.width(), r.map_cells.0, "one pixel per cell");
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    // The picture is the size the report states, at a pixel a cell or more.
+    assert_eq!(json["map_png"]["width_px"], png.width());
+    assert_eq!(json["map_png"]["height_px"], png.height());
+    assert!(json["map_png"]["px_per_m"].as_f64().unwrap() * 0.05 >= 1.0);
     assert_eq!(json["scans"], 756);
     assert_eq!(json["laser"]["model"], "URG-04LX");
     // BreezySLAM odometry is ticks, not poses: no odometry trajectory; no reference either.

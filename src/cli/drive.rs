@@ -543,10 +543,28 @@ fn write_outputs(
         .map(|g| Point2::new(g[0], g[1]))
         .collect();
     // No ground truth on the robot: only the estimated trajectory is drawn.
-    output::save_picture(
-        &draw_map(nav, &[], trajectory, &goals),
-        &dir.join("map.png"),
-    )?;
+    let mut figure = draw_map(nav, &[], trajectory, &goals);
+    figure.title = format!(
+        "drive on {} — {} ({}/{} goals){}",
+        report.laser,
+        report.outcome.as_str(),
+        report.goals_reached,
+        report.goals.len(),
+        if report.interrupted {
+            " — interrupted"
+        } else {
+            ""
+        }
+    );
+    figure.subtitle = format!(
+        "{:.1} s driven ({:.1} s wall) · path {:.2} m · replans {} · laser frames corrupt {}",
+        report.duration_s,
+        report.wall_time_s,
+        report.path_length_m,
+        report.stats.replans,
+        report.laser_corrupt_frames
+    );
+    output::save_picture(&figure, &dir.join("map.png"))?;
     write_ros_map_of(dir, nav)
 }
 

@@ -4,14 +4,14 @@
 //! thick blue, start and goal marked — into `DIR/plan.png`, with the effective parameters and
 //! the paths in `DIR/plan.json`.
 
-use crate::picture::{Canvas, colour};
+use crate::picture::{Bounds, Canvas, Figure, Swatch, colour};
 use anyhow::{Context, bail};
 use odoless_planner::pgm::sidecar_path;
 use odoless_planner::{
     CellClass, Occupancy, Plan, Planner, PlannerParams, load_any_map, load_map, path_length,
     search, smooth_result,
 };
-use odoless_robot::nalgebra::Point2;
+use odoless_robot::nalgebra::{Point2, Vector2};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -121,17 +121,6 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     let search_ms = clock.elapsed().as_secs_f64() * 1e3;
     let smoothed = smooth_result(&occ, &found, &params);
     let result = Plan::from_search(found, smoothed);
-
-    let png = args.out.join("plan.png");
-    let picture = draw(
-        &args.map,
-        args.inflate_m.is_some(),
-        &occ,
-        &result,
-        start,
-        goal,
-    );
-    crate::output::save_picture(&picture, &png)?;
     let summary = Summary {
         map: args.map.display().to_string(),
         start: xy(&start),
@@ -147,6 +136,25 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         raw: result.raw.iter().map(xy).collect(),
         smoothed: result.smoothed.iter().map(xy).collect(),
     };
+    let png = args.out.join("plan.png");
+    let mut picture = draw(
+        &args.map,
+        args.inflate_m.is_some(),
+        &occ,
+        &result,
+        start,
+        goal,
+    );
+    picture.title = format!("{} — {planner}", picture.title);
+    picture.subtitle = format!(
+        "seed {} · {} iterations · {} tree nodes · raw {:.2} m → smoothed {:.2} m",
+        args.seed,
+        summary.iterations,
+        summary.tree_nodes,
+        summary.raw_length_m,
+        summary.smoothed_length_m
+    );
+    crate::output::save_picture(&picture, &png)?;
     let json = args.out.join("plan.json");
     crate::output::write_json(&json, &summary)?;
 
@@ -195,51 +203,108 @@ fn draw(
     plan: &Plan,
     start: Point2<f64>,
     goal: Point2<f64>,
-) -> Canvas {
+) -> Figure {
     let g = *occ.geometry();
     let raw_twin = (!inflated_here)
         .then(|| raw_twin_of(map_path))
         .flatten()
         .and_then(|p| load_map(&p).ok())
         .filter(|m| m.geometry == g);
-    let min = Point2::new(g.origin_m[0], g.origin_m[1]);
-    let mut canvas = Canvas::fit(min, g.max_m(), 800);
-    let half = Point2::new(g.resolution_m, g.resolution_m);
+    // Cropped to the blocked cells, the trees and the path.
+    let mut bounds = Bounds::EMPTY;
+    let cell_lo = |i: usize| {
+        let c = g.cell_at(i);
+        Point2::new(
+            g.origin_m[0] + f64::from(c.ix) * g.resolution_m,
+            g.origin_m[1] + f64::from(c.iy) * g.resolution_m,
+        )
+    };
+    for (i, class) in occ.classes().iter().enumerate() {
+        if *class != CellClass::Free {
+            bounds.include(cell_lo(i));
+            bounds.include(cell_lo(i) + Vector2::new(g.resolution_m, g.resolution_m));
+        }
+    }
+    for tree in &plan.trees {
+        for (a, b) in tree.edges() {
+            bounds.include(a);
+            bounds.include(b);
+        }
+    }
+    bounds.include_all([start, goal]);
+    let bounds = bounds.padded(0.05);
+    let mut canvas = Canvas::of(&bounds, bounds.map_px_per_m(g.resolution_m));
+    let (mut obstacles, mut zone, mut unknown) = (false, false, false);
     for (i, class) in occ.classes().iter().enumerate() {
         let colour = match class {
             CellClass::Free => continue,
-            CellClass::Safety => colour::GRAY,
-            CellClass::Unknown => colour::LIGHT_GRAY,
+            CellClass::Safety => colour::SAFETY,
+            CellClass::Unknown => colour::UNKNOWN,
             CellClass::Obstacle => match &raw_twin {
-                Some(raw) if !raw.blocked[i] => colour::GRAY,
-                _ => colour::BLACK,
+                Some(raw) if !raw.blocked[i] => colour::SAFETY,
+                _ => colour::WALL,
             },
         };
-        let c = g.cell_at(i);
-        let lo = Point2::new(
-            g.origin_m[0] + f64::from(c.ix) * g.resolution_m,
-            g.origin_m[1] + f64::from(c.iy) * g.resolution_m,
+        obstacles |= colour == colour::WALL;
+        zone |= colour == colour::SAFETY;
+        unknown |= colour == colour::UNKNOWN;
+        let lo = cell_lo(i);
+        canvas.rect(
+            lo,
+            lo + Vector2::new(g.resolution_m, g.resolution_m),
+            colour,
         );
-        canvas.rect(lo, Point2::from(lo.coords + half.coords), colour);
+    }
+    let mut legend = vec![(Swatch::Fill(colour::WHITE), "free".to_string())];
+    if obstacles {
+        legend.push((
+            Swatch::Fill(colour::WALL),
+            "obstacles (dark cells of the map)".into(),
+        ));
+    }
+    if zone {
+        legend.push((
+            Swatch::Fill(colour::SAFETY),
+            "safety zone (robot centre may not enter)".into(),
+        ));
+    }
+    if unknown {
+        legend.push((Swatch::Fill(colour::UNKNOWN), "unknown".into()));
     }
     for (k, tree) in plan.trees.iter().enumerate() {
-        let c = if k == 0 {
-            colour::BLACK
-        } else {
-            colour::ORANGE
-        };
+        let c = if k == 0 { colour::TREE } else { colour::TREE_2 };
         for (a, b) in tree.edges() {
             canvas.line(a, b, c);
         }
     }
-    canvas.polyline(&plan.raw, 1, colour::RED);
-    canvas.polyline(&plan.smoothed, 2, colour::BLUE);
-    canvas.dot(start, 5, colour::GREEN);
-    canvas.dot(goal, 5, colour::RED);
-    canvas
+    match plan.trees.len() {
+        0 => {}
+        1 => legend.push((Swatch::Line(colour::TREE), "RRT tree".into())),
+        _ => {
+            legend.push((Swatch::Line(colour::TREE), "RRT tree from the start".into()));
+            legend.push((
+                Swatch::Line(colour::TREE_2),
+                "RRT tree from the goal".into(),
+            ));
+        }
+    }
+    canvas.polyline(&plan.raw, 1, colour::RAW_PATH);
+    canvas.polyline(&plan.smoothed, 2, colour::PATH);
+    canvas.marker(start, 6, colour::START);
+    canvas.marker(goal, 6, colour::GOAL);
+    legend.push((Swatch::Line(colour::RAW_PATH), "raw RRT path".into()));
+    legend.push((Swatch::Line(colour::PATH), "smoothed path".into()));
+    legend.push((Swatch::Marker(colour::START), "start".into()));
+    legend.push((Swatch::Marker(colour::GOAL), "goal".into()));
+    let name = map_path.file_name().map_or_else(
+        || map_path.display().to_string(),
+        |n| n.to_string_lossy().to_string(),
+    );
+    let mut f = Figure::new(canvas, format!("plan on {name}"));
+    f.legend = legend;
+    f
 }
 
-/// `NAME.raw.pgm` beside `NAME.pgm`, if it exists (a ROS map.yaml has none).
 fn raw_twin_of(map: &Path) -> Option<PathBuf> {
     if map.extension().is_some_and(|e| e == "yaml" || e == "yml") {
         return None;

@@ -33,6 +33,10 @@ pub struct RunArgs {
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
+    /// Do not write run.gif (the animation of the run; it costs a few per cent of a run's
+    /// wall time, see README).
+    #[arg(long)]
+    pub no_gif: bool,
 }
 
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
@@ -42,6 +46,7 @@ pub fn run_one(
     out: &Path,
     show_progress: bool,
     record: Option<&Path>,
+    animate: bool,
 ) -> anyhow::Result<RunReport> {
     let mut progress = if show_progress {
         Progress::new(
@@ -57,8 +62,13 @@ pub fn run_one(
         Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };
-    let (report, art) =
-        crate::scenario::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
+    let (report, art) = crate::scenario::run::run_scenario_with(
+        scenario,
+        file,
+        &mut tick,
+        recorder.as_mut(),
+        animate,
+    )?;
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -154,7 +164,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             }
         };
         let out = out_dir(file);
-        let report = match run_one(file, &scenario, &out, progress, args.record.as_deref()) {
+        let report = match run_one(
+            file,
+            &scenario,
+            &out,
+            progress,
+            args.record.as_deref(),
+            !args.no_gif,
+        ) {
             Ok(r) => r,
             Err(e) if several || args.junit.is_some() => {
                 let message = crate::cli::error_message(&e);

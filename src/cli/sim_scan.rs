@@ -1,7 +1,7 @@
 //! `odoless sim scan`: one simulated scan from the scenario's start pose, as CSV and PNG (the
 //! simulator without the algorithms).
 
-use crate::picture::{Canvas, colour};
+use crate::picture::{Canvas, Figure, Swatch, colour};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{Laser, Scan};
 use odoless_sim::{BeamLabel, Sim};
@@ -30,7 +30,7 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<()> {
     let csv = args.out.join("scan.csv");
     crate::output::write(&csv, scan_csv(&sim, &scan))?;
     let png = args.out.join("scan.png");
-    crate::output::save_picture(&scan_picture(&sim, &scan), &png)?;
+    crate::output::save_picture(&scan_picture(&sim, &scan, &scenario.name), &png)?;
     let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
     for l in &sim.last_truth().labels {
         *counts.entry(l.as_str()).or_default() += 1;
@@ -66,9 +66,9 @@ pub fn scan_csv(sim: &Sim, scan: &Scan) -> String {
     out
 }
 
-/// The arena (walls and objects in dark gray), the scan points (red; mixed pixels orange) placed
-/// with the true pose of each beam, and the robot (green).
-pub fn scan_picture(sim: &Sim, scan: &Scan) -> Canvas {
+/// The arena (walls and objects), the scan points (mixed pixels apart) placed with the true
+/// pose of each beam, and the robot; titled with the scenario and the beam counts.
+pub fn scan_picture(sim: &Sim, scan: &Scan, name: &str) -> Figure {
     let arena = &sim.config().world.arena;
     let t = arena.wall_thickness_m;
     let min = Point2::new(-t - 0.05, -t - 0.05);
@@ -77,6 +77,7 @@ pub fn scan_picture(sim: &Sim, scan: &Scan) -> Canvas {
     draw_world(&mut canvas, sim, min, max);
     let spec = sim.spec().clone();
     let truth = sim.last_truth();
+    let (mut hits, mut mixed) = (0, 0);
     for (i, r) in scan.ranges_mm.iter().enumerate() {
         if *r < spec.dmin_mm {
             continue;
@@ -87,22 +88,43 @@ pub fn scan_picture(sim: &Sim, scan: &Scan) -> Canvas {
         let r_m = f64::from(*r) / 1000.0;
         let p = pose.transform_point(&Point2::new(r_m * a.cos(), r_m * a.sin()));
         let c = if truth.labels[i] == BeamLabel::MixedPixel {
-            colour::ORANGE
+            mixed += 1;
+            colour::FLAGGED
         } else {
-            colour::RED
+            hits += 1;
+            colour::SCAN
         };
         canvas.dot(p, 1, c);
     }
     let pose = truth.pose_at_start();
-    canvas.dot(pose.position(), 4, colour::GREEN);
-    let ahead = pose.transform_point(&Point2::new(0.12, 0.0));
-    canvas.thick_line(pose.position(), ahead, 1, colour::GREEN);
-    canvas
+    canvas.footprint(&pose, sim.config().robot.footprint_m, colour::ROBOT);
+    let mut f = Figure::new(canvas, format!("one scan of {name}"));
+    f.subtitle = format!(
+        "{} steps at t = {:.3} s from ({:.2}, {:.2}) m, {:.0}° · {hits} points, {mixed} mixed pixels",
+        scan.ranges_mm.len(),
+        scan.stamp_s,
+        pose.x(),
+        pose.y(),
+        pose.theta().to_degrees()
+    );
+    f.legend = vec![
+        (
+            Swatch::Fill(colour::WORLD),
+            "walls and objects (the world)".into(),
+        ),
+        (Swatch::Dot(colour::SCAN), "scan points".into()),
+        (Swatch::Dot(colour::FLAGGED), "mixed pixels".into()),
+        (
+            Swatch::Outline(colour::ROBOT),
+            "robot footprint (line: heading)".into(),
+        ),
+    ];
+    f
 }
 
 /// Fills every pixel whose centre lies inside a wall or an object.
 pub fn draw_world(canvas: &mut Canvas, sim: &Sim, min: Point2<f64>, max: Point2<f64>) {
-    let dark = image::Rgb([90, 90, 90]);
+    let dark = colour::WORLD;
     let step = 1.0 / canvas.px_per_m();
     let mut y = min.y + 0.5 * step;
     while y < max.y {

@@ -6,10 +6,9 @@
 
 use crate::eval::{StampedPose, find_stamp, write_tum};
 use crate::logs::replay::{ReplayError, Summary, load_log};
-use crate::picture::{Canvas, colour};
+use crate::picture::{Canvas, Figure, Swatch, colour};
 use image::Rgb;
 use odoless_robot::Pose2;
-use odoless_robot::nalgebra::Point2;
 use odoless_slam::{Consistency, Correction, Map, SearchWindow};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -216,7 +215,7 @@ pub fn consistency(
             })?;
     }
     if let Some(path) = &options.picture {
-        picture(&c.map(), &poses, &found)
+        picture(&c.map(), &poses, &found, &options.log)
             .save(path)
             .map_err(|source| ConsistencyError::Picture {
                 path: path.clone(),
@@ -246,39 +245,25 @@ pub const PICTURE_RED_M: f64 = 0.05;
 
 /// The map the scans make at the trajectory's poses (gray), and the trajectory coloured by the
 /// correction each scan asks for: green for none, through yellow, to red at
-/// [`PICTURE_RED_M`] and beyond; scans with nothing to match are black.
-pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -> Canvas {
+/// [`PICTURE_RED_M`] and beyond; scans with nothing to match are black. Cropped to the map and
+/// the trajectory, one pixel a cell or more.
+pub fn picture(
+    map: &Map,
+    poses: &[Pose2],
+    corrections: &[Option<Correction>],
+    log: &std::path::Path,
+) -> Figure {
     let g = *map.geometry();
-    let (min, max) = (Point2::new(g.origin_m[0], g.origin_m[1]), g.max_m());
-    // One pixel a cell, within 1200 to 3000 pixels on the longer side.
-    let cells = g.width.max(g.height);
-    let mut c = if (1200..=3000).contains(&cells) {
-        Canvas::new(min, max, 1.0 / g.resolution_m)
-    } else {
-        Canvas::fit(min, max, cells.clamp(1200, 3000))
-    };
-    let half = g.resolution_m / 2.0;
+    let mut bounds = crate::picture::slam_map_bounds(map);
+    bounds.include_all(poses.iter().map(|p| p.position()));
+    let bounds = bounds.padded(0.15);
+    let mut c = Canvas::of(&bounds, bounds.map_px_per_m(g.resolution_m));
     for p in map.obstacle_points_m() {
-        if c.px_per_m() * g.resolution_m > 1.5 {
-            let d = odoless_robot::nalgebra::Vector2::new(half, half);
-            c.rect(p - d, p + d, colour::GRAY);
-        } else {
-            let (x, y) = c.to_px(p);
-            c.put(x.floor() as i64, y.floor() as i64, colour::GRAY);
-        }
+        c.cell(p, g.resolution_m, colour::TREE);
     }
     let shade = |k: &Option<Correction>| match k {
         None => colour::BLACK,
-        Some(k) => {
-            let t = (k.translation_m / PICTURE_RED_M).clamp(0.0, 1.0);
-            // Green to yellow over the first half, yellow to red over the second.
-            let (r, g) = if t < 0.5 {
-                (2.0 * t, 1.0)
-            } else {
-                (1.0, 2.0 - 2.0 * t)
-            };
-            Rgb([(230.0 * r) as u8, (190.0 * g) as u8, 30])
-        }
+        Some(k) => ramp(k.translation_m / PICTURE_RED_M),
     };
     for (i, pair) in poses.windows(2).enumerate() {
         let colour = shade(&corrections[i + 1]);
@@ -287,5 +272,50 @@ pub fn picture(map: &Map, poses: &[Pose2], corrections: &[Option<Correction>]) -
     for (p, k) in poses.iter().zip(corrections) {
         c.dot(p.position(), 1, shade(k));
     }
-    c
+    let found: Vec<f64> = corrections
+        .iter()
+        .flatten()
+        .map(|k| k.translation_m)
+        .collect();
+    let mean = found.iter().sum::<f64>() / (found.len().max(1) as f64);
+    let name = log.file_name().map_or_else(
+        || log.display().to_string(),
+        |n| n.to_string_lossy().to_string(),
+    );
+    let mut f = Figure::new(c, format!("consistency of {name}"));
+    f.subtitle = format!(
+        "{} poses · {} matched · mean correction {:.1} mm",
+        poses.len(),
+        found.len(),
+        mean * 1000.0
+    );
+    let red_mm = PICTURE_RED_M * 1000.0;
+    f.legend = vec![
+        (
+            Swatch::Fill(colour::TREE),
+            "map made at the given poses".into(),
+        ),
+        (Swatch::Line(ramp(0.0)), "correction 0 mm".into()),
+        (
+            Swatch::Line(ramp(0.5)),
+            format!("correction {:.0} mm", red_mm / 2.0),
+        ),
+        (
+            Swatch::Line(ramp(1.0)),
+            format!("correction ≥ {red_mm:.0} mm"),
+        ),
+        (Swatch::Line(colour::BLACK), "nothing to match".into()),
+    ];
+    f
+}
+
+/// The correction colour ramp: green at 0, yellow at 0.5, red at 1 and beyond.
+fn ramp(t: f64) -> Rgb<u8> {
+    let t = t.clamp(0.0, 1.0);
+    let (r, g) = if t < 0.5 {
+        (2.0 * t, 1.0)
+    } else {
+        (1.0, 2.0 - 2.0 * t)
+    };
+    Rgb([(230.0 * r) as u8, (190.0 * g) as u8, 30])
 }

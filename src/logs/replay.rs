@@ -10,7 +10,7 @@
 
 use crate::eval::{StampedPose, write_tum_file};
 use crate::logs::{Log, LogError, LogFormat, Odometry, ReadOptions, SkippedLine, read_log};
-use crate::picture::{Canvas, colour};
+use crate::picture::{self, Canvas, Figure, Swatch, colour};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2};
 use odoless_slam::loop_closure::LoopClosureParams;
@@ -328,6 +328,8 @@ pub struct ReplayReport {
     /// What the loop closure did (`slam.loop_closure.enabled`): keyframes, submaps, searches
     /// tried, closures accepted and those the robust loss rejected.
     pub loop_closure: Option<odoless_slam::loop_closure::LoopClosureStats>,
+    /// The scale and size `map.png` was drawn at (set when it is written).
+    pub map_png: Option<crate::output::PictureSize>,
 }
 
 /// What a replay leaves in memory besides its report.
@@ -503,6 +505,7 @@ pub fn replay_loaded(
         slam_memory_mib: slam.memory_bytes() as f64 / (1024.0 * 1024.0),
         peak_rss_mib: peak_rss_mib(),
         loop_closure: slam.loop_closure_stats(),
+        map_png: None,
     };
     Ok((Replay { slam, log, report }, config))
 }
@@ -571,50 +574,108 @@ pub fn logged_odometry(log: &Log) -> Vec<StampedPose> {
         .collect()
 }
 
-/// The map's occupied cells in black (one pixel per cell when the map is small enough), the
-/// trajectory in red, the start in green. With loop closure the map is the one rebuilt from
-/// the optimised poses, the trajectory before optimisation is drawn in orange beneath the
-/// optimised one, and each accepted closure is a line between its two scans: blue when the
-/// optimised graph kept it, gray when the robust loss turned it down.
-pub fn map_picture(slam: &Slam) -> Canvas {
+/// The map (walls filled, free cells white), the trajectory, the start; titled with the log
+/// and its key figures. With loop closure the map is the one rebuilt from the optimised poses,
+/// the trajectory before optimisation is drawn beneath the optimised one, and each accepted
+/// closure is a line between its two scans: kept by the optimised graph, or turned down by the
+/// robust loss. Cropped to the map's walls and the trajectory; drawn at one pixel a cell or
+/// more (the scale is in the report's `map_png`).
+pub fn map_picture(slam: &Slam, report: &ReplayReport) -> Figure {
     let global = slam.global_map();
     let map = global.as_ref().unwrap_or(slam.map());
     let g = *map.geometry();
-    let min = Point2::new(g.origin_m[0], g.origin_m[1]);
-    let max = g.max_m();
-    let cells = g.width.max(g.height);
-    let mut c = if cells <= 3000 {
-        Canvas::new(min, max, 1.0 / g.resolution_m)
-    } else {
-        Canvas::fit(min, max, 3000)
-    };
-    for p in map.obstacle_points_m() {
-        let (x, y) = c.to_px(p);
-        c.put(x.floor() as i64, y.floor() as i64, colour::BLACK);
-    }
     let global = slam.global_trajectory();
     let path: Vec<Point2<f64>> = global.iter().map(|t| t.pose.position()).collect();
+    let mut bounds = picture::slam_map_bounds(map);
+    bounds.include_all(path.iter().copied());
+    let bounds = bounds.padded(0.15);
+    let mut c = Canvas::filled(
+        bounds.min_m,
+        bounds.max_m,
+        bounds.map_px_per_m(g.resolution_m),
+        colour::UNKNOWN,
+    );
+    picture::draw_slam_map(&mut c, map, true);
+    let mut legend = vec![
+        (Swatch::Fill(colour::WHITE), "free (seen)".to_string()),
+        (Swatch::Fill(colour::UNKNOWN), "not seen".to_string()),
+        (
+            Swatch::Fill(colour::WALL),
+            "walls and obstacles (mapped)".to_string(),
+        ),
+    ];
     if global.as_slice() != slam.trajectory() {
         let local: Vec<Point2<f64>> = slam
             .trajectory()
             .iter()
             .map(|t| t.pose.position())
             .collect();
-        c.polyline(&local, 0, colour::ORANGE);
+        c.polyline(&local, 0, colour::LOCAL);
+        legend.push((
+            Swatch::Line(colour::LOCAL),
+            "trajectory before loop closure".into(),
+        ));
     }
     let rejected = slam.params().loop_closure.rejected_weight;
+    let (mut kept_any, mut rejected_any) = (false, false);
     for closure in slam.closures() {
         let (Some(a), Some(b)) = (path.get(closure.from_scan), path.get(closure.to_scan)) else {
             continue;
         };
         let kept = closure.weight >= rejected;
-        c.line(*a, *b, if kept { colour::BLUE } else { colour::GRAY });
+        kept_any |= kept;
+        rejected_any |= !kept;
+        c.line(
+            *a,
+            *b,
+            if kept {
+                colour::CLOSURE
+            } else {
+                colour::REJECTED
+            },
+        );
     }
-    c.polyline(&path, 0, colour::RED);
+    if kept_any {
+        legend.push((Swatch::Line(colour::CLOSURE), "loop closure kept".into()));
+    }
+    if rejected_any {
+        legend.push((
+            Swatch::Line(colour::REJECTED),
+            "loop closure turned down".into(),
+        ));
+    }
+    c.polyline(&path, 0, colour::ESTIMATE);
+    legend.push((Swatch::Line(colour::ESTIMATE), "SLAM trajectory".into()));
     if let Some(first) = path.first() {
-        c.dot(*first, 3, colour::GREEN);
+        c.marker(*first, 5, colour::START);
+        legend.push((Swatch::Marker(colour::START), "start".into()));
     }
-    c
+    let name = report.file.file_name().map_or_else(
+        || report.file.display().to_string(),
+        |n| n.to_string_lossy().to_string(),
+    );
+    let mut f = Figure::new(
+        c,
+        format!(
+            "replay of {name} — {} — {}",
+            format!("{:?}", report.format).to_lowercase(),
+            if report.lost_track {
+                "LOST TRACK"
+            } else {
+                "tracked"
+            }
+        ),
+    )
+    .subtitle(format!(
+        "{} scans over {:.1} s · trajectory {:.1} m · uncertain {} scans · {:.2} ms/scan (median)",
+        report.scans,
+        report.log_duration_s,
+        report.trajectory_length_m,
+        report.uncertain_scans,
+        report.time_per_scan_ms.median
+    ));
+    f.legend = legend;
+    f
 }
 
 /// The files a replay may write (and [`crate::output::prepare_dir`] clears before it).
@@ -639,7 +700,10 @@ pub fn write_outputs(
 ) -> Result<(), crate::output::OutputError> {
     use crate::output;
     std::fs::create_dir_all(dir).map_err(output::at(dir))?;
-    output::save_picture(&map_picture(&replay.slam), &dir.join("map.png"))?;
+    let size = output::save_picture(
+        &map_picture(&replay.slam, &replay.report),
+        &dir.join("map.png"),
+    )?;
     match replay.slam.global_map() {
         Some(map) => {
             crate::scenario::report::write_slam_map(dir, &map)?;
@@ -659,6 +723,10 @@ pub fn write_outputs(
     if !odometry.is_empty() {
         write_tum_file(&dir.join("odometry.tum"), &odometry)?;
     }
-    output::write_json(&dir.join("report.json"), &replay.report)?;
+    let report = ReplayReport {
+        map_png: Some(size),
+        ..replay.report.clone()
+    };
+    output::write_json(&dir.join("report.json"), &report)?;
     output::write_toml(&dir.join("config.toml"), config)
 }

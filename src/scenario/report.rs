@@ -4,7 +4,7 @@
 use crate::eval::{StampedPose, write_tum_file};
 use crate::nav::{Navigator, Outcome};
 use crate::output::{self, OutputError};
-use crate::picture::{Canvas, colour};
+use crate::picture::{Bounds, Canvas, Figure, Swatch, colour};
 use crate::scenario::Scenario;
 use crate::scenario::run::RunArtifacts;
 use odoless_planner::CellClass;
@@ -153,6 +153,8 @@ pub struct RunReport {
     pub passed: bool,
     /// Set when the scenario is a known failure.
     pub known_failure: Option<String>,
+    /// The scale and size `map.png` was drawn at (set when it is written).
+    pub map_png: Option<crate::output::PictureSize>,
 }
 
 impl RunReport {
@@ -233,8 +235,9 @@ impl RunReport {
 }
 
 /// The files [`write_run`] writes (and [`crate::output::prepare_dir`] clears before a run).
-pub const RUN_FILES: [&str; 7] = [
+pub const RUN_FILES: [&str; 8] = [
     "report.json",
+    "run.gif",
     "config.toml",
     "map.png",
     "map.pgm",
@@ -255,7 +258,8 @@ pub fn factor(f: f64) -> String {
 }
 
 /// Writes `report.json`, `config.toml`, `map.png`, `map.pgm`, `map.yaml`, `trajectory.tum`
-/// (the SLAM's estimate) and `truth.tum` (the simulator's true pose of each scan) into `dir`.
+/// (the SLAM's estimate) and `truth.tum` (the simulator's true pose of each scan) into `dir`;
+/// and `run.gif` when the run collected its animation.
 pub fn write_run(
     dir: &Path,
     scenario: &Scenario,
@@ -263,9 +267,30 @@ pub fn write_run(
     art: &RunArtifacts,
 ) -> Result<(), OutputError> {
     std::fs::create_dir_all(dir).map_err(output::at(dir))?;
-    output::write_json(&dir.join("report.json"), report)?;
+    let size = output::save_picture(&map_picture(art, report), &dir.join("map.png"))?;
+    let report = RunReport {
+        map_png: Some(size),
+        ..report.clone()
+    };
+    if let Some(animation) = &art.animation {
+        let arena = &scenario.world.arena;
+        let edge = arena.wall_thickness_m + 0.05;
+        animation.write_gif(
+            &dir.join("run.gif"),
+            &crate::animation::View {
+                bounds: Bounds {
+                    min_m: Point2::new(-edge, -edge),
+                    max_m: Point2::new(arena.width_m + edge, arena.height_m + edge),
+                },
+                title: run_title(&report),
+                goals: &art.goals,
+                truth: &art.truth,
+                estimate: &art.estimate,
+            },
+        )?;
+    }
+    output::write_json(&dir.join("report.json"), &report)?;
     output::write_toml(&dir.join("config.toml"), scenario)?;
-    output::save_picture(&map_picture(art), &dir.join("map.png"))?;
     write_ros_map(dir, art)?;
     // The estimate and the simulator's truth, pose by pose, for `odoless eval` and evo.
     let stamped = |t: &[(f64, Pose2)]| -> Vec<StampedPose> {
@@ -277,75 +302,154 @@ pub fn write_run(
     write_tum_file(&dir.join("truth.tum"), &stamped(&art.truth))
 }
 
-/// The paper's Figs. 14–16 in one picture: the safety zone (gray), the map points (black), the
-/// RRT tree (light gray), the smoothed path (blue), the true (green) and estimated (red)
-/// trajectories, the tracked movers' trails (purple) and the goals.
-pub fn map_picture(art: &RunArtifacts) -> Canvas {
-    draw_map(&art.navigator, &art.truth, &art.estimate, &art.goals)
+/// The title of a run's pictures: scenario, verdict, how it ended.
+pub fn run_title(report: &RunReport) -> String {
+    format!(
+        "{} — {} — {} ({}/{} goals)",
+        report.scenario,
+        report.verdict(),
+        report.outcome.as_str(),
+        report.goals_reached,
+        report.goals_total
+    )
 }
 
-/// [`map_picture`] from its parts: a run without a simulator (the real robot) has no truth.
+/// The key figures of a run, one line.
+pub fn run_figures(report: &RunReport) -> String {
+    format!(
+        "ATE {:.1} mm RMSE · {:.1} s simulated · driven {:.2} m · collisions {} · replans {} · min clearance {:.0} mm",
+        report.ate_rmse_m * 1000.0,
+        report.sim_time_s,
+        report.path_length_m,
+        report.collisions,
+        report.replans,
+        report.min_clearance_m * 1000.0
+    )
+}
+
+/// The paper's Figs. 14–16 in one picture: the safety zone, the mapped walls, the RRT tree,
+/// the smoothed path, the true and estimated trajectories, the tracked movers' trails, the
+/// start and the goals; titled with the run's verdict and key figures.
+pub fn map_picture(art: &RunArtifacts, report: &RunReport) -> Figure {
+    let mut f = draw_map(&art.navigator, &art.truth, &art.estimate, &art.goals);
+    f.title = run_title(report);
+    f.subtitle = run_figures(report);
+    f
+}
+
+/// What a map picture shows: the known part of the occupancy grid, the trajectories and the
+/// goals, with a margin.
+pub fn map_bounds(nav: &Navigator, paths: &[&[Point2<f64>]], goals: &[Point2<f64>]) -> Bounds {
+    let occ = nav.occupancy();
+    let g = *occ.geometry();
+    let mut b = Bounds::EMPTY;
+    for (i, class) in occ.classes().iter().enumerate() {
+        if *class != CellClass::Unknown {
+            b.include(g.center_of(g.cell_at(i)));
+        }
+    }
+    for p in paths {
+        b.include_all(p.iter().copied());
+    }
+    b.include_all(goals.iter().copied());
+    b.padded(0.1)
+}
+
+/// [`map_picture`] from its parts, untitled: a run without a simulator (the real robot) has no
+/// truth.
 pub fn draw_map(
     nav: &Navigator,
     truth: &[(f64, Pose2)],
     estimate: &[(f64, Pose2)],
     goals: &[Point2<f64>],
-) -> Canvas {
+) -> Figure {
     let occ = nav.occupancy();
     let g = *occ.geometry();
-    let margin = 0.05;
-    let min = Point2::new(g.origin_m[0] - margin, g.origin_m[1] - margin);
-    let max = g.max_m() + odoless_robot::nalgebra::Vector2::new(margin, margin);
-    let mut c = Canvas::fit(min, max, 1000);
-    let half = 0.5 * g.resolution_m;
+    let truth: Vec<Point2<f64>> = truth.iter().map(|t| t.1.position()).collect();
+    let est: Vec<Point2<f64>> = estimate.iter().map(|t| t.1.position()).collect();
+    let bounds = map_bounds(nav, &[&truth, &est], goals);
+    let mut c = Canvas::filled(
+        bounds.min_m,
+        bounds.max_m,
+        bounds.map_px_per_m(g.resolution_m),
+        colour::UNKNOWN,
+    );
+    let mut legend = vec![
+        (Swatch::Fill(colour::WHITE), "free (seen)".to_string()),
+        (Swatch::Fill(colour::UNKNOWN), "not seen".to_string()),
+        (
+            Swatch::Fill(colour::SAFETY),
+            "safety zone (robot centre may not enter)".to_string(),
+        ),
+        (
+            Swatch::Fill(colour::WALL),
+            "walls and obstacles (mapped)".to_string(),
+        ),
+    ];
     for (i, class) in occ.classes().iter().enumerate() {
         let colour = match class {
-            CellClass::Safety => colour::GRAY,
-            CellClass::Unknown => colour::LIGHT_GRAY,
-            CellClass::Obstacle => image::Rgb([60, 60, 60]),
-            _ => continue,
+            CellClass::Free => colour::WHITE,
+            CellClass::Safety => colour::SAFETY,
+            CellClass::Obstacle => colour::WALL,
+            CellClass::Unknown => continue,
         };
-        let p = g.center_of(g.cell_at(i));
-        c.rect(
-            p - odoless_robot::nalgebra::Vector2::new(half, half),
-            p + odoless_robot::nalgebra::Vector2::new(half, half),
-            colour,
-        );
+        c.cell(g.center_of(g.cell_at(i)), g.resolution_m, colour);
     }
     if let Some(plan) = nav.last_plan() {
         for tree in &plan.trees {
             for (a, b) in tree.edges() {
-                c.line(a, b, image::Rgb([150, 150, 150]));
+                c.line(a, b, colour::TREE);
             }
         }
-        c.polyline(&plan.smoothed, 1, colour::BLUE);
+        c.polyline(&plan.smoothed, 1, colour::PATH);
+        legend.push((Swatch::Line(colour::TREE), "RRT tree (last plan)".into()));
+        legend.push((
+            Swatch::Line(colour::PATH),
+            "planned path (last plan)".into(),
+        ));
     }
-    for p in nav.slam().map().obstacle_points_m() {
-        c.dot(p, 0, colour::BLACK);
+    let map = nav.slam().map();
+    let cell_m = map.geometry().resolution_m;
+    for p in map.obstacle_points_m() {
+        c.cell(p, cell_m, colour::WALL);
     }
-    let truth: Vec<Point2<f64>> = truth.iter().map(|t| t.1.position()).collect();
-    let est: Vec<Point2<f64>> = estimate.iter().map(|t| t.1.position()).collect();
-    c.polyline(&truth, 1, colour::GREEN);
-    c.polyline(&est, 0, colour::RED);
-    // The movers as the loop tracked them: a purple trail each, a dot where last seen.
+    if !truth.is_empty() {
+        c.polyline(&truth, 1, colour::TRUTH);
+        legend.push((Swatch::Line(colour::TRUTH), "true trajectory".into()));
+    }
+    c.polyline(&est, 0, colour::ESTIMATE);
+    legend.push((Swatch::Line(colour::ESTIMATE), "SLAM estimate".into()));
+    // The movers as the loop tracked them: a trail each, a dot where last seen.
     for track in nav.mover_tracks() {
         let trail: Vec<Point2<f64>> = track
             .points
             .iter()
             .map(|p| Point2::new(p[1], p[2]))
             .collect();
-        c.polyline(&trail, 0, colour::PURPLE);
+        c.polyline(&trail, 0, colour::MOVER);
         if let Some(last) = trail.last() {
-            c.dot(*last, 2, colour::PURPLE);
+            c.dot(*last, 2, colour::MOVER);
         }
     }
+    if !nav.mover_tracks().is_empty() {
+        legend.push((
+            Swatch::Line(colour::MOVER),
+            "tracked movers (dot: last seen)".into(),
+        ));
+    }
     if let Some(s) = truth.first().or(est.first()) {
-        c.dot(*s, 4, colour::GREEN);
+        c.marker(*s, 5, colour::START);
+        legend.push((Swatch::Marker(colour::START), "start".into()));
     }
     for goal in goals {
-        c.dot(*goal, 4, colour::ORANGE);
+        c.marker(*goal, 5, colour::GOAL);
     }
-    c
+    if !goals.is_empty() {
+        legend.push((Swatch::Marker(colour::GOAL), "goal".into()));
+    }
+    let mut f = Figure::new(c, "map");
+    f.legend = legend;
+    f
 }
 
 /// The SLAM map in ROS map_server form: `map.pgm` (0 occupied, 254 free, 205 unknown) and

@@ -1,6 +1,7 @@
 //! `run_scenario()`: one scenario in the simulator, closed loop, measured against the truth.
 //! The CLI (`odoless run`), the test suite and the parameter sweeps all call it.
 
+use crate::animation::{Animation, Moment};
 use crate::nav::{NavConfig, Navigator, Outcome, Profiler, Stage};
 use crate::scenario::report::{Check, RunReport, StageTimes};
 use crate::scenario::{Scenario, ScenarioError};
@@ -144,6 +145,8 @@ impl Profiler for WallProfiler {
 
 /// Everything a run leaves behind besides the report: for pictures and recordings.
 pub struct RunArtifacts {
+    /// The snapshots of `run.gif`, when asked for.
+    pub animation: Option<Animation>,
     /// The navigator at the end (map, occupancy, last plan).
     pub navigator: Navigator,
     /// The simulator at the end.
@@ -209,7 +212,19 @@ pub fn run_scenario_recorded(
     scenario: &Scenario,
     path: &Path,
     progress: &mut dyn FnMut(f64),
+    recorder: Option<&mut crate::logs::record::Recorder>,
+) -> Result<(RunReport, RunArtifacts), RunError> {
+    run_scenario_with(scenario, path, progress, recorder, false)
+}
+
+/// [`run_scenario_recorded`], and with `animate` a snapshot every few scans for `run.gif`
+/// ([`crate::animation`]) in the artifacts.
+pub fn run_scenario_with(
+    scenario: &Scenario,
+    path: &Path,
+    progress: &mut dyn FnMut(f64),
     mut recorder: Option<&mut crate::logs::record::Recorder>,
+    animate: bool,
 ) -> Result<(RunReport, RunArtifacts), RunError> {
     let wall = Instant::now();
     let mut sim =
@@ -233,6 +248,8 @@ pub fn run_scenario_recorded(
         })?;
     }
     let mut profiler = WallProfiler::default();
+    let mut animation =
+        animate.then(|| Animation::new(sim.spec().period_s(), scenario.robot.footprint_m));
     let mut truth = Vec::new();
     let mut estimate = Vec::new();
     let mut min_clearance = f64::INFINITY;
@@ -261,6 +278,19 @@ pub fn run_scenario_recorded(
         }
         truth.push((t.stamp_s, t.pose_at_start()));
         estimate.push((info.estimate.stamp_s, info.estimate.pose));
+        if let Some(a) = animation.as_mut()
+            && a.due()
+        {
+            a.snapshot(Moment {
+                stamp_s: t.stamp_s,
+                trail_len: truth.len(),
+                truth: t.pose_at_start(),
+                map: nav.slam().map(),
+                scan_m: &true_scan_points(&sim),
+                path: nav.path(),
+                movers: movers_present(&sim),
+            });
+        }
         let now = sim.true_pose();
         if let Some(p) = last_true {
             driven_m += p.distance_m(&now);
@@ -350,6 +380,7 @@ pub fn run_scenario_recorded(
         checks: Vec::new(),
         passed: false,
         known_failure: scenario.expect.known_failure.clone(),
+        map_png: None,
     };
     report.checks = check_expectations(scenario, &report);
     report.passed = report.checks.iter().all(|c| c.ok);
@@ -358,6 +389,7 @@ pub fn run_scenario_recorded(
         RunArtifacts {
             navigator: nav,
             sim,
+            animation,
             truth,
             estimate,
             goals: scenario
@@ -466,4 +498,31 @@ pub fn check_expectations(s: &Scenario, r: &RunReport) -> Vec<Check> {
         ));
     }
     checks
+}
+
+/// The last scan's true ranges as points in the world (for the animation: what the laser saw).
+fn true_scan_points(sim: &Sim) -> Vec<Point2<f64>> {
+    let spec = sim.spec();
+    let truth = sim.last_truth();
+    let pose = truth.pose_at_start();
+    truth
+        .true_ranges_mm
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| **r >= spec.dmin_mm && **r < spec.dmax_mm)
+        .map(|(i, r)| {
+            let a = spec.angle_rad(spec.amin + i as u32);
+            let r_m = f64::from(*r) / 1000.0;
+            pose.transform_point(&Point2::new(r_m * a.cos(), r_m * a.sin()))
+        })
+        .collect()
+}
+
+/// Centre and radius of each mover in the world now, m.
+fn movers_present(sim: &Sim) -> Vec<[f64; 3]> {
+    sim.mover_positions()
+        .iter()
+        .zip(&sim.config().world.movers)
+        .filter_map(|(p, m)| p.map(|p| [p[0], p[1], m.radius_m]))
+        .collect()
 }

@@ -1,0 +1,465 @@
+//! `run.gif`: a run as an animation — the map growing, the robot's footprint, the scan, the
+//! trajectories, the planned path and the movers — at a few frames per simulated second.
+//!
+//! The run keeps only what each frame needs, cheaply: a snapshot every few scans holds the
+//! occupied cells that appeared or vanished since the last one (not the whole map), the scan
+//! thinned out, the path and the movers. The frames are drawn after the run, through the same
+//! [`Figure`] as every picture, and written with the fixed palette of [`colour`] (no colour
+//! quantiser), each frame keeping only the pixels that changed.
+
+use crate::output::{self, OutputError};
+use crate::picture::{Bounds, Canvas, Figure, Swatch, colour};
+use image::{Rgb, RgbImage};
+use odoless_robot::Pose2;
+use odoless_robot::nalgebra::Point2;
+use std::collections::HashSet;
+use std::path::Path;
+
+/// Frames per simulated second.
+pub const FRAMES_PER_S: f64 = 4.0;
+/// Playback speed: simulated seconds per second of animation.
+pub const PLAYBACK_SPEED: f64 = 2.0;
+/// Pixels per metre of the longer side's plot, about.
+pub const PLOT_PX: f64 = 420.0;
+/// Every how many beams the scan is drawn.
+const SCAN_EVERY_BEAMS: usize = 3;
+
+/// A map cell by its position: (x, y) / cell side, rounded.
+type CellKey = (i32, i32);
+
+/// One moment of the run.
+struct Snapshot {
+    stamp_s: f64,
+    /// How many poses of the trajectories were known then.
+    trail_len: usize,
+    truth: Pose2,
+    added: Vec<(i32, i32)>,
+    removed: Vec<(i32, i32)>,
+    scan_m: Vec<[f32; 2]>,
+    path: Vec<Point2<f64>>,
+    /// Centre and radius of each mover present, m.
+    movers: Vec<[f64; 3]>,
+}
+
+/// What one snapshot is made of, borrowed from the loop.
+pub struct Moment<'a> {
+    /// Stamp of the scan, s.
+    pub stamp_s: f64,
+    /// Poses of the trajectories so far.
+    pub trail_len: usize,
+    /// The true pose (simulator).
+    pub truth: Pose2,
+    /// The SLAM map now.
+    pub map: &'a odoless_slam::Map,
+    /// The scan's points in the world, m.
+    pub scan_m: &'a [Point2<f64>],
+    /// The planned path now.
+    pub path: Option<&'a [Point2<f64>]>,
+    /// Centre and radius of each mover present, m.
+    pub movers: Vec<[f64; 3]>,
+}
+
+/// The animation being collected during a run.
+pub struct Animation {
+    every_scans: u64,
+    scans_seen: u64,
+    footprint_m: [f64; 2],
+    occupied: Occupied,
+    frames: Vec<Snapshot>,
+}
+
+/// How the frames are framed: the world shown, the run's title, the goals.
+pub struct View<'a> {
+    /// The world rectangle shown.
+    pub bounds: Bounds,
+    /// The title of every frame.
+    pub title: String,
+    /// The goals.
+    pub goals: &'a [Point2<f64>],
+    /// The true trajectory (trimmed to each frame's moment).
+    pub truth: &'a [(f64, Pose2)],
+    /// The estimated trajectory.
+    pub estimate: &'a [(f64, Pose2)],
+}
+
+impl Animation {
+    /// An animation of a loop running at one scan every `scan_period_s`.
+    pub fn new(scan_period_s: f64, footprint_m: [f64; 2]) -> Self {
+        let every = (1.0 / (FRAMES_PER_S * scan_period_s.max(1e-6)))
+            .round()
+            .max(1.0);
+        Self {
+            every_scans: every as u64,
+            scans_seen: 0,
+            footprint_m,
+            occupied: Occupied::default(),
+            frames: Vec::new(),
+        }
+    }
+
+    /// Counts one scan; whether a snapshot is due on it (the first scan, then every few).
+    pub fn due(&mut self) -> bool {
+        self.scans_seen += 1;
+        (self.scans_seen - 1).is_multiple_of(self.every_scans)
+    }
+
+    /// The frames collected.
+    pub fn frames(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Keeps one moment: the cells that changed since the last one, the rest as given.
+    pub fn snapshot(&mut self, m: Moment<'_>) {
+        let (added, removed) = self.occupied.update(m.map);
+        self.frames.push(Snapshot {
+            stamp_s: m.stamp_s,
+            trail_len: m.trail_len,
+            truth: m.truth,
+            added,
+            removed,
+            scan_m: m
+                .scan_m
+                .iter()
+                .step_by(SCAN_EVERY_BEAMS)
+                .map(|p| [p.x as f32, p.y as f32])
+                .collect(),
+            path: m.path.map(<[_]>::to_vec).unwrap_or_default(),
+            movers: m.movers,
+        });
+    }
+
+    /// Draws every frame and writes them as an endlessly looping GIF; returns the frames
+    /// written.
+    pub fn write_gif(&self, path: &Path, view: &View<'_>) -> Result<usize, OutputError> {
+        let io = |e: gif::EncodingError| output::at(path)(std::io::Error::other(e));
+        let palette = Palette::new();
+        let px_per_m = PLOT_PX / view.bounds.span_m();
+        let mut cells: HashSet<(i32, i32)> = HashSet::new();
+        let file = std::fs::File::create(path).map_err(output::at(path))?;
+        let mut encoder: Option<gif::Encoder<std::io::BufWriter<std::fs::File>>> = None;
+        let mut file = Some(std::io::BufWriter::new(file));
+        let mut previous: Option<Vec<u8>> = None;
+        let delay_cs = (100.0 / (FRAMES_PER_S * PLAYBACK_SPEED)).round() as u16;
+        for (k, snap) in self.frames.iter().enumerate() {
+            for c in &snap.removed {
+                cells.remove(c);
+            }
+            cells.extend(snap.added.iter().copied());
+            let image = self.frame(view, snap, &cells, px_per_m).render();
+            let (w, h) = (image.width() as u16, image.height() as u16);
+            let indices = palette.indices(&image);
+            if encoder.is_none() {
+                let writer = file.take().ok_or_else(|| {
+                    output::at(path)(std::io::Error::other("the GIF was started twice"))
+                })?;
+                let mut e = gif::Encoder::new(writer, w, h, &palette.rgb).map_err(io)?;
+                e.set_repeat(gif::Repeat::Infinite).map_err(io)?;
+                encoder = Some(e);
+            }
+            let last = k + 1 == self.frames.len();
+            let frame = delta_frame(previous.as_deref(), &indices, w, h, palette.transparent);
+            if let (Some(e), Some(mut frame)) = (encoder.as_mut(), frame) {
+                // The last frame stays up a while before the loop starts again.
+                frame.delay = if last { 300 } else { delay_cs };
+                e.write_frame(&frame).map_err(io)?;
+            }
+            previous = Some(indices);
+        }
+        match encoder {
+            Some(e) => {
+                e.into_inner().map_err(io)?;
+                Ok(self.frames.len())
+            }
+            None => Err(output::at(path)(std::io::Error::other(
+                "no frames to animate",
+            ))),
+        }
+    }
+
+    /// The figure of one moment.
+    fn frame(
+        &self,
+        view: &View<'_>,
+        snap: &Snapshot,
+        cells: &HashSet<(i32, i32)>,
+        px_per_m: f64,
+    ) -> Figure {
+        let b = view.bounds;
+        let mut c = Canvas::new(b.min_m, b.max_m, px_per_m);
+        let cell_m = self.occupied.cell_m();
+        for &(ix, iy) in cells {
+            let p = Point2::new(f64::from(ix) * cell_m, f64::from(iy) * cell_m);
+            c.cell(p, cell_m, colour::WALL);
+        }
+        let trail = |t: &[(f64, Pose2)]| -> Vec<Point2<f64>> {
+            t.iter()
+                .take(snap.trail_len)
+                .map(|(_, p)| p.position())
+                .collect()
+        };
+        c.polyline(&snap.path, 0, colour::PATH);
+        c.polyline(&trail(view.truth), 1, colour::TRUTH);
+        c.polyline(&trail(view.estimate), 0, colour::ESTIMATE);
+        for m in &snap.movers {
+            disc(&mut c, Point2::new(m[0], m[1]), m[2], colour::MOVER);
+        }
+        c.footprint(&snap.truth, self.footprint_m, colour::ROBOT);
+        for p in &snap.scan_m {
+            c.dot(
+                Point2::new(f64::from(p[0]), f64::from(p[1])),
+                1,
+                colour::SCAN,
+            );
+        }
+        if let Some((_, s)) = view.truth.first().or(view.estimate.first()) {
+            c.marker(s.position(), 4, colour::START);
+        }
+        for g in view.goals {
+            c.marker(*g, 4, colour::GOAL);
+        }
+        let mut f = Figure::new(c, view.title.clone());
+        f.subtitle = format!(
+            "t = {:.1} s simulated ({PLAYBACK_SPEED:.0}× real time)",
+            snap.stamp_s
+        );
+        f.legend = vec![
+            (Swatch::Fill(colour::WALL), "walls (mapped so far)".into()),
+            (Swatch::Dot(colour::SCAN), "laser scan".into()),
+            (Swatch::Outline(colour::ROBOT), "robot (true pose)".into()),
+            (Swatch::Line(colour::TRUTH), "true trajectory".into()),
+            (Swatch::Line(colour::ESTIMATE), "SLAM estimate".into()),
+            (Swatch::Line(colour::PATH), "planned path".into()),
+        ];
+        if self.frames.iter().any(|s| !s.movers.is_empty()) {
+            f.legend
+                .push((Swatch::Fill(colour::MOVER), "movers".into()));
+        }
+        f.legend
+            .push((Swatch::Marker(colour::START), "start".into()));
+        f.legend.push((Swatch::Marker(colour::GOAL), "goal".into()));
+        f
+    }
+}
+
+/// The map's occupied cells at the last snapshot, as a bitmap over its grid, so that the
+/// cells that changed come from comparing words rather than from hashing every cell: a
+/// snapshot of a 30 m building then costs a fraction of a millisecond.
+#[derive(Default)]
+struct Occupied {
+    geometry: Option<odoless_robot::GridGeometry>,
+    bits: Vec<u64>,
+}
+
+impl Occupied {
+    /// The cell side, m.
+    fn cell_m(&self) -> f64 {
+        self.geometry.map_or(0.01, |g| g.resolution_m)
+    }
+
+    /// A cell's key, by position rather than by index, so that a map that grows (and moves
+    /// its origin) keeps its cells' keys.
+    fn key(g: &odoless_robot::GridGeometry, index: usize) -> (i32, i32) {
+        let c = g.center_of(g.cell_at(index));
+        (
+            (c.x / g.resolution_m).round() as i32,
+            (c.y / g.resolution_m).round() as i32,
+        )
+    }
+
+    /// The cells that became occupied and those that stopped being, since the last call.
+    fn update(&mut self, map: &odoless_slam::Map) -> (Vec<CellKey>, Vec<CellKey>) {
+        let g = *map.geometry();
+        let n = g.width as usize * g.height as usize;
+        let mut bits = vec![0u64; n.div_ceil(64)];
+        for c in map.occupied_cells() {
+            if let Some(i) = g.index_of(c) {
+                bits[i / 64] |= 1 << (i % 64);
+            }
+        }
+        let keys =
+            |geometry: &odoless_robot::GridGeometry, words: &[u64], mask: &dyn Fn(usize) -> u64| {
+                let mut out = Vec::new();
+                for (w, word) in words.iter().enumerate() {
+                    let mut b = *word & mask(w);
+                    while b != 0 {
+                        let i = w * 64 + b.trailing_zeros() as usize;
+                        out.push(Self::key(geometry, i));
+                        b &= b - 1;
+                    }
+                }
+                out
+            };
+        let (added, removed) = match self.geometry {
+            Some(old) if old == g => (
+                keys(&g, &bits, &|w| !self.bits[w]),
+                keys(&g, &self.bits, &|w| !bits[w]),
+            ),
+            // The grid grew (or this is the first snapshot): every cell of the old grid is
+            // taken away and every cell of the new one put in.
+            Some(old) => (
+                keys(&g, &bits, &|_| u64::MAX),
+                keys(&old, &self.bits, &|_| u64::MAX),
+            ),
+            None => (keys(&g, &bits, &|_| u64::MAX), Vec::new()),
+        };
+        self.geometry = Some(g);
+        self.bits = bits;
+        (added, removed)
+    }
+}
+
+/// A filled disc of `radius_m`.
+fn disc(c: &mut Canvas, centre: Point2<f64>, radius_m: f64, col: Rgb<u8>) {
+    let (cx, cy) = c.to_px(centre);
+    let r = (radius_m * c.px_per_m()).max(1.0);
+    let ri = r.ceil() as i64;
+    for dy in -ri..=ri {
+        for dx in -ri..=ri {
+            if ((dx * dx + dy * dy) as f64) <= r * r {
+                c.put(cx.floor() as i64 + dx, cy.floor() as i64 + dy, col);
+            }
+        }
+    }
+}
+
+/// The frame of the pixels that changed since `previous` (all of them for the first): the
+/// box around them, unchanged pixels in it transparent. `None` when nothing changed.
+fn delta_frame(
+    previous: Option<&[u8]>,
+    now: &[u8],
+    w: u16,
+    h: u16,
+    transparent: u8,
+) -> Option<gif::Frame<'static>> {
+    let (wu, hu) = (usize::from(w), usize::from(h));
+    let Some(prev) = previous.filter(|p| p.len() == now.len()) else {
+        return Some(gif::Frame {
+            width: w,
+            height: h,
+            buffer: now.to_vec().into(),
+            ..gif::Frame::default()
+        });
+    };
+    let (mut x0, mut y0, mut x1, mut y1) = (wu, hu, 0, 0);
+    for y in 0..hu {
+        for x in 0..wu {
+            if prev[y * wu + x] != now[y * wu + x] {
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+            }
+        }
+    }
+    if x0 > x1 {
+        // Nothing changed: one transparent pixel carries the frame's delay.
+        return Some(gif::Frame {
+            width: 1,
+            height: 1,
+            buffer: vec![transparent].into(),
+            transparent: Some(transparent),
+            ..gif::Frame::default()
+        });
+    }
+    let mut buffer = Vec::with_capacity((x1 - x0 + 1) * (y1 - y0 + 1));
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let i = y * wu + x;
+            buffer.push(if prev[i] == now[i] {
+                transparent
+            } else {
+                now[i]
+            });
+        }
+    }
+    Some(gif::Frame {
+        left: x0 as u16,
+        top: y0 as u16,
+        width: (x1 - x0 + 1) as u16,
+        height: (y1 - y0 + 1) as u16,
+        buffer: buffer.into(),
+        transparent: Some(transparent),
+        ..gif::Frame::default()
+    })
+}
+
+/// The GIF's fixed palette: the picture colours, a gray ramp for the anti-aliased text, and a
+/// transparent index; a lookup table takes each colour to its nearest entry.
+struct Palette {
+    rgb: Vec<u8>,
+    transparent: u8,
+    lut: Vec<u8>,
+}
+
+impl Palette {
+    fn new() -> Self {
+        let mut colours: Vec<Rgb<u8>> = colour::ALL.to_vec();
+        for k in 0..32u8 {
+            let v = k * 8 + k / 4;
+            colours.push(Rgb([v, v, v]));
+        }
+        let transparent = colours.len() as u8;
+        colours.push(colour::WHITE);
+        let rgb: Vec<u8> = colours.iter().flat_map(|c| c.0).collect();
+        let usable = &colours[..usize::from(transparent)];
+        let mut lut = vec![0u8; 1 << 15];
+        for (key, slot) in lut.iter_mut().enumerate() {
+            let q = |shift: usize| (((key >> shift) & 31) as i32) * 8 + 4;
+            let (r, g, b) = (q(10), q(5), q(0));
+            let nearest = usable
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, c)| {
+                    let d = |a: u8, b: i32| (i32::from(a) - b).pow(2);
+                    2 * d(c[0], r) + 4 * d(c[1], g) + 3 * d(c[2], b)
+                })
+                .map_or(0, |(i, _)| i);
+            *slot = nearest as u8;
+        }
+        // The pictures' own colours map to themselves exactly (the first of equal ones).
+        for (i, c) in colour::ALL.iter().enumerate().rev() {
+            lut[key(c)] = i as u8;
+        }
+        Self {
+            rgb,
+            transparent,
+            lut,
+        }
+    }
+
+    /// The palette index of every pixel.
+    fn indices(&self, image: &RgbImage) -> Vec<u8> {
+        image.pixels().map(|p| self.lut[key(p)]).collect()
+    }
+}
+
+/// The lookup key of a colour: 5 bits a channel.
+fn key(p: &Rgb<u8>) -> usize {
+    (usize::from(p[0] >> 3) << 10) | (usize::from(p[1] >> 3) << 5) | usize::from(p[2] >> 3)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn palette_colours_map_to_themselves() {
+        let p = Palette::new();
+        for c in colour::ALL {
+            let img = RgbImage::from_pixel(1, 1, c);
+            let i = usize::from(p.indices(&img)[0]);
+            let back = [p.rgb[3 * i], p.rgb[3 * i + 1], p.rgb[3 * i + 2]];
+            assert_eq!(back, c.0, "{c:?}");
+        }
+    }
+
+    #[test]
+    fn a_delta_frame_holds_only_the_changed_box() {
+        let a = vec![0u8; 100];
+        let mut b = a.clone();
+        b[3 * 10 + 4] = 5;
+        b[6 * 10 + 7] = 6;
+        let f = delta_frame(Some(&a), &b, 10, 10, 9).unwrap();
+        assert_eq!((f.left, f.top, f.width, f.height), (4, 3, 4, 4));
+        assert_eq!(f.buffer[0], 5);
+        assert_eq!(f.buffer[1], 9);
+        assert_eq!(f.buffer[15], 6);
+    }
+}
