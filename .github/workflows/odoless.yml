@@ -47,8 +47,9 @@ jobs:
           path: bin
       - run: chmod +x bin/odoless && echo "$PWD/bin" >> "$GITHUB_PATH"
       # Exit code 1 when a scenario misses its expectation, 2 for a scenario that cannot run:
-      # the job fails, and the reports are uploaded all the same.
-      - run: odoless run scenarios/ --out out/suite --junit out/suite/junit.xml
+      # the job fails, and the reports (JUnit, and report.html for people) are uploaded all the
+      # same.
+      - run: odoless run scenarios/ --out out/suite --junit out/suite/junit.xml --html out/suite/report.html
       - uses: actions/upload-artifact@v4
         if: always()
         with:

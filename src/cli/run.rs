@@ -1,6 +1,7 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
 use crate::progress::Progress;
+use crate::scenario::html::{HtmlCase, write_suite_html};
 use crate::scenario::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::scenario::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
@@ -26,6 +27,11 @@ pub struct RunArgs {
     /// Also write a JUnit XML report (one test case per scenario) to this file.
     #[arg(long)]
     pub junit: Option<PathBuf>,
+    /// Also write the suite report for people to this file: one self-contained HTML page
+    /// (pictures embedded) with the suite's table and each scenario's map.png, run.gif,
+    /// figures and expectations.
+    #[arg(long)]
+    pub html: Option<PathBuf>,
     /// Record the run (scans, wheel commands, estimated and true poses) to this MCAP file.
     /// One scenario only.
     #[arg(long)]
@@ -96,7 +102,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
     }
     let checked: Vec<(&PathBuf, Result<Scenario, ScenarioError>)> =
-        if !several && args.junit.is_none() {
+        if !several && args.junit.is_none() && args.html.is_none() {
             // One file: its error is the command's.
             vec![(&files[0], Ok(load_with_overrides(&files[0], &args.sets)?))]
         } else {
@@ -136,7 +142,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             crate::output::prepare_dir(&out_dir(file), &RUN_FILES)?;
         }
     }
-    for file in args.junit.iter().chain(&args.record) {
+    for file in args.junit.iter().chain(&args.record).chain(&args.html) {
         crate::output::check_file(file)?;
     }
     use crate::cli::exit;
@@ -144,6 +150,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     // output that could not be written) when there was one.
     let mut errored = (!bad.is_empty()).then_some(exit::INPUT);
     let mut cases = Vec::new();
+    // For the HTML page: each case's description and output folder.
+    let mut pages: Vec<(String, Option<PathBuf>)> = Vec::new();
     let total = checked.len();
     for (i, (file, scenario)) in checked.into_iter().enumerate() {
         let done = |what: &str| Progress::done(format_args!("[{}/{total}] {what}", i + 1));
@@ -160,6 +168,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             Err(e) => {
                 done(&format!("{}: ERROR", file.display()));
                 cases.push(errored_case(e.to_string()));
+                pages.push((String::new(), None));
                 continue;
             }
         };
@@ -173,12 +182,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             !args.no_gif,
         ) {
             Ok(r) => r,
-            Err(e) if several || args.junit.is_some() => {
+            Err(e) if several || args.junit.is_some() || args.html.is_some() => {
                 let message = crate::cli::error_message(&e);
                 errln!("error: {message}");
                 done(&format!("{}: ERROR", file.display()));
                 errored = errored.max(Some(crate::cli::exit::exit_code_of(&e)));
                 cases.push(errored_case(message));
+                pages.push((scenario.description.clone(), None));
                 continue;
             }
             Err(e) => return Err(e),
@@ -198,6 +208,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             outln!("  wrote {}", out.display())?;
         }
         cases.push(SuiteCase::Ran(Box::new(report)));
+        pages.push((scenario.description.clone(), Some(out)));
     }
     if args.json {
         for case in &cases {
@@ -210,6 +221,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(j) = &args.junit {
         crate::output::write(j, junit_xml(&cases))?;
+    }
+    if let Some(page) = &args.html {
+        let html_cases: Vec<HtmlCase<'_>> = cases
+            .iter()
+            .zip(pages)
+            .map(|(case, (description, out_dir))| HtmlCase {
+                case,
+                description,
+                out_dir,
+            })
+            .collect();
+        write_suite_html(page, &html_cases)?;
+        if !args.json {
+            outln!("wrote {}", page.display())?;
+        }
     }
     let failed = cases
         .iter()

@@ -40,6 +40,7 @@
 //! `odoless run --set key=value` overrides any key by its dotted path (`slam.window_linear_m`).
 
 pub mod drive_config;
+pub mod html;
 pub mod report;
 pub mod run;
 
