@@ -19,7 +19,7 @@ use std::path::Path;
 pub const FRAMES_PER_S: f64 = 4.0;
 /// Playback speed: simulated seconds per second of animation.
 pub const PLAYBACK_SPEED: f64 = 2.0;
-/// Pixels per metre of the longer side's plot, about.
+/// The plot's longer side, px (the legend and axes come beside it).
 pub const PLOT_PX: f64 = 420.0;
 /// Every how many beams the scan is drawn.
 const SCAN_EVERY_BEAMS: usize = 3;

@@ -60,9 +60,9 @@ pub mod colour {
     pub const REJECTED: Rgb<u8> = Rgb([170, 170, 170]);
 
     /// Every colour above, for the animation's fixed palette.
-    pub const ALL: [Rgb<u8>; 22] = [
+    pub const ALL: [Rgb<u8>; 21] = [
         WHITE, BLACK, UNKNOWN, SAFETY, WALL, WORLD, TREE, TREE_2, PATH, RAW_PATH, TRUTH, ESTIMATE,
-        LOCAL, START, GOAL, SCAN, FLAGGED, MOVER, ROBOT, CLOSURE, REJECTED, WHITE,
+        LOCAL, START, GOAL, SCAN, FLAGGED, MOVER, ROBOT, CLOSURE, REJECTED,
     ];
 }
 

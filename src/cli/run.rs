@@ -14,9 +14,10 @@ pub struct RunArgs {
     /// Scenario files or folders of them (every `*.toml` inside, in name order).
     #[arg(required = true)]
     pub scenarios: Vec<PathBuf>,
-    /// Output folder: report.json, config.toml (the configuration used), map.png,
-    /// map.pgm + map.yaml, trajectory.tum (the SLAM's estimate) and truth.tum (the simulator's
-    /// true poses). With several scenarios, one sub-folder each, named by the file's stem.
+    /// Output folder: report.json, config.toml (the configuration used), map.png, run.gif
+    /// (the run animated), map.pgm + map.yaml, trajectory.tum (the SLAM's estimate) and
+    /// truth.tum (the simulator's true poses). With several scenarios, one sub-folder each,
+    /// named by the file's stem.
     /// Default out/<file stem>.
     #[arg(long)]
     pub out: Option<PathBuf>,
