@@ -1,6 +1,7 @@
 //! `odoless run`: one scenario or a whole folder of them, closed loop in the simulator.
 
 use crate::progress::Progress;
+use crate::scenario::html::{HtmlCase, write_suite_html};
 use crate::scenario::report::{RUN_FILES, RunReport, SuiteCase, junit_xml, write_run};
 use crate::scenario::run::load_with_overrides;
 use crate::scenario::{Scenario, ScenarioError};
@@ -16,9 +17,10 @@ pub struct RunArgs {
     /// Scenario files or folders of them (every `*.toml` inside, in name order).
     #[arg(required = true)]
     pub scenarios: Vec<PathBuf>,
-    /// Output folder: report.json, config.toml (the configuration used), map.png,
-    /// map.pgm + map.yaml, trajectory.tum (the SLAM's estimate) and truth.tum (the simulator's
-    /// true poses). With several scenarios, one sub-folder each, named by the file's stem.
+    /// Output folder: report.json, config.toml (the configuration used), map.png, run.gif
+    /// (the run animated), map.pgm + map.yaml, trajectory.tum (the SLAM's estimate) and
+    /// truth.tum (the simulator's true poses). With several scenarios, one sub-folder each,
+    /// named by the file's stem.
     /// Default out/<file stem>.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -29,6 +31,11 @@ pub struct RunArgs {
     /// Also write a JUnit XML report (one test case per scenario) to this file.
     #[arg(long)]
     pub junit: Option<PathBuf>,
+    /// Also write the suite report for people to this file: one self-contained HTML page
+    /// (pictures embedded) with the suite's table and each scenario's map.png, run.gif,
+    /// figures and expectations.
+    #[arg(long)]
+    pub html: Option<PathBuf>,
     /// Record the run (scans, wheel commands, estimated and true poses) to this MCAP file.
     /// One scenario only.
     #[arg(long)]
@@ -41,6 +48,10 @@ pub struct RunArgs {
     /// so use `--jobs 1` to time runs one by one.
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Do not write run.gif (the animation of the run; it costs a few per cent of a run's
+    /// wall time, see README).
+    #[arg(long)]
+    pub no_gif: bool,
 }
 
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
@@ -50,6 +61,7 @@ pub fn run_one(
     out: &Path,
     show_progress: bool,
     record: Option<&Path>,
+    animate: bool,
 ) -> anyhow::Result<RunReport> {
     let mut progress = if show_progress {
         Progress::new(
@@ -65,8 +77,13 @@ pub fn run_one(
         Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };
-    let (report, art) =
-        crate::scenario::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
+    let (report, art) = crate::scenario::run::run_scenario_with(
+        scenario,
+        file,
+        &mut tick,
+        recorder.as_mut(),
+        animate,
+    )?;
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -94,7 +111,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
     }
     let checked: Vec<(&PathBuf, Result<Scenario, ScenarioError>)> =
-        if !several && args.junit.is_none() {
+        if !several && args.junit.is_none() && args.html.is_none() {
             // One file: its error is the command's.
             vec![(&files[0], Ok(load_with_overrides(&files[0], &args.sets)?))]
         } else {
@@ -134,13 +151,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             crate::output::prepare_dir(&out_dir(file), &RUN_FILES)?;
         }
     }
-    for file in args.junit.iter().chain(&args.record) {
+    for file in args.junit.iter().chain(&args.record).chain(&args.html) {
         crate::output::check_file(file)?;
     }
     use crate::cli::exit;
     // The exit code of the cases that could not run: an input error, or an I/O error (an
     // output that could not be written) when there was one.
     let mut errored = (!bad.is_empty()).then_some(exit::INPUT);
+    // For the HTML page: each case's description and output folder.
+    let mut pages: Vec<(String, Option<PathBuf>)> = Vec::new();
     let total = checked.len();
     // The runs, in parallel when there are several: each one's line is printed as it ends,
     // the reports below in file order.
@@ -164,7 +183,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 };
                 // One bar on the terminal at a time: with several runs at once, lines only.
                 let bar = progress && !parallel;
-                let result = run_one(file, scenario, &out_dir(file), bar, args.record.as_deref());
+                let result = run_one(
+                    file,
+                    scenario,
+                    &out_dir(file),
+                    bar,
+                    args.record.as_deref(),
+                    !args.no_gif,
+                );
                 match &result {
                     Ok(report) => done(&format!(
                         "{}: {} — {} in {:.1} s simulated, {:.1} s wall",
@@ -190,19 +216,25 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             file: file.display().to_string(),
             message,
         };
+        let description = scenario
+            .as_ref()
+            .map_or_else(|_| String::new(), |s| s.description.clone());
+        let out = out_dir(file);
         let report = match outcome {
             // Not run: the file did not load.
             None => {
                 let message = scenario.err().map_or_else(String::new, |e| e.to_string());
                 cases.push(errored_case(message));
+                pages.push((String::new(), None));
                 continue;
             }
             Some(Ok(r)) => r,
-            Some(Err(e)) if several || args.junit.is_some() => {
+            Some(Err(e)) if several || args.junit.is_some() || args.html.is_some() => {
                 let message = crate::cli::error_message(&e);
                 errln!("error: {message}");
                 errored = errored.max(Some(crate::cli::exit::exit_code_of(&e)));
                 cases.push(errored_case(message));
+                pages.push((description, None));
                 continue;
             }
             Some(Err(e)) => return Err(e),
@@ -211,9 +243,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             outln!("{}", serde_json::to_string(&report)?)?;
         } else if !several {
             out!("{}", report.summary())?;
-            outln!("  wrote {}", out_dir(file).display())?;
+            outln!("  wrote {}", out.display())?;
         }
         cases.push(SuiteCase::Ran(Box::new(report)));
+        pages.push((description, Some(out)));
     }
     if args.json {
         for case in &cases {
@@ -226,6 +259,21 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(j) = &args.junit {
         crate::output::write(j, junit_xml(&cases))?;
+    }
+    if let Some(page) = &args.html {
+        let html_cases: Vec<HtmlCase<'_>> = cases
+            .iter()
+            .zip(pages)
+            .map(|(case, (description, out_dir))| HtmlCase {
+                case,
+                description,
+                out_dir,
+            })
+            .collect();
+        write_suite_html(page, &html_cases)?;
+        if !args.json {
+            outln!("wrote {}", page.display())?;
+        }
     }
     let failed = cases
         .iter()
