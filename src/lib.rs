@@ -9,6 +9,7 @@ pub mod stdout;
 pub mod cli;
 pub mod eval;
 pub mod inputs;
+pub mod live;
 pub mod logs;
 pub mod nav;
 pub mod output;

@@ -15,6 +15,7 @@
 //! backoff for up to `--reconnect-s` (default 5 s): a line says when it is lost and one when it
 //! is back, and the loop drives on; longer, and the run ends with outcome `error`.
 
+use crate::logs::sink::{RunSink, Sinks};
 use crate::nav::{NavStats, Navigator, Outcome, Profiler, Stage};
 use crate::scenario::drive_config::DriveConfig;
 use crate::scenario::report::{StageTimes, draw_map, write_ros_map_of};
@@ -77,6 +78,9 @@ pub struct DriveArgs {
     /// meanwhile) before the run ends with an error; 0 ends it at the first failed read.
     #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
     pub reconnect_s: f64,
+    /// The live view (the robot runs at its own pace).
+    #[command(flatten)]
+    pub live: crate::cli::live::LiveArgs,
 }
 
 fn parse_numbers<const N: usize>(s: &str, what: &str) -> Result<[f64; N], String> {
@@ -358,6 +362,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
         }
         None => None,
     };
+    let mut view = args.live.start()?;
     let wall = Instant::now();
     let mut clock = StageClock::default();
     let mut first_stamp: Option<f64> = None;
@@ -369,22 +374,26 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             was_interrupted = true;
             break (Outcome::Interrupted, "interrupted by Ctrl-C".to_string());
         }
-        let info = match recorder.as_mut() {
-            Some(rec) => {
-                let info = nav.step(
-                    &mut crate::logs::record::Recording::new(&mut robot, rec),
-                    &mut clock,
-                );
-                let recorded = rec
-                    .estimate(info.estimate.stamp_s, &info.estimate.pose)
-                    .and_then(|()| rec.grid_if_due(info.estimate.stamp_s, nav.slam().map()));
-                if let Err(err) = recorded {
-                    errln!("error: recording: {err}");
-                }
-                info
+        let mut sinks = Sinks::new();
+        sinks.push_some(recorder.as_mut());
+        sinks.push_some(view.as_mut());
+        let info = if sinks.is_empty() {
+            nav.step(&mut robot, &mut clock)
+        } else {
+            let info = nav.step(
+                &mut crate::logs::record::Recording::new(&mut robot, &mut sinks),
+                &mut clock,
+            );
+            let recorded = sinks
+                .estimate(info.estimate.stamp_s, &info.estimate.pose)
+                .and_then(|()| sinks.map_if_due(info.estimate.stamp_s, nav.slam().map()))
+                .and_then(|()| sinks.navigation(info.estimate.stamp_s, &nav));
+            if let Err(err) = recorded {
+                errln!("error: recording: {err}");
             }
-            None => nav.step(&mut robot, &mut clock),
+            info
         };
+        drop(sinks);
         let e = &info.estimate;
         if info.finished.is_none() || e.valid_points > 0 {
             let t0 = *first_stamp.get_or_insert(e.stamp_s);
@@ -458,6 +467,10 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
             Err(e) => errln!("error: {e}"),
         }
     }
+    if let (Some(v), Some(last)) = (view.as_mut(), nav.slam().trajectory().last()) {
+        let _ = v.final_map(last.stamp_s, nav.slam().map());
+    }
+    crate::cli::live::stop(view);
     say!("outcome: {}: {message}", outcome.as_str());
     if let Err(e) = &stopped {
         errln!("error: stopping the motors: {e}");

@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod drive;
 pub mod eval;
 pub mod exit;
+pub mod live;
 pub mod plan;
 pub mod replay;
 pub mod run;

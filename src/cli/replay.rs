@@ -2,7 +2,7 @@
 //! its outputs checked before the work and written into one folder, the skipped lines
 //! warned of (capped), and a summary line.
 
-use crate::logs::replay::{REPLAY_FILES, load_log, replay_loaded, write_outputs};
+use crate::logs::replay::{REPLAY_FILES, load_log, replay_into, write_outputs};
 use std::path::PathBuf;
 
 /// `odoless replay …`
@@ -27,6 +27,13 @@ pub struct ReplayArgs {
     /// ROS 2 bags: the `sensor_msgs/msg/LaserScan` topic (default: the first one found).
     #[arg(long)]
     pub topic: Option<String>,
+    /// The live view.
+    #[command(flatten)]
+    pub live: crate::cli::live::LiveArgs,
+    /// With --live: replay at this many times the log's own pace (default 1: as it was
+    /// recorded); `max` as fast as it can. Without --live a replay goes as fast as it can.
+    #[arg(long, requires = "live", value_parser = crate::cli::live::parse_speed)]
+    pub speed: Option<f64>,
 }
 
 /// Runs `odoless replay`.
@@ -53,10 +60,22 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     let (log, config) = load_log(&args.file, &sets, args.strict)?;
     // Before the SLAM: the folder must take the outputs, and holds none of an earlier replay.
     crate::output::prepare_dir(&dir, &REPLAY_FILES)?;
-    let (replay, config) = replay_loaded(&args.file, log, config, |i, n| {
+    let mut view = args.live.start()?;
+    // A live replay is paced by the scans' stamps, here in the command line.
+    let stamps_s: Vec<f64> = log.records.iter().map(|r| r.scan.stamp_s).collect();
+    let mut pacer = crate::cli::live::Pacer::new(view.as_ref().map(|_| args.speed.unwrap_or(1.0)));
+    let progress = |i: usize, n: usize| {
+        if let Some(t) = stamps_s.get(i.saturating_sub(1)) {
+            pacer.wait(*t);
+        }
         bar.set_total(n as u64);
         bar.set(i as u64, || format!("{i} of {n} scans"));
-    })?;
+    };
+    let sink = view
+        .as_mut()
+        .map(|v| v as &mut dyn crate::logs::sink::RunSink);
+    let (replay, config) = replay_into(&args.file, log, config, progress, sink)?;
+    crate::cli::live::stop(view);
     bar.finish(String::new());
     for w in crate::logs::skipped_warnings(&args.file, &replay.report.skipped_lines) {
         errln!("{w}");

@@ -33,6 +33,13 @@ pub struct RunArgs {
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
+    /// The live view (one scenario only).
+    #[command(flatten)]
+    pub live: crate::cli::live::LiveArgs,
+    /// With --live: run at this many times real time (default 1: real time, so that it can be
+    /// watched); `max` as fast as it can. Without --live a run goes as fast as it can.
+    #[arg(long, requires = "live", value_parser = crate::cli::live::parse_speed)]
+    pub speed: Option<f64>,
 }
 
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
@@ -42,6 +49,7 @@ pub fn run_one(
     out: &Path,
     show_progress: bool,
     record: Option<&Path>,
+    live: Option<(&mut crate::live::LiveView, f64)>,
 ) -> anyhow::Result<RunReport> {
     let mut progress = if show_progress {
         Progress::new(
@@ -52,13 +60,28 @@ pub fn run_one(
     } else {
         Progress::hidden()
     };
-    let mut tick = |t: f64| progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"));
+    // A live run is paced at `speed` × real time here, in the command line, never in the loop.
+    let (view, speed) = match live {
+        Some((v, speed)) => (Some(v), Some(speed)),
+        None => (None, None),
+    };
+    let mut pacer = crate::cli::live::Pacer::new(speed);
+    let mut tick = |t: f64| {
+        pacer.wait(t);
+        progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"))
+    };
     let mut recorder = match record {
         Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };
+    let mut sinks = crate::logs::sink::Sinks::new();
+    sinks.push_some(recorder.as_mut());
+    sinks.push_some(view);
+    let sink: Option<&mut dyn crate::logs::sink::RunSink> =
+        (!sinks.is_empty()).then_some(&mut sinks);
     let (report, art) =
-        crate::scenario::run::run_scenario_recorded(scenario, file, &mut tick, recorder.as_mut())?;
+        crate::scenario::run::run_scenario_recorded(scenario, file, &mut tick, sink)?;
+    drop(sinks);
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -84,6 +107,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let several = files.len() > 1;
     if several && args.record.is_some() {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
+    }
+    if several && args.live.live {
+        anyhow::bail!("--live serves one scenario; {} were given", files.len());
     }
     let checked: Vec<(&PathBuf, Result<Scenario, ScenarioError>)> =
         if !several && args.junit.is_none() {
@@ -135,6 +161,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let mut errored = (!bad.is_empty()).then_some(exit::INPUT);
     let mut cases = Vec::new();
     let total = checked.len();
+    let mut view = args.live.start()?;
     for (i, (file, scenario)) in checked.into_iter().enumerate() {
         let done = |what: &str| Progress::done(format_args!("[{}/{total}] {what}", i + 1));
         let stem = file
@@ -154,7 +181,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             }
         };
         let out = out_dir(file);
-        let report = match run_one(file, &scenario, &out, progress, args.record.as_deref()) {
+        let live = view.as_mut().map(|v| (v, args.speed.unwrap_or(1.0)));
+        let report = match run_one(
+            file,
+            &scenario,
+            &out,
+            progress,
+            args.record.as_deref(),
+            live,
+        ) {
             Ok(r) => r,
             Err(e) if several || args.junit.is_some() => {
                 let message = crate::cli::error_message(&e);
@@ -182,6 +217,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         }
         cases.push(SuiteCase::Ran(Box::new(report)));
     }
+    crate::cli::live::stop(view);
     if args.json {
         for case in &cases {
             if let SuiteCase::Errored { file, message, .. } = case {

@@ -16,6 +16,7 @@
 //! compressed recording or an uncompressed one (as written before issue 17).
 
 use super::packed::{base64, pack, unpack};
+use super::sink::RunSink;
 use odoless_robot::{LaserSpec, Pose2, Scan, WheelCmd};
 use odoless_slam::{Map, SlamParams};
 use serde::{Deserialize, Serialize};
@@ -186,7 +187,32 @@ const GRID_SCHEMA: &str = r#"{"title":"foxglove.Grid","type":"object","propertie
 const SETUP_SCHEMA: &str = r#"{"title":"odoless.Setup","type":"object","properties":{"start":{"type":"array","items":{"type":"number"},"description":"[x_m, y_m, heading_deg] of the first scan, map frame"},"slam":{"type":"object"}}}"#;
 const WHEEL_SCHEMA: &str = r#"{"title":"odoless.WheelCmd","type":"object","properties":{"stamp_s":{"type":"number"},"left_mps":{"type":"number"},"right_mps":{"type":"number"}}}"#;
 
-fn nanos(t_s: f64) -> u64 {
+/// A scan's ranges in metres as `foxglove.LaserScan` takes them: the device's error codes
+/// (below `dmin_mm`) as 0, which Foxglove does not draw. The live view sends the same.
+pub fn ranges_m(spec: &LaserSpec, scan: &Scan) -> Vec<f64> {
+    scan.ranges_mm
+        .iter()
+        .map(|r| {
+            if *r >= spec.dmin_mm {
+                f64::from(*r) / 1000.0
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// The angles of a scan's first and last beam, rad.
+pub fn scan_angles_rad(spec: &LaserSpec, scan: &Scan) -> (f64, f64) {
+    let n = scan.ranges_mm.len().max(1) as u32;
+    (
+        spec.angle_rad(scan.first_step),
+        spec.angle_rad(scan.first_step + n - 1),
+    )
+}
+
+/// A stamp in nanoseconds (negative stamps as 0), as MCAP and Foxglove take it.
+pub fn nanos(t_s: f64) -> u64 {
     (t_s.max(0.0) * 1e9).round() as u64
 }
 
@@ -209,8 +235,9 @@ fn pose_json(p: &Pose2) -> serde_json::Value {
 }
 
 /// The map as `foxglove.Grid` cells: one byte per cell, rows of increasing y, each row of
-/// increasing x; [`GRID_OCCUPIED`] where the map holds an obstacle, 0 elsewhere.
-fn grid_bytes(map: &Map) -> Vec<u8> {
+/// increasing x; [`GRID_OCCUPIED`] where the map holds an obstacle, 0 elsewhere. The live view
+/// sends the same cells.
+pub fn grid_bytes(map: &Map) -> Vec<u8> {
     let g = map.geometry();
     let mut data = vec![0u8; g.len()];
     for cell in map.occupied_cells() {
@@ -332,25 +359,14 @@ impl Recorder {
         }
         self.next_display_s =
             Some(((scan.stamp_s / DISPLAY_SCAN_PERIOD_S).floor() + 1.0) * DISPLAY_SCAN_PERIOD_S);
-        let n = scan.ranges_mm.len().max(1) as u32;
-        let ranges: Vec<f64> = scan
-            .ranges_mm
-            .iter()
-            .map(|r| {
-                if *r >= spec.dmin_mm {
-                    f64::from(*r) / 1000.0
-                } else {
-                    0.0
-                }
-            })
-            .collect();
+        let (start_angle, end_angle) = scan_angles_rad(spec, scan);
         let fox = serde_json::json!({
             "timestamp": timestamp(scan.stamp_s),
             "frame_id": LASER_FRAME,
             "pose": pose_json(&Pose2::identity()),
-            "start_angle": spec.angle_rad(scan.first_step),
-            "end_angle": spec.angle_rad(scan.first_step + n - 1),
-            "ranges": ranges,
+            "start_angle": start_angle,
+            "end_angle": end_angle,
+            "ranges": ranges_m(spec, scan),
             "intensities": [],
         });
         self.write(
@@ -464,6 +480,30 @@ impl Recorder {
     }
 }
 
+impl RunSink for Recorder {
+    fn setup(&mut self, setup: &Setup) -> Result<(), RecordError> {
+        Recorder::setup(self, setup)
+    }
+    fn scan(&mut self, spec: &LaserSpec, scan: &Scan) -> Result<(), RecordError> {
+        Recorder::scan(self, spec, scan)
+    }
+    fn wheels(&mut self, t_s: f64, cmd: &WheelCmd) -> Result<(), RecordError> {
+        Recorder::wheels(self, t_s, cmd)
+    }
+    fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        Recorder::estimate(self, t_s, pose)
+    }
+    fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        Recorder::truth(self, t_s, pose)
+    }
+    fn map_if_due(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        self.grid_if_due(t_s, map)
+    }
+    fn final_map(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        self.grid(t_s, map)
+    }
+}
+
 /// Reads the laser spec, the lossless scans, the setup and the true poses of a recording, in
 /// order.
 pub fn read_scans(path: &Path) -> Result<Recorded, RecordError> {
@@ -558,13 +598,14 @@ struct Quaternion {
 /// loop runs on it unchanged, in simulation or on the robot.
 pub struct Recording<'a, R> {
     inner: &'a mut R,
-    recorder: &'a mut Recorder,
+    recorder: &'a mut dyn RunSink,
     last_stamp_s: f64,
 }
 
 impl<'a, R> Recording<'a, R> {
-    /// Records what passes between the loop and `inner` into `recorder`.
-    pub fn new(inner: &'a mut R, recorder: &'a mut Recorder) -> Self {
+    /// Hands what passes between the loop and `inner` to `recorder` (a [`Recorder`], the live
+    /// view, or both: [`super::sink::Sinks`]).
+    pub fn new(inner: &'a mut R, recorder: &'a mut dyn RunSink) -> Self {
         Self {
             inner,
             recorder,

@@ -353,6 +353,9 @@ pub enum ReplayError {
     /// The SLAM refused its parameters or the log's laser.
     #[error(transparent)]
     Slam(#[from] odoless_slam::SlamError),
+    /// A sink the replay fed (the live view) failed.
+    #[error("{0}")]
+    Sink(String),
 }
 
 /// Reads `path` with the configuration of its format and the overrides `sets` (the format
@@ -394,7 +397,19 @@ pub fn replay_loaded(
     path: &Path,
     log: Log,
     config: ReplayConfig,
+    progress: impl FnMut(usize, usize),
+) -> Result<(Replay, ReplayConfig), ReplayError> {
+    replay_into(path, log, config, progress, None)
+}
+
+/// [`replay_loaded`], handing each scan, its estimate and the map (when the sink finds it due,
+/// and at the end) to `sink` when one is given: the live view of `odoless replay --live`.
+pub fn replay_into(
+    path: &Path,
+    log: Log,
+    config: ReplayConfig,
     mut progress: impl FnMut(usize, usize),
+    mut sink: Option<&mut dyn crate::logs::sink::RunSink>,
 ) -> Result<(Replay, ReplayConfig), ReplayError> {
     let [x, y, heading_deg] = config.start.unwrap_or_default();
     let mut slam = Slam::new(
@@ -426,6 +441,12 @@ pub fn replay_loaded(
         let t0 = Instant::now();
         let e = slam.update(scan);
         times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        if let Some(sink) = sink.as_deref_mut() {
+            sink.scan(&log.spec, scan)
+                .and_then(|()| sink.estimate(e.stamp_s, &e.pose))
+                .and_then(|()| sink.map_if_due(e.stamp_s, slam.map()))
+                .map_err(|e| ReplayError::Sink(e.to_string()))?;
+        }
         if i > 0 {
             fits.push(e.fit);
         }
@@ -456,6 +477,10 @@ pub fn replay_loaded(
     slam.finish_loop_closure();
     if let Some(t) = times_ms.last_mut() {
         *t += t0.elapsed().as_secs_f64() * 1e3;
+    }
+    if let (Some(sink), Some(last)) = (sink, slam.trajectory().last()) {
+        sink.final_map(last.stamp_s, slam.map())
+            .map_err(|e| ReplayError::Sink(e.to_string()))?;
     }
     let traj = slam.trajectory();
     let stamp = |i: usize| log.records[i].scan.stamp_s;

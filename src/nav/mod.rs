@@ -648,6 +648,27 @@ impl Navigator {
         self.last_plan.as_ref()
     }
 
+    /// The goals with their tolerances, m, in the order they are visited.
+    pub fn goals(&self) -> &[(Point2<f64>, f64)] {
+        &self.cfg.goals
+    }
+
+    /// The index of the goal being driven to (the number of goals reached).
+    pub fn goal_index(&self) -> usize {
+        self.goal
+    }
+
+    /// The robot's footprint `[length along heading, width]`, m.
+    pub fn footprint_m(&self) -> [f64; 2] {
+        self.cfg.footprint_m
+    }
+
+    /// The movers the loop tracks (confirmed tracks), in the frame it navigates in, predicted
+    /// to `stamp_s`: for the live view.
+    pub fn movers_at(&self, stamp_s: f64) -> Vec<Mover> {
+        self.movers_now(stamp_s)
+    }
+
     /// Counters so far.
     pub fn stats(&self) -> &NavStats {
         &self.stats

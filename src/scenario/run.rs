@@ -203,13 +203,15 @@ pub fn run_scenario(
     run_scenario_recorded(scenario, path, progress, None)
 }
 
-/// [`run_scenario`], recording the scans, wheel commands, estimated and true poses and the map
-/// (once per simulated second and at the end) into `recorder` when one is given.
+/// [`run_scenario`], handing the scans, wheel commands, estimated and true poses, the map (when
+/// the sink finds it due, and at the end) and the loop's state after each scan to `recorder`
+/// when one is given: a [`crate::logs::record::Recorder`], the live view, or both
+/// ([`crate::logs::sink::Sinks`]).
 pub fn run_scenario_recorded(
     scenario: &Scenario,
     path: &Path,
     progress: &mut dyn FnMut(f64),
-    mut recorder: Option<&mut crate::logs::record::Recorder>,
+    mut recorder: Option<&mut dyn crate::logs::sink::RunSink>,
 ) -> Result<(RunReport, RunArtifacts), RunError> {
     let wall = Instant::now();
     let mut sim =
@@ -251,7 +253,8 @@ pub fn run_scenario_recorded(
             let recorded = rec
                 .estimate(info.estimate.stamp_s, &info.estimate.pose)
                 .and_then(|()| rec.truth(t.stamp_s, &t.pose_at_start()))
-                .and_then(|()| rec.grid_if_due(info.estimate.stamp_s, nav.slam().map()));
+                .and_then(|()| rec.map_if_due(info.estimate.stamp_s, nav.slam().map()))
+                .and_then(|()| rec.navigation(info.estimate.stamp_s, &nav));
             if let Err(e) = recorded {
                 return Err(RunError::Output {
                     path: path.to_path_buf(),
@@ -282,7 +285,7 @@ pub fn run_scenario_recorded(
     };
     // The map as the run left it, stamped with its last scan.
     if let (Some(rec), Some(last)) = (recorder, nav.slam().trajectory().last()) {
-        rec.grid(last.stamp_s, nav.slam().map())
+        rec.final_map(last.stamp_s, nav.slam().map())
             .map_err(|e| RunError::Output {
                 path: path.to_path_buf(),
                 message: e.to_string(),

@@ -1,0 +1,278 @@
+//! The live view: a Foxglove WebSocket server (the Foxglove SDK's, `foxglove.sdk.v1`
+//! subprotocol) that serves a run while it runs, as a [`RunSink`] beside or instead of the
+//! recorder. Open it in the Foxglove app (Open connection → Foxglove WebSocket →
+//! `ws://localhost:8765`) with `foxglove/odoless-layout.json`.
+//!
+//! Topics (all stamped with scan time, not wall time):
+//!
+//! | topic | schema | when |
+//! |---|---|---|
+//! | `/scan` | `foxglove.LaserScan`, frame `laser` | every scan |
+//! | `/tf` | `foxglove.FrameTransforms`: `map` → `base_link` (estimate), `base_link` → `laser`, `map` → `truth` (simulator) | every scan |
+//! | `/map` | `foxglove.Grid`, frame `map`, field `occupancy` (255 occupied) | every [`MAP_PERIOD_S`] of scan time (at most every [`MAP_MIN_WALL_PERIOD`]), and at the end |
+//! | `/odoless/movers` | `foxglove.SceneUpdate`, frame `map` | every scan |
+//! | `/odoless/path`, `/odoless/tree`, `/odoless/goals` | `foxglove.SceneUpdate`, frame `map` | when the path or the goal changes, and every [`MAP_PERIOD_S`] |
+//! | `/odoless/footprint` | `foxglove.SceneUpdate`, frame `base_link` | as the path |
+//!
+//! Nothing is encoded for a topic no client subscribes to, so a server nobody watches costs
+//! next to nothing. The server drops the oldest messages of a client that falls more than
+//! [`BACKLOG_MESSAGES`] behind rather than slowing the run.
+
+pub mod messages;
+
+use crate::logs::record::{RecordError, Setup};
+use crate::logs::sink::RunSink;
+use crate::nav::Navigator;
+use foxglove::messages::{FrameTransforms, Grid, LaserScan, SceneEntity, SceneUpdate};
+use foxglove::{Channel, Context, Encode, WebSocketServer, WebSocketServerHandle};
+use odoless_robot::nalgebra::Point2;
+use odoless_robot::{LaserSpec, Pose2, Scan};
+use odoless_slam::Map;
+use std::sync::Arc;
+
+/// Scan time between two maps sent, s: a map is large (a 10 m arena at 1 cm is 1 MB), and
+/// it changes slowly.
+pub const MAP_PERIOD_S: f64 = 0.5;
+/// Wall time between two maps sent, at least: a run at full speed makes [`MAP_PERIOD_S`] of
+/// scan time in a few tens of milliseconds, and a map a client cannot look at in that time is
+/// only load. The only wall clock here: it decides what is sent, never what is computed.
+pub const MAP_MIN_WALL_PERIOD: std::time::Duration = std::time::Duration::from_millis(500);
+/// Messages queued per client before the oldest are dropped: 25 s of scans at 40 Hz.
+pub const BACKLOG_MESSAGES: usize = 8192;
+/// The default port, Foxglove's.
+pub const DEFAULT_PORT: u16 = 8765;
+/// The scan topic.
+pub const SCAN_TOPIC: &str = "/scan";
+/// The map topic.
+pub const MAP_TOPIC: &str = "/map";
+/// The frames topic.
+pub const TF_TOPIC: &str = "/tf";
+
+/// Why the live view could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// The server could not bind or start.
+    #[error("live view on {host}:{port}: {message}")]
+    Start {
+        /// The address asked for.
+        host: String,
+        /// The port asked for.
+        port: u16,
+        /// What the SDK said.
+        message: String,
+    },
+}
+
+/// A topic that encodes its messages only while a client listens.
+struct Topic<T: Encode> {
+    channel: Channel<T>,
+}
+
+impl<T: Encode> Topic<T> {
+    fn new(ctx: &Arc<Context>, topic: &str) -> Self {
+        Self {
+            channel: ctx.channel_builder(topic).build::<T>(),
+        }
+    }
+
+    fn listened(&self) -> bool {
+        self.channel.has_sinks()
+    }
+
+    fn send(&self, t_s: f64, make: impl FnOnce() -> T) {
+        if self.listened() {
+            self.channel
+                .log_with_time(&make(), crate::logs::record::nanos(t_s));
+        }
+    }
+}
+
+/// The running server and its topics.
+pub struct LiveView {
+    handle: Option<WebSocketServerHandle>,
+    /// The topics' context: the channels live as long as it does.
+    _context: Arc<Context>,
+    scan: Topic<LaserScan>,
+    map: Topic<Grid>,
+    tf: Topic<FrameTransforms>,
+    footprint: Topic<SceneUpdate>,
+    path: Topic<SceneUpdate>,
+    tree: Topic<SceneUpdate>,
+    goals: Topic<SceneUpdate>,
+    movers: Topic<SceneUpdate>,
+    /// When the next map is due, s of scan time.
+    next_map_s: Option<f64>,
+    /// When the last map was sent, wall time.
+    last_map_wall: Option<std::time::Instant>,
+    /// When the path and tree are next sent unchanged, s of scan time.
+    next_path_s: Option<f64>,
+    /// The path last sent.
+    last_path: Option<Vec<Point2<f64>>>,
+    /// The goal index last sent.
+    last_goal: Option<usize>,
+}
+
+fn update(entity: SceneEntity) -> SceneUpdate {
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities: vec![entity],
+    }
+}
+
+/// The next whole multiple of `period_s` after `t_s`.
+fn next_multiple(t_s: f64, period_s: f64) -> f64 {
+    ((t_s / period_s).floor() + 1.0) * period_s
+}
+
+impl LiveView {
+    /// Starts the server on `host:port` (port 0: any free port; see [`LiveView::port`]). Its
+    /// topics are its own (a context of its own, not the SDK's global one).
+    pub fn start(host: &str, port: u16) -> Result<Self, LiveError> {
+        let ctx = Context::new();
+        let handle = WebSocketServer::new()
+            .name("odoless")
+            .bind(host, port)
+            .message_backlog_size(BACKLOG_MESSAGES)
+            .context(&ctx)
+            .start_blocking()
+            .map_err(|e| LiveError::Start {
+                host: host.into(),
+                port,
+                message: e.to_string(),
+            })?;
+        Ok(Self {
+            handle: Some(handle),
+            scan: Topic::new(&ctx, SCAN_TOPIC),
+            map: Topic::new(&ctx, MAP_TOPIC),
+            tf: Topic::new(&ctx, TF_TOPIC),
+            footprint: Topic::new(&ctx, "/odoless/footprint"),
+            path: Topic::new(&ctx, "/odoless/path"),
+            tree: Topic::new(&ctx, "/odoless/tree"),
+            goals: Topic::new(&ctx, "/odoless/goals"),
+            movers: Topic::new(&ctx, "/odoless/movers"),
+            _context: ctx,
+            next_map_s: None,
+            last_map_wall: None,
+            next_path_s: None,
+            last_path: None,
+            last_goal: None,
+        })
+    }
+
+    /// The port the server listens on.
+    pub fn port(&self) -> u16 {
+        self.handle.as_ref().map_or(0, WebSocketServerHandle::port)
+    }
+
+    /// How many clients are connected.
+    pub fn client_count(&self) -> usize {
+        self.handle
+            .as_ref()
+            .map_or(0, WebSocketServerHandle::client_count)
+    }
+
+    /// Stops the server and waits for its tasks. The caller waits before it for the clients
+    /// to take what is queued, if it wants them to.
+    pub fn stop(mut self) {
+        if let Some(h) = self.handle.take() {
+            h.stop().wait_blocking();
+        }
+    }
+
+    fn send_map(&mut self, t_s: f64, map: &Map) {
+        if map.geometry().is_empty() {
+            return;
+        }
+        self.map.send(t_s, || messages::grid(t_s, map));
+        self.next_map_s = Some(next_multiple(t_s, MAP_PERIOD_S));
+        self.last_map_wall = Some(std::time::Instant::now());
+    }
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        if let Some(h) = self.handle.take() {
+            h.stop().detach_all();
+        }
+    }
+}
+
+/// The live view never fails a run: a client that goes away only stops receiving.
+impl RunSink for LiveView {
+    fn setup(&mut self, _setup: &Setup) -> Result<(), RecordError> {
+        Ok(())
+    }
+
+    fn scan(&mut self, spec: &LaserSpec, scan: &Scan) -> Result<(), RecordError> {
+        self.scan
+            .send(scan.stamp_s, || messages::laser_scan(spec, scan));
+        Ok(())
+    }
+
+    fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        self.tf.send(t_s, || FrameTransforms {
+            transforms: vec![messages::transform(
+                t_s,
+                messages::MAP_FRAME,
+                messages::TRUTH_FRAME,
+                pose,
+            )],
+        });
+        Ok(())
+    }
+
+    fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        self.tf.send(t_s, || FrameTransforms {
+            transforms: vec![
+                messages::transform(t_s, messages::MAP_FRAME, messages::BASE_FRAME, pose),
+                messages::transform(
+                    t_s,
+                    messages::BASE_FRAME,
+                    messages::LASER_FRAME,
+                    &Pose2::identity(),
+                ),
+            ],
+        });
+        Ok(())
+    }
+
+    fn map_if_due(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        let wall_due = self
+            .last_map_wall
+            .is_none_or(|t| t.elapsed() >= MAP_MIN_WALL_PERIOD);
+        if wall_due && self.next_map_s.is_none_or(|next| t_s >= next) {
+            self.send_map(t_s, map);
+        }
+        Ok(())
+    }
+
+    fn final_map(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        self.send_map(t_s, map);
+        Ok(())
+    }
+
+    fn navigation(&mut self, t_s: f64, nav: &Navigator) -> Result<(), RecordError> {
+        self.movers
+            .send(t_s, || update(messages::movers(t_s, &nav.movers_at(t_s))));
+        // The rest changes seldom: sent when it changes and every MAP_PERIOD_S (for a client
+        // that connects late); the entities have no lifetime, so Foxglove keeps them.
+        let changed =
+            self.last_path.as_deref() != nav.path() || self.last_goal != Some(nav.goal_index());
+        if changed || self.next_path_s.is_none_or(|next| t_s >= next) {
+            let footprint_m = nav.footprint_m();
+            self.footprint
+                .send(t_s, || update(messages::footprint(t_s, footprint_m)));
+            self.goals.send(t_s, || {
+                update(messages::goals(t_s, nav.goals(), nav.goal_index()))
+            });
+            self.last_goal = Some(nav.goal_index());
+            self.path
+                .send(t_s, || update(messages::path(t_s, nav.path())));
+            self.tree
+                .send(t_s, || update(messages::tree(t_s, nav.last_plan())));
+            self.last_path = nav.path().map(<[_]>::to_vec);
+            self.next_path_s = Some(next_multiple(t_s, MAP_PERIOD_S));
+        }
+        Ok(())
+    }
+}
