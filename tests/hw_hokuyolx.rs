@@ -12,54 +12,15 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 mod hw_common;
+mod py_common;
 use hw_common::{SCENARIO, VirtualLaser};
 
 const HOKUYOLX: &str = "hokuyolx==0.9.0";
 
-/// The venv's python, created on first use: `python3 -m venv`, then `pip install hokuyolx`.
-/// A venv is only used once its marker file exists, so an interrupted setup is redone.
+/// The venv's python with hokuyolx, created on first use ([`py_common::venv_python`]).
 fn venv_python() -> &'static Path {
     static PY: OnceLock<PathBuf> = OnceLock::new();
-    PY.get_or_init(|| {
-        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("hokuyolx-0.9.0-venv");
-        let py = dir.join("bin/python");
-        let marker = dir.join("odoless-ready");
-        if marker.exists() && py.exists() {
-            return py;
-        }
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(env!("CARGO_TARGET_TMPDIR")).expect("create the test tmp dir");
-        let base = std::env::var("ODOLESS_PYTHON").unwrap_or_else(|_| "python3".into());
-        run_setup(
-            Command::new(&base).args(["-m", "venv"]).arg(&dir),
-            "create a venv",
-        );
-        run_setup(
-            Command::new(&py).args([
-                "-m",
-                "pip",
-                "install",
-                "--disable-pip-version-check",
-                "--quiet",
-                HOKUYOLX,
-            ]),
-            "pip install hokuyolx==0.9.0 (needs PyPI)",
-        );
-        std::fs::write(&marker, HOKUYOLX).expect("write the venv marker");
-        py
-    })
-}
-
-fn run_setup(cmd: &mut Command, what: &str) {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("hokuyolx conformance test: cannot {what}: {e}"));
-    assert!(
-        out.status.success(),
-        "hokuyolx conformance test: cannot {what}: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
+    PY.get_or_init(|| py_common::venv_python("hokuyolx-0.9.0-venv", &[HOKUYOLX]))
 }
 
 /// What the client does, in order: the constructor (`PP`, `BM`; its time sync needs `%ST`,

@@ -71,6 +71,11 @@ pub struct DriveArgs {
     /// Record the run (scans, wheel commands, estimated poses) to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// With --record: record the scan, the frames and the map also as ROS 2 messages
+    /// (sensor_msgs/msg/LaserScan on /scan, tf2_msgs/msg/TFMessage on /tf,
+    /// nav_msgs/msg/OccupancyGrid on /map, CDR) so that `ros2 bag play` publishes them.
+    #[arg(long, requires = "record")]
+    pub ros2: bool,
     /// Seconds of sensor time between progress lines.
     #[arg(long, default_value_t = 1.0)]
     pub every: f64,
@@ -353,7 +358,11 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<ExitCode> {
 
     let mut recorder = match &args.record {
         Some(p) => {
-            let mut rec = crate::logs::record::Recorder::create(p)?;
+            let mut rec = if args.ros2 {
+                crate::logs::record::Recorder::create_ros2(p)?
+            } else {
+                crate::logs::record::Recorder::create(p)?
+            };
             rec.setup(&crate::logs::record::Setup {
                 start: cfg.robot.start,
                 slam: cfg.slam.clone(),

@@ -30,6 +30,11 @@ pub struct RunArgs {
     /// One scenario only.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// With --record: record the scan, the frames and the map also as ROS 2 messages
+    /// (sensor_msgs/msg/LaserScan on /scan, tf2_msgs/msg/TFMessage on /tf,
+    /// nav_msgs/msg/OccupancyGrid on /map, CDR) so that `ros2 bag play` publishes them.
+    #[arg(long, requires = "record")]
+    pub ros2: bool,
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
@@ -48,7 +53,7 @@ pub fn run_one(
     scenario: &Scenario,
     out: &Path,
     show_progress: bool,
-    record: Option<&Path>,
+    record: Option<(&Path, bool)>,
     live: Option<(&mut crate::live::LiveView, f64)>,
 ) -> anyhow::Result<RunReport> {
     let mut progress = if show_progress {
@@ -71,7 +76,8 @@ pub fn run_one(
         progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"))
     };
     let mut recorder = match record {
-        Some(p) => Some(crate::logs::record::Recorder::create(p)?),
+        Some((p, false)) => Some(crate::logs::record::Recorder::create(p)?),
+        Some((p, true)) => Some(crate::logs::record::Recorder::create_ros2(p)?),
         None => None,
     };
     let mut sinks = crate::logs::sink::Sinks::new();
@@ -187,7 +193,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
             &scenario,
             &out,
             progress,
-            args.record.as_deref(),
+            args.record.as_deref().map(|p| (p, args.ros2)),
             live,
         ) {
             Ok(r) => r,

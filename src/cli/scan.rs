@@ -37,6 +37,10 @@ pub struct ScanArgs {
     /// Record the scans (with the laser spec) to this MCAP file; `odoless replay` reads it.
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
+    /// With --out: record the scans also as ROS 2 `sensor_msgs/msg/LaserScan` on /scan (CDR),
+    /// so that `ros2 bag play` publishes them.
+    #[arg(long, requires = "out")]
+    pub ros2: bool,
     /// Keep reconnecting a lost laser for up to this many seconds (with backoff, at most 2 s
     /// between attempts) before giving up; 0 gives up at the first failed read.
     #[arg(long, default_value_t = DEFAULT_RECONNECT_S)]
@@ -149,6 +153,7 @@ pub fn run(args: &ScanArgs) -> anyhow::Result<ExitCode> {
     }
     let spec = laser.spec().clone();
     let mut recorder = match &args.out {
+        Some(p) if args.ros2 => Some(crate::logs::record::Recorder::create_ros2(p)?),
         Some(p) => Some(crate::logs::record::Recorder::create(p)?),
         None => None,
     };

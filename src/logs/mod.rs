@@ -14,6 +14,7 @@ pub mod packed;
 pub mod record;
 pub mod replay;
 pub mod ros2;
+pub mod ros2_write;
 pub mod sink;
 
 use odoless_robot::{LaserSpec, Pose2, Scan};

@@ -14,6 +14,11 @@
 //! time and once at the end of a run. All messages are JSON with a JSON schema, in zstd-compressed
 //! chunks; [`read_scans`] reads back the lossless scans and ignores every other topic, from a
 //! compressed recording or an uncompressed one (as written before issue 17).
+//!
+//! With `--ros2` ([`Recorder::create_ros2`]), `/scan` (every scan), `/tf` and `/map` are ROS 2
+//! messages in CDR instead (`sensor_msgs/msg/LaserScan`, `tf2_msgs/msg/TFMessage`,
+//! `nav_msgs/msg/OccupancyGrid`, [`super::ros2_write`]), so that `ros2 bag play` publishes
+//! them; everything [`read_scans`] reads is unchanged.
 
 use super::packed::{base64, pack, unpack};
 use super::sink::RunSink;
@@ -46,6 +51,10 @@ pub const MAP_FRAME: &str = "map";
 pub const LASER_FRAME: &str = "laser";
 /// The laser at its true pose (simulation only).
 pub const LASER_TRUTH_FRAME: &str = "laser_truth";
+/// In a `--ros2` recording: the robot at the SLAM's estimate (the laser sits at its centre).
+pub const ROS2_BASE_FRAME: &str = "base_link";
+/// In a `--ros2` recording: the robot at the simulator's true pose.
+pub const ROS2_TRUTH_FRAME: &str = "truth";
 /// Scan time between two scans written for display on `/scan`, s: 10 Hz, a quarter of the
 /// UTM-30LX's 40 Hz, and without their intensities (Foxglove draws them in one colour). Every
 /// scan is on `/odoless/scan` with its intensities. A second copy of each at full rate in
@@ -176,6 +185,8 @@ pub struct Recorder {
     /// When [`Recorder::grid_if_due`] writes the next map: the next whole multiple of
     /// [`GRID_PERIOD_S`] after the last map, s.
     next_grid_s: Option<f64>,
+    /// Whether `/scan`, `/tf` and `/map` are ROS 2 messages ([`Recorder::create_ros2`]).
+    ros2: bool,
 }
 
 const LASER_SCAN_SCHEMA: &str = r#"{"title":"foxglove.LaserScan","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object"},"start_angle":{"type":"number"},"end_angle":{"type":"number"},"ranges":{"type":"array","items":{"type":"number"}},"intensities":{"type":"array","items":{"type":"number"}}}}"#;
@@ -263,6 +274,20 @@ fn write_options() -> mcap::WriteOptions {
 impl Recorder {
     /// Creates `path` (overwriting it).
     pub fn create(path: &Path) -> Result<Self, RecordError> {
+        Self::create_with(path, false)
+    }
+
+    /// [`Recorder::create`] for a recording that `ros2 bag play` publishes: `/scan` (every
+    /// scan, `sensor_msgs/msg/LaserScan`), `/tf` (`tf2_msgs/msg/TFMessage`: `map` →
+    /// `base_link` the estimate, `base_link` → `laser`, `map` → `truth` in simulation) and
+    /// `/map` (`nav_msgs/msg/OccupancyGrid`) are ROS 2 messages in CDR instead of Foxglove's
+    /// JSON ([`super::ros2_write`]); the lossless scans, the spec, the setup and the poses stay
+    /// as they are, so the recording replays as any other.
+    pub fn create_ros2(path: &Path) -> Result<Self, RecordError> {
+        Self::create_with(path, true)
+    }
+
+    fn create_with(path: &Path, ros2: bool) -> Result<Self, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Io {
             path: path.to_path_buf(),
             source,
@@ -283,6 +308,7 @@ impl Recorder {
             last_grid_s: None,
             next_display_s: None,
             next_grid_s: None,
+            ros2,
         })
     }
 
@@ -328,6 +354,41 @@ impl Recorder {
             .map_err(|e| self.err(e))
     }
 
+    /// Writes a CDR message on a ROS 2 topic (schema `ros2msg`, encoding `cdr`).
+    fn write_ros2(
+        &mut self,
+        topic: &'static str,
+        schema: (&str, String),
+        t_s: f64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        let channel = match self.channels.get(topic) {
+            Some(c) => *c,
+            None => {
+                let s = self
+                    .writer
+                    .add_schema(schema.0, "ros2msg", schema.1.as_bytes())
+                    .map_err(|e| self.err(e))?;
+                let c = self
+                    .writer
+                    .add_channel(s, topic, "cdr", &BTreeMap::new())
+                    .map_err(|e| self.err(e))?;
+                self.channels.insert(topic, c);
+                c
+            }
+        };
+        self.sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: nanos(t_s),
+            publish_time: nanos(t_s),
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.err(e))
+    }
+
     /// Records the run's setup: call it before the first scan.
     pub fn setup(&mut self, setup: &Setup) -> Result<(), RecordError> {
         let v = serde_json::to_value(setup).map_err(|e| self.err(e))?;
@@ -354,6 +415,16 @@ impl Recorder {
             scan.stamp_s,
             &raw,
         )?;
+        if self.ros2 {
+            let msg = super::ros2_write::laser_scan_msg(spec, scan, LASER_FRAME);
+            let data = super::ros2_write::encode_laser_scan(&msg);
+            return self.write_ros2(
+                "/scan",
+                super::ros2_write::laser_scan_schema(),
+                scan.stamp_s,
+                &data,
+            );
+        }
         if self.next_display_s.is_some_and(|next| scan.stamp_s < next) {
             return Ok(());
         }
@@ -418,6 +489,16 @@ impl Recorder {
     /// `map` → `laser` on `/tf`.
     pub fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
         self.pose(POSE_ESTIMATE_TOPIC, t_s, pose)?;
+        if self.ros2 {
+            let data = super::ros2_write::encode_tf_message(
+                t_s,
+                &[
+                    (MAP_FRAME, ROS2_BASE_FRAME, *pose),
+                    (ROS2_BASE_FRAME, LASER_FRAME, Pose2::identity()),
+                ],
+            );
+            return self.write_ros2(TF_TOPIC, super::ros2_write::tf_message_schema(), t_s, &data);
+        }
         self.transform(LASER_FRAME, t_s, pose)
     }
 
@@ -425,6 +506,11 @@ impl Recorder {
     /// `map` → `laser_truth` on `/tf`.
     pub fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
         self.pose(POSE_TRUE_TOPIC, t_s, pose)?;
+        if self.ros2 {
+            let data =
+                super::ros2_write::encode_tf_message(t_s, &[(MAP_FRAME, ROS2_TRUTH_FRAME, *pose)]);
+            return self.write_ros2(TF_TOPIC, super::ros2_write::tf_message_schema(), t_s, &data);
+        }
         self.transform(LASER_TRUTH_FRAME, t_s, pose)
     }
 
@@ -434,6 +520,18 @@ impl Recorder {
     pub fn grid(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
         let g = map.geometry();
         if g.is_empty() || self.last_grid_s == Some(t_s) {
+            return Ok(());
+        }
+        if self.ros2 {
+            let data = super::ros2_write::encode_occupancy_grid(t_s, MAP_FRAME, map);
+            self.write_ros2(
+                MAP_TOPIC,
+                super::ros2_write::occupancy_grid_schema(),
+                t_s,
+                &data,
+            )?;
+            self.last_grid_s = Some(t_s);
+            self.next_grid_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
             return Ok(());
         }
         let msg = serde_json::json!({
