@@ -8,9 +8,9 @@
 //! | topic | schema | when |
 //! |---|---|---|
 //! | `/scan` | `foxglove.LaserScan`, frame `laser` | every scan |
-//! | `/tf` | `foxglove.FrameTransforms`: `map` → `base_link` (estimate), `base_link` → `laser`, `map` → `truth` (simulator) | every scan |
+//! | `/tf` | `foxglove.FrameTransforms`: `map` → `base_link` (estimate), `base_link` → `laser`, `map` → `truth` (simulator) | every scan, one message |
 //! | `/map` | `foxglove.Grid`, frame `map`, field `occupancy` (255 occupied) | every [`MAP_PERIOD_S`] of scan time (at most every [`MAP_MIN_WALL_PERIOD`]), and at the end |
-//! | `/odoless/movers` | `foxglove.SceneUpdate`, frame `map` | every scan |
+//! | `/odoless/movers` | `foxglove.SceneUpdate`, frame `map` | every scan while there are movers |
 //! | `/odoless/path`, `/odoless/tree`, `/odoless/goals` | `foxglove.SceneUpdate`, frame `map` | when the path or the goal changes, and every [`MAP_PERIOD_S`] |
 //! | `/odoless/footprint` | `foxglove.SceneUpdate`, frame `base_link` | as the path |
 //!
@@ -110,6 +110,25 @@ pub struct LiveView {
     last_path: Option<Vec<Point2<f64>>>,
     /// The goal index last sent.
     last_goal: Option<usize>,
+    /// Whether the run has true poses (the simulator): the estimate's frames then wait for them.
+    with_truth: bool,
+    /// The estimate waiting for its true pose.
+    pending_estimate: Option<Pose2>,
+    /// Whether the last movers sent were none (then none again is not sent).
+    movers_none: bool,
+}
+
+/// `map` → `base_link` at the estimate, and the laser at the robot's centre.
+fn estimate_frames(t_s: f64, pose: &Pose2) -> Vec<foxglove::messages::FrameTransform> {
+    vec![
+        messages::transform(t_s, messages::MAP_FRAME, messages::BASE_FRAME, pose),
+        messages::transform(
+            t_s,
+            messages::BASE_FRAME,
+            messages::LASER_FRAME,
+            &Pose2::identity(),
+        ),
+    ]
 }
 
 fn update(entity: SceneEntity) -> SceneUpdate {
@@ -156,6 +175,9 @@ impl LiveView {
             next_path_s: None,
             last_path: None,
             last_goal: None,
+            with_truth: false,
+            pending_estimate: None,
+            movers_none: false,
         })
     }
 
@@ -210,29 +232,32 @@ impl RunSink for LiveView {
     }
 
     fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        self.tf.send(t_s, || FrameTransforms {
-            transforms: vec![messages::transform(
+        // In the simulator the truth follows each estimate: both go in one message.
+        self.with_truth = true;
+        let estimate = self.pending_estimate.take();
+        self.tf.send(t_s, || {
+            let mut transforms = estimate
+                .map(|p| estimate_frames(t_s, &p))
+                .unwrap_or_default();
+            transforms.push(messages::transform(
                 t_s,
                 messages::MAP_FRAME,
                 messages::TRUTH_FRAME,
                 pose,
-            )],
+            ));
+            FrameTransforms { transforms }
         });
         Ok(())
     }
 
     fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        self.tf.send(t_s, || FrameTransforms {
-            transforms: vec![
-                messages::transform(t_s, messages::MAP_FRAME, messages::BASE_FRAME, pose),
-                messages::transform(
-                    t_s,
-                    messages::BASE_FRAME,
-                    messages::LASER_FRAME,
-                    &Pose2::identity(),
-                ),
-            ],
-        });
+        if self.with_truth {
+            self.pending_estimate = Some(*pose);
+        } else {
+            self.tf.send(t_s, || FrameTransforms {
+                transforms: estimate_frames(t_s, pose),
+            });
+        }
         Ok(())
     }
 
@@ -252,8 +277,14 @@ impl RunSink for LiveView {
     }
 
     fn navigation(&mut self, t_s: f64, nav: &Navigator) -> Result<(), RecordError> {
-        self.movers
-            .send(t_s, || update(messages::movers(t_s, &nav.movers_at(t_s))));
+        if self.movers.listened() {
+            let movers = nav.movers_at(t_s);
+            if !(movers.is_empty() && self.movers_none) {
+                self.movers
+                    .send(t_s, || update(messages::movers(t_s, &movers)));
+                self.movers_none = movers.is_empty();
+            }
+        }
         // The rest changes seldom: sent when it changes and every MAP_PERIOD_S (for a client
         // that connects late); the entities have no lifetime, so Foxglove keeps them.
         let changed =
