@@ -10,7 +10,7 @@ use std::io::{BufRead, BufReader};
 use std::net::TcpStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use tungstenite::client::IntoClientRequest;
 use tungstenite::{Message, WebSocket};
 
@@ -278,6 +278,5 @@ fn measure_scan_rate_at_real_time() {
         report["scans"].as_u64().unwrap() as i64 - n as i64,
         n as f64 / wall_s.max(1e-9)
     );
-    let _ = Duration::ZERO;
     let _ = std::fs::remove_dir_all(&out);
 }
