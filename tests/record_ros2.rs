@@ -137,7 +137,7 @@ fn a_ros2_recording_decodes_with_the_official_decoder_and_replays_bit_for_bit() 
     }
 
     // Every scan, in order, in frame `laser`, stamped as ours; the picked ones hold our ranges
-    // (metres as f32, the device's error codes as 0) and intensities.
+    // (metres as f32, the device's error codes as 0).
     assert_eq!(v["scans"].as_u64().unwrap() as usize, n);
     assert_eq!(v["scan_frames"], serde_json::json!(["laser"]));
     for (stamp, scan) in v["stamps_ns"].as_array().unwrap().iter().zip(&ours.scans) {
@@ -163,19 +163,9 @@ fn a_ros2_recording_decodes_with_the_official_decoder_and_replays_bit_for_bit() 
             };
             assert_eq!(*r, f64::from(expected), "scan {i} beam {k}: {mm} mm");
         }
-        let intensities: Vec<f64> = m["intensities"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|r| r.as_f64().unwrap())
-            .collect();
-        let ours_i: Vec<f64> = scan
-            .intensities
-            .iter()
-            .flatten()
-            .map(|v| f64::from(*v as f32))
-            .collect();
-        assert_eq!(intensities, ours_i, "scan {i}");
+        // The intensities stay in the lossless copy only.
+        assert!(scan.intensities.is_some());
+        assert_eq!(m["intensities"], serde_json::json!([]), "scan {i}");
         let first = spec.angle_rad(scan.first_step) as f32;
         assert_eq!(m["angle_min"].as_f64().unwrap(), f64::from(first));
         let span = m["angle_max"].as_f64().unwrap() - m["angle_min"].as_f64().unwrap();

@@ -190,7 +190,7 @@ pub fn encode_laser_scan(s: &LaserScanMsg) -> Vec<u8> {
 
 /// A scan as a ROS LaserScan in `frame_id`: ranges in metres as the recording's display copy
 /// has them ([`super::record::ranges_m`]: the device's error codes as 0, below `range_min`,
-/// which ROS consumers take as no measurement), intensities as the device gave them.
+/// which ROS consumers take as no measurement), without the intensities.
 pub fn laser_scan_msg(spec: &LaserSpec, scan: &Scan, frame_id: &str) -> LaserScanMsg {
     let (angle_min, angle_max) = super::record::scan_angles_rad(spec, scan);
     let beams = scan.ranges_mm.len().max(2) as f64;
@@ -212,11 +212,10 @@ pub fn laser_scan_msg(spec: &LaserSpec, scan: &Scan, frame_id: &str) -> LaserSca
             .into_iter()
             .map(|r| r as f32)
             .collect(),
-        intensities: scan
-            .intensities
-            .as_ref()
-            .map(|i| i.iter().map(|v| *v as f32).collect())
-            .unwrap_or_default(),
+        // Empty, as on the display copy: the intensities at f32 doubled the message (8.7 KB a
+        // UTM-30LX scan), compress poorly and cost paper-arena 0.05 s of its 0.6 s of CPU; the
+        // lossless copy keeps them.
+        intensities: Vec::new(),
     }
 }
 
