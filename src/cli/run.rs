@@ -30,9 +30,10 @@ pub struct RunArgs {
     /// One scenario only.
     #[arg(long)]
     pub record: Option<PathBuf>,
-    /// With --record: record the scan, the frames and the map also as ROS 2 messages
-    /// (sensor_msgs/msg/LaserScan on /scan, tf2_msgs/msg/TFMessage on /tf,
-    /// nav_msgs/msg/OccupancyGrid on /map, CDR) so that `ros2 bag play` publishes them.
+    /// With --record: write /scan (every scan), /tf and /map as ROS 2 messages in CDR
+    /// (sensor_msgs/msg/LaserScan, tf2_msgs/msg/TFMessage, nav_msgs/msg/OccupancyGrid) instead
+    /// of Foxglove's JSON, so that `ros2 bag play` publishes them; the lossless topics stay and
+    /// the recording replays as any other.
     #[arg(long, requires = "record")]
     pub ros2: bool,
     /// Print the report as JSON instead of the summary (one object per line).
