@@ -10,6 +10,7 @@ pub mod animation;
 pub mod cli;
 pub mod eval;
 pub mod inputs;
+pub mod live;
 pub mod logs;
 pub mod nav;
 pub mod output;

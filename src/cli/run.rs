@@ -40,6 +40,12 @@ pub struct RunArgs {
     /// One scenario only.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// With --record: write /scan (every scan), /tf and /map as ROS 2 messages in CDR
+    /// (sensor_msgs/msg/LaserScan, tf2_msgs/msg/TFMessage, nav_msgs/msg/OccupancyGrid) instead
+    /// of Foxglove's JSON, so that `ros2 bag play` publishes them; the lossless topics stay and
+    /// the recording replays as any other.
+    #[arg(long, requires = "record")]
+    pub ros2: bool,
     /// Print the report as JSON instead of the summary (one object per line).
     #[arg(long)]
     pub json: bool,
@@ -52,6 +58,13 @@ pub struct RunArgs {
     /// wall time, see README).
     #[arg(long)]
     pub no_gif: bool,
+    /// The live view (one scenario only).
+    #[command(flatten)]
+    pub live: crate::cli::live::LiveArgs,
+    /// With --live: run at this many times real time (default 1: real time, so that it can be
+    /// watched); `max` as fast as it can. Without --live a run goes as fast as it can.
+    #[arg(long, requires = "live", value_parser = crate::cli::live::parse_speed)]
+    pub speed: Option<f64>,
 }
 
 /// Runs one scenario (read from `file`), writing its outputs into `out`.
@@ -60,7 +73,8 @@ pub fn run_one(
     scenario: &Scenario,
     out: &Path,
     show_progress: bool,
-    record: Option<&Path>,
+    record: Option<(&Path, bool)>,
+    live: Option<(&mut crate::live::LiveView, f64)>,
     animate: bool,
 ) -> anyhow::Result<RunReport> {
     let mut progress = if show_progress {
@@ -72,18 +86,29 @@ pub fn run_one(
     } else {
         Progress::hidden()
     };
-    let mut tick = |t: f64| progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"));
+    // A live run is paced at `speed` × real time here, in the command line, never in the loop.
+    let (view, speed) = match live {
+        Some((v, speed)) => (Some(v), Some(speed)),
+        None => (None, None),
+    };
+    let mut pacer = crate::cli::live::Pacer::new(speed);
+    let mut tick = |t: f64| {
+        pacer.wait(t);
+        progress.set((t * 10.0) as u64, || format!("{t:.1} s simulated"))
+    };
     let mut recorder = match record {
-        Some(p) => Some(crate::logs::record::Recorder::create(p)?),
+        Some((p, false)) => Some(crate::logs::record::Recorder::create(p)?),
+        Some((p, true)) => Some(crate::logs::record::Recorder::create_ros2(p)?),
         None => None,
     };
-    let (report, art) = crate::scenario::run::run_scenario_with(
-        scenario,
-        file,
-        &mut tick,
-        recorder.as_mut(),
-        animate,
-    )?;
+    let mut sinks = crate::logs::sink::Sinks::new();
+    sinks.push_some(recorder.as_mut());
+    sinks.push_some(view);
+    let sink: Option<&mut dyn crate::logs::sink::RunSink> =
+        (!sinks.is_empty()).then_some(&mut sinks);
+    let (report, art) =
+        crate::scenario::run::run_scenario_with(scenario, file, &mut tick, sink, animate)?;
+    drop(sinks);
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -109,6 +134,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let several = files.len() > 1;
     if several && args.record.is_some() {
         anyhow::bail!("--record records one scenario; {} were given", files.len());
+    }
+    if several && args.live.live {
+        anyhow::bail!("--live serves one scenario; {} were given", files.len());
     }
     let checked: Vec<(&PathBuf, Result<Scenario, ScenarioError>)> =
         if !several && args.junit.is_none() && args.html.is_none() {
@@ -173,6 +201,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         let k = finished.fetch_add(1, Ordering::Relaxed) + 1;
         Progress::done(format_args!("[{k}/{total}] {what}"));
     };
+    // The live view serves one scenario (checked above): behind a lock only to reach the
+    // run's thread.
+    let view = std::sync::Mutex::new(args.live.start()?);
     let outcomes: Vec<Option<anyhow::Result<RunReport>>> = pool.install(|| {
         checked
             .par_iter()
@@ -183,12 +214,17 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 };
                 // One bar on the terminal at a time: with several runs at once, lines only.
                 let bar = progress && !parallel;
+                let mut view = view
+                    .lock()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                let live = view.as_mut().map(|v| (v, args.speed.unwrap_or(1.0)));
                 let result = run_one(
                     file,
                     scenario,
                     &out_dir(file),
                     bar,
-                    args.record.as_deref(),
+                    args.record.as_deref().map(|p| (p, args.ros2)),
+                    live,
                     !args.no_gif,
                 );
                 match &result {
@@ -248,6 +284,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         cases.push(SuiteCase::Ran(Box::new(report)));
         pages.push((description, Some(out)));
     }
+    crate::cli::live::stop(
+        view.into_inner()
+            .unwrap_or_else(std::sync::PoisonError::into_inner),
+    );
     if args.json {
         for case in &cases {
             if let SuiteCase::Errored { file, message, .. } = case {
