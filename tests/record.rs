@@ -393,3 +393,68 @@ fn the_display_scans_are_ten_a_second() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The recorder writes on a thread of its own: a file that cannot be written is still an
+/// error of the run (here the device that is always full), reported by a later call or by
+/// `finish`, and naming the file; never a recording silently lost.
+#[test]
+fn a_recording_that_cannot_be_written_is_an_error() {
+    let full = Path::new("/dev/full");
+    if !full.exists() {
+        return; // not Linux
+    }
+    let file = Path::new("scenarios/paper-arena.toml");
+    let scenario = load_with_overrides(file, &["time_limit_s=2".into()]).unwrap();
+    let mut rec = Recorder::create(full).unwrap();
+    let run = run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec));
+    // The error reaches the run through the recording laser (the run ends in error) or
+    // through a pose, or else `finish` returns it.
+    let e = match run {
+        Err(e) => e.to_string(),
+        Ok((report, _)) if report.outcome.as_str() == "error" => report.message,
+        Ok(_) => rec
+            .finish()
+            .expect_err("/dev/full takes nothing")
+            .to_string(),
+    };
+    assert!(e.contains("/dev/full"), "{e}");
+}
+
+/// A recorder dropped without `finish` (a run that failed half way) still closes its file:
+/// what was handed over reads back.
+#[test]
+fn a_recorder_dropped_unfinished_leaves_a_readable_file() {
+    let file = Path::new("scenarios/paper-arena.toml");
+    let scenario = load_with_overrides(file, &["time_limit_s=1".into()]).unwrap();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_dropped");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.mcap");
+    let mut rec = Recorder::create(&path).unwrap();
+    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    drop(rec);
+    let recorded = read_scans(&path).unwrap();
+    assert!(recorded.scans.len() >= 39, "{}", recorded.scans.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A recording too short to fill a chunk is written whole when it finishes: an error then (the
+/// last bytes into a full device) is returned by `finish`, not lost with the file's buffer.
+#[test]
+fn the_last_bytes_of_a_recording_are_checked() {
+    let full = Path::new("/dev/full");
+    if !full.exists() {
+        return; // not Linux
+    }
+    let mut rec = Recorder::create(full).unwrap();
+    rec.setup(&odoless::logs::record::Setup {
+        start: [0.0, 0.0, 0.0],
+        slam: odoless_slam::SlamParams::default(),
+    })
+    .unwrap();
+    let e = rec
+        .finish()
+        .expect_err("/dev/full takes nothing")
+        .to_string();
+    assert!(e.contains("/dev/full"), "{e}");
+}

@@ -23,6 +23,11 @@ pub fn unbase64(text: &str) -> Result<Vec<u8>, String> {
 
 /// `values` packed: differences, zigzag, varint, base64.
 pub fn pack(values: &[u32]) -> String {
+    base64(&varints(values))
+}
+
+/// `values` packed as [`pack`] packs them, before base64: differences, zigzag, varint.
+pub fn varints(values: &[u32]) -> Vec<u8> {
     let mut bytes = Vec::with_capacity(values.len() + values.len() / 4);
     let mut last = 0i64;
     for &v in values {
@@ -39,7 +44,7 @@ pub fn pack(values: &[u32]) -> String {
             bytes.push(b | 0x80);
         }
     }
-    base64(&bytes)
+    bytes
 }
 
 /// The values [`pack`] packed.

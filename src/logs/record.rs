@@ -20,15 +20,17 @@
 //! `nav_msgs/msg/OccupancyGrid`, [`super::ros2_write`]), so that `ros2 bag play` publishes
 //! them; everything [`read_scans`] reads is unchanged.
 
-use super::packed::{base64, pack, unpack};
+use super::packed::{unpack, varints};
 use super::sink::RunSink;
-use odoless_robot::{LaserSpec, Pose2, Scan, WheelCmd};
+use odoless_robot::{GridGeometry, LaserSpec, Pose2, Scan, WheelCmd};
 use odoless_slam::{Map, SlamParams};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::JoinHandle;
 
 /// The topic of the lossless scans.
 pub const SCAN_TOPIC: &str = "/odoless/scan";
@@ -137,16 +139,6 @@ struct ScanMsg {
 }
 
 impl ScanMsg {
-    fn packed(scan: &Scan) -> Self {
-        Self {
-            stamp_s: scan.stamp_s,
-            first_step: scan.first_step,
-            ranges_mm_packed: Some(pack(&scan.ranges_mm)),
-            intensities_packed: scan.intensities.as_deref().map(pack),
-            ..Self::default()
-        }
-    }
-
     /// The scan, from either form (a message with both or neither is malformed).
     fn into_scan(self) -> Result<Scan, String> {
         let ranges_mm = match (self.ranges_mm, self.ranges_mm_packed) {
@@ -168,25 +160,6 @@ impl ScanMsg {
             intensities,
         })
     }
-}
-
-/// An MCAP file being written.
-pub struct Recorder {
-    path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    channels: HashMap<&'static str, u16>,
-    sequence: u32,
-    spec: Option<LaserSpec>,
-    /// The stamp of the last map written, s.
-    last_grid_s: Option<f64>,
-    /// When [`Recorder::scan`] writes the next `/scan` for display: the next whole multiple of
-    /// [`DISPLAY_SCAN_PERIOD_S`] after the last one, s.
-    next_display_s: Option<f64>,
-    /// When [`Recorder::grid_if_due`] writes the next map: the next whole multiple of
-    /// [`GRID_PERIOD_S`] after the last map, s.
-    next_grid_s: Option<f64>,
-    /// Whether `/scan`, `/tf` and `/map` are ROS 2 messages ([`Recorder::create_ros2`]).
-    ros2: bool,
 }
 
 const LASER_SCAN_SCHEMA: &str = r#"{"title":"foxglove.LaserScan","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer"},"nsec":{"type":"integer"}}},"frame_id":{"type":"string"},"pose":{"type":"object"},"start_angle":{"type":"number"},"end_angle":{"type":"number"},"ranges":{"type":"array","items":{"type":"number"}},"intensities":{"type":"array","items":{"type":"number"}}}}"#;
@@ -259,16 +232,412 @@ pub fn grid_bytes(map: &Map) -> Vec<u8> {
     data
 }
 
+/// An MCAP file being written. Its messages are serialised, compressed and written by a
+/// thread of the recorder's own ([`Writer`]): the run only hands its data over (a copy of
+/// each scan, of each pose, and once a second of the map's cells), where writing inline put
+/// zstd's compression and the JSON on the run's own core. The file is the one the same calls
+/// wrote inline, byte for byte: one thread writes it, in the order of the calls. The run waits
+/// only when the writer is [`QUEUE_BATCHES`] batches behind, and an error of the writer is returned by
+/// the next call (or by [`Recorder::finish`]).
+pub struct Recorder {
+    path: PathBuf,
+    /// To the writer, in batches; `None` once it has been joined.
+    tx: Option<SyncSender<Vec<Entry>>>,
+    /// The entries not yet handed over.
+    batch: Vec<Entry>,
+    writer: Option<JoinHandle<Result<(), RecordError>>>,
+    spec: Option<LaserSpec>,
+    /// The stamp of the last map written, s.
+    last_grid_s: Option<f64>,
+    /// When [`Recorder::scan`] writes the next `/scan` for display: the next whole multiple of
+    /// [`DISPLAY_SCAN_PERIOD_S`] after the last one, s.
+    next_display_s: Option<f64>,
+    /// When [`Recorder::grid_if_due`] writes the next map: the next whole multiple of
+    /// [`GRID_PERIOD_S`] after the last map, s.
+    next_grid_s: Option<f64>,
+    /// Whether `/scan`, `/tf` and `/map` are ROS 2 messages ([`Recorder::create_ros2`]).
+    ros2: bool,
+}
+
+/// Entries handed to the writer at once: about 16 scans' worth (a scan, a wheel command, an
+/// estimate and a true pose each), so that the writer wakes a few times a second of scans
+/// rather than at every message.
+pub const BATCH_ENTRIES: usize = 64;
+/// Batches queued for the writer before the run waits for it: about 2.5 s of scans at 40 Hz.
+pub const QUEUE_BATCHES: usize = 6;
+
+/// What the run hands the writer: owned copies, serialised on the writer's thread.
+enum Entry {
+    Setup(Box<Setup>),
+    Spec(f64, LaserSpec),
+    /// A scan, and whether it is also written for display on `/scan` (with `--ros2`, every
+    /// scan is).
+    Scan {
+        scan: Scan,
+        display: bool,
+    },
+    Estimate(f64, Pose2),
+    Truth(f64, Pose2),
+    Grid(f64, GridGeometry, GridCells),
+    Wheels(f64, WheelCmd),
+}
+
+/// A map's cells as a topic's message takes them.
+enum GridCells {
+    /// `foxglove.Grid`'s bytes ([`grid_bytes`]).
+    Foxglove(Vec<u8>),
+    /// `nav_msgs/msg/OccupancyGrid`'s values ([`super::ros2_write::occupancy_values`]).
+    Ros2(Vec<i8>),
+}
+
+/// A JSON object written by hand, for the large messages (the lossless scans, the map):
+/// serde_json would build a tree of values first and scan each base64 string for characters
+/// to escape, where base64 has none. The bytes are those serde_json writes for the same keys
+/// in the same order.
+struct JsonObject {
+    out: Vec<u8>,
+}
+
+impl JsonObject {
+    fn new(capacity: usize) -> Self {
+        let mut out = Vec::with_capacity(capacity + 2);
+        out.push(b'{');
+        Self { out }
+    }
+
+    fn key(&mut self, key: &str) {
+        if self.out.len() > 1 {
+            self.out.push(b',');
+        }
+        self.out.push(b'"');
+        self.out.extend_from_slice(key.as_bytes());
+        self.out.extend_from_slice(b"\":");
+    }
+
+    /// A value as serde_json writes it (numbers, short strings, small objects).
+    fn value<T: Serialize + ?Sized>(&mut self, key: &str, value: &T) -> &mut Self {
+        self.key(key);
+        // Writing into a Vec does not fail, and these values all serialise.
+        let _ = serde_json::to_writer(&mut self.out, value);
+        self
+    }
+
+    /// Bytes as a standard base64 string.
+    fn base64(&mut self, key: &str, bytes: &[u8]) -> &mut Self {
+        use base64::Engine;
+        self.key(key);
+        self.out.push(b'"');
+        let at = self.out.len();
+        self.out
+            .resize(at + base64::encoded_len(bytes.len(), true).unwrap_or(0), 0);
+        let written = base64::engine::general_purpose::STANDARD
+            .encode_slice(bytes, &mut self.out[at..])
+            .unwrap_or(0);
+        self.out.truncate(at + written);
+        self.out.push(b'"');
+        self
+    }
+
+    fn finish(mut self) -> Vec<u8> {
+        self.out.push(b'}');
+        self.out
+    }
+}
+
+/// The writer's side: the MCAP file, its channels, and the serialisation of each entry.
+struct Writer {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: HashMap<&'static str, u16>,
+    sequence: u32,
+    spec: Option<LaserSpec>,
+    ros2: bool,
+}
+
 /// How a recording is written: in chunks of about 1 MiB of messages, each zstd-compressed, as
 /// `ros2 bag record -s mcap` writes by default, so that Foxglove and the `mcap` tools read it as
-/// they read a bag. zstd's default level (3): on paper-arena's messages level 9 took 6× as long
-/// for 14 % less. One compression thread: a run's own threads (the loop
-/// closure's worker, a sweep's runs) have the cores, and a chunk compresses in a few
-/// milliseconds.
+/// they read a bag. zstd's level 2: on paper-arena's messages it takes 12 % less of the
+/// writer's CPU than the default level 3 for a file 0.8 % larger (level 1: 2 % larger and no
+/// faster; level 9 took 6× as long for 14 % less). No compression thread beyond the writer's
+/// own: a chunk compresses in a few milliseconds, and a run's other threads (the loop
+/// closure's worker, a sweep's runs) have the cores.
 fn write_options() -> mcap::WriteOptions {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
+        .compression_level(2)
         .compression_threads(0)
+}
+
+fn mcap_error(path: &Path, e: impl std::fmt::Display) -> RecordError {
+    RecordError::Mcap {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+impl Writer {
+    fn err(&self, e: impl std::fmt::Display) -> RecordError {
+        mcap_error(&self.path, e)
+    }
+
+    /// Takes entries until the run lets go of the queue, then closes the file.
+    fn run(mut self, rx: Receiver<Vec<Entry>>) -> Result<(), RecordError> {
+        for batch in rx {
+            for entry in batch {
+                self.take(entry)?;
+            }
+        }
+        self.writer.finish().map_err(|e| self.err(e))?;
+        // The file's last bytes are in the buffer: a failure to write them is the run's too
+        // (a buffer dropped unflushed would lose it).
+        let path = self.path;
+        self.writer
+            .into_inner()
+            .flush()
+            .map_err(|source| RecordError::Io { path, source })
+    }
+
+    fn take(&mut self, entry: Entry) -> Result<(), RecordError> {
+        match entry {
+            Entry::Setup(setup) => {
+                let v = serde_json::to_value(*setup).map_err(|e| self.err(e))?;
+                self.write(SETUP_TOPIC, ("odoless.Setup", SETUP_SCHEMA), 0.0, &v)
+            }
+            Entry::Spec(t_s, spec) => {
+                let v = serde_json::to_value(&spec).map_err(|e| self.err(e))?;
+                self.write(
+                    SPEC_TOPIC,
+                    ("odoless.LaserSpec", ODOLESS_SPEC_SCHEMA),
+                    t_s,
+                    &v,
+                )?;
+                self.spec = Some(spec);
+                Ok(())
+            }
+            Entry::Scan { scan, display } => self.scan(&scan, display),
+            Entry::Estimate(t_s, pose) => self.estimate(t_s, &pose),
+            Entry::Truth(t_s, pose) => self.truth(t_s, &pose),
+            Entry::Grid(t_s, g, cells) => self.grid(t_s, &g, &cells),
+            Entry::Wheels(t_s, cmd) => {
+                let msg = serde_json::json!({ "stamp_s": t_s, "left_mps": cmd.left_mps, "right_mps": cmd.right_mps });
+                self.write(
+                    "/odoless/wheel_cmd",
+                    ("odoless.WheelCmd", WHEEL_SCHEMA),
+                    t_s,
+                    &msg,
+                )
+            }
+        }
+    }
+
+    fn channel(
+        &mut self,
+        topic: &'static str,
+        schema: (&str, &str, &[u8]),
+        encoding: &str,
+    ) -> Result<u16, RecordError> {
+        if let Some(c) = self.channels.get(topic) {
+            return Ok(*c);
+        }
+        let (name, schema_encoding, data) = schema;
+        let s = self
+            .writer
+            .add_schema(name, schema_encoding, data)
+            .map_err(|e| self.err(e))?;
+        let c = self
+            .writer
+            .add_channel(s, topic, encoding, &BTreeMap::new())
+            .map_err(|e| self.err(e))?;
+        self.channels.insert(topic, c);
+        Ok(c)
+    }
+
+    fn write_bytes(&mut self, channel: u16, t_s: f64, data: &[u8]) -> Result<(), RecordError> {
+        self.sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: nanos(t_s),
+            publish_time: nanos(t_s),
+        };
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.err(e))
+    }
+
+    /// Writes a JSON message on a topic (schema `jsonschema`, encoding `json`).
+    fn write(
+        &mut self,
+        topic: &'static str,
+        schema: (&str, &str),
+        t_s: f64,
+        msg: &serde_json::Value,
+    ) -> Result<(), RecordError> {
+        let channel = self.channel(topic, (schema.0, "jsonschema", schema.1.as_bytes()), "json")?;
+        let data = serde_json::to_vec(msg).map_err(|e| self.err(e))?;
+        self.write_bytes(channel, t_s, &data)
+    }
+
+    /// Writes a CDR message on a ROS 2 topic (schema `ros2msg`, encoding `cdr`).
+    fn write_ros2(
+        &mut self,
+        topic: &'static str,
+        schema: (&str, String),
+        t_s: f64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        let channel = self.channel(topic, (schema.0, "ros2msg", schema.1.as_bytes()), "cdr")?;
+        self.write_bytes(channel, t_s, data)
+    }
+
+    fn scan(&mut self, scan: &Scan, display: bool) -> Result<(), RecordError> {
+        // `odoless.Scan` with its packed fields, the keys sorted as in serde_json's maps.
+        let mut raw = JsonObject::new(2 * scan.ranges_mm.len());
+        raw.value("first_step", &scan.first_step);
+        if let Some(i) = &scan.intensities {
+            raw.base64("intensities_packed", &varints(i));
+        }
+        raw.base64("ranges_mm_packed", &varints(&scan.ranges_mm))
+            .value("stamp_s", &scan.stamp_s);
+        let channel = self.channel(
+            SCAN_TOPIC,
+            ("odoless.Scan", "jsonschema", ODOLESS_SCAN_SCHEMA.as_bytes()),
+            "json",
+        )?;
+        self.write_bytes(channel, scan.stamp_s, &raw.finish())?;
+        if !display {
+            return Ok(());
+        }
+        let spec = self
+            .spec
+            .clone()
+            .ok_or_else(|| self.err("a scan before the laser's spec"))?;
+        if self.ros2 {
+            let msg = super::ros2_write::laser_scan_msg(&spec, scan, LASER_FRAME);
+            let data = super::ros2_write::encode_laser_scan(&msg);
+            return self.write_ros2(
+                "/scan",
+                super::ros2_write::laser_scan_schema(),
+                scan.stamp_s,
+                &data,
+            );
+        }
+        let (start_angle, end_angle) = scan_angles_rad(&spec, scan);
+        let fox = serde_json::json!({
+            "timestamp": timestamp(scan.stamp_s),
+            "frame_id": LASER_FRAME,
+            "pose": pose_json(&Pose2::identity()),
+            "start_angle": start_angle,
+            "end_angle": end_angle,
+            "ranges": ranges_m(&spec, scan),
+            "intensities": [],
+        });
+        self.write(
+            "/scan",
+            ("foxglove.LaserScan", LASER_SCAN_SCHEMA),
+            scan.stamp_s,
+            &fox,
+        )
+    }
+
+    /// Writes a pose on `topic` as `foxglove.PoseInFrame` in frame `map`.
+    fn pose(&mut self, topic: &'static str, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        let msg = serde_json::json!({
+            "timestamp": timestamp(t_s),
+            "frame_id": MAP_FRAME,
+            "pose": pose_json(pose),
+        });
+        self.write(
+            topic,
+            ("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA),
+            t_s,
+            &msg,
+        )
+    }
+
+    /// Writes `pose` as the transform `map` → `child_frame` on `/tf`.
+    fn transform(&mut self, child_frame: &str, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        let msg = serde_json::json!({
+            "timestamp": timestamp(t_s),
+            "parent_frame_id": MAP_FRAME,
+            "child_frame_id": child_frame,
+            "translation": { "x": pose.x(), "y": pose.y(), "z": 0.0 },
+            "rotation": quaternion_json(pose.theta()),
+        });
+        self.write(
+            TF_TOPIC,
+            ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
+            t_s,
+            &msg,
+        )
+    }
+
+    fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        self.pose(POSE_ESTIMATE_TOPIC, t_s, pose)?;
+        if self.ros2 {
+            let data = super::ros2_write::encode_tf_message(
+                t_s,
+                &[
+                    (MAP_FRAME, ROS2_BASE_FRAME, *pose),
+                    (ROS2_BASE_FRAME, LASER_FRAME, Pose2::identity()),
+                ],
+            );
+            return self.write_ros2(TF_TOPIC, super::ros2_write::tf_message_schema(), t_s, &data);
+        }
+        self.transform(LASER_FRAME, t_s, pose)
+    }
+
+    fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
+        self.pose(POSE_TRUE_TOPIC, t_s, pose)?;
+        if self.ros2 {
+            let data =
+                super::ros2_write::encode_tf_message(t_s, &[(MAP_FRAME, ROS2_TRUTH_FRAME, *pose)]);
+            return self.write_ros2(TF_TOPIC, super::ros2_write::tf_message_schema(), t_s, &data);
+        }
+        self.transform(LASER_TRUTH_FRAME, t_s, pose)
+    }
+
+    fn grid(&mut self, t_s: f64, g: &GridGeometry, cells: &GridCells) -> Result<(), RecordError> {
+        match cells {
+            GridCells::Ros2(values) => {
+                let data = super::ros2_write::encode_occupancy_grid(t_s, MAP_FRAME, g, values);
+                self.write_ros2(
+                    MAP_TOPIC,
+                    super::ros2_write::occupancy_grid_schema(),
+                    t_s,
+                    &data,
+                )
+            }
+            GridCells::Foxglove(bytes) => {
+                // `foxglove.Grid`, its keys in the order serde_json's maps keep (sorted).
+                let mut msg = JsonObject::new(bytes.len() * 4 / 3 + 512);
+                msg.value(
+                    "cell_size",
+                    &serde_json::json!({ "x": g.resolution_m, "y": g.resolution_m }),
+                )
+                .value("cell_stride", &1)
+                .value("column_count", &g.width)
+                .base64("data", bytes)
+                .value(
+                    "fields",
+                    &serde_json::json!([{ "name": "occupancy", "offset": 0, "type": 1 }]),
+                )
+                .value("frame_id", MAP_FRAME)
+                .value(
+                    "pose",
+                    &pose_json(&Pose2::new(g.origin_m[0], g.origin_m[1], 0.0)),
+                )
+                .value("row_stride", &g.width)
+                .value("timestamp", &timestamp(t_s));
+                let channel = self.channel(
+                    MAP_TOPIC,
+                    ("foxglove.Grid", "jsonschema", GRID_SCHEMA.as_bytes()),
+                    "json",
+                )?;
+                self.write_bytes(channel, t_s, &msg.finish())
+            }
+        }
+    }
 }
 
 impl Recorder {
@@ -292,18 +661,30 @@ impl Recorder {
             path: path.to_path_buf(),
             source,
         })?;
-        let writer =
-            write_options()
-                .create(BufWriter::new(file))
-                .map_err(|e| RecordError::Mcap {
-                    path: path.to_path_buf(),
-                    message: e.to_string(),
-                })?;
-        Ok(Self {
+        let writer = write_options()
+            .create(BufWriter::new(file))
+            .map_err(|e| mcap_error(path, e))?;
+        let writer = Writer {
             path: path.to_path_buf(),
             writer,
             channels: HashMap::new(),
             sequence: 0,
+            spec: None,
+            ros2,
+        };
+        let (tx, rx) = sync_channel(QUEUE_BATCHES);
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || writer.run(rx))
+            .map_err(|source| RecordError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            tx: Some(tx),
+            batch: Vec::with_capacity(BATCH_ENTRIES),
+            writer: Some(thread),
             spec: None,
             last_grid_s: None,
             next_display_s: None,
@@ -312,240 +693,97 @@ impl Recorder {
         })
     }
 
-    fn err(&self, e: impl std::fmt::Display) -> RecordError {
-        RecordError::Mcap {
-            path: self.path.clone(),
-            message: e.to_string(),
+    /// Queues an entry for the writer, and hands the batch over when it is full; when the
+    /// writer has stopped, its error.
+    fn send(&mut self, entry: Entry) -> Result<(), RecordError> {
+        self.batch.push(entry);
+        if self.batch.len() < BATCH_ENTRIES {
+            return Ok(());
+        }
+        self.flush()
+    }
+
+    fn flush(&mut self) -> Result<(), RecordError> {
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH_ENTRIES));
+        if self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok()) {
+            return Ok(());
+        }
+        match self.join() {
+            Err(e) => Err(e),
+            Ok(()) => Err(mcap_error(&self.path, "the recording is closed")),
         }
     }
 
-    fn write(
-        &mut self,
-        topic: &'static str,
-        schema: (&str, &str),
-        t_s: f64,
-        msg: &serde_json::Value,
-    ) -> Result<(), RecordError> {
-        let channel = match self.channels.get(topic) {
-            Some(c) => *c,
-            None => {
-                let s = self
-                    .writer
-                    .add_schema(schema.0, "jsonschema", schema.1.as_bytes())
-                    .map_err(|e| self.err(e))?;
-                let c = self
-                    .writer
-                    .add_channel(s, topic, "json", &BTreeMap::new())
-                    .map_err(|e| self.err(e))?;
-                self.channels.insert(topic, c);
-                c
-            }
-        };
-        let data = serde_json::to_vec(msg).map_err(|e| self.err(e))?;
-        self.sequence += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: self.sequence,
-            log_time: nanos(t_s),
-            publish_time: nanos(t_s),
-        };
-        self.writer
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| self.err(e))
-    }
-
-    /// Writes a CDR message on a ROS 2 topic (schema `ros2msg`, encoding `cdr`).
-    fn write_ros2(
-        &mut self,
-        topic: &'static str,
-        schema: (&str, String),
-        t_s: f64,
-        data: &[u8],
-    ) -> Result<(), RecordError> {
-        let channel = match self.channels.get(topic) {
-            Some(c) => *c,
-            None => {
-                let s = self
-                    .writer
-                    .add_schema(schema.0, "ros2msg", schema.1.as_bytes())
-                    .map_err(|e| self.err(e))?;
-                let c = self
-                    .writer
-                    .add_channel(s, topic, "cdr", &BTreeMap::new())
-                    .map_err(|e| self.err(e))?;
-                self.channels.insert(topic, c);
-                c
-            }
-        };
-        self.sequence += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: self.sequence,
-            log_time: nanos(t_s),
-            publish_time: nanos(t_s),
-        };
-        self.writer
-            .write_to_known_channel(&header, data)
-            .map_err(|e| self.err(e))
+    /// Hands over what is queued, lets go of the queue and waits for the writer to close the
+    /// file.
+    fn join(&mut self) -> Result<(), RecordError> {
+        if !self.batch.is_empty()
+            && let Some(tx) = &self.tx
+        {
+            // A writer that has stopped has its error to tell, below.
+            let _ = tx.send(std::mem::take(&mut self.batch));
+        }
+        self.tx = None;
+        match self.writer.take() {
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(mcap_error(&self.path, "the writer thread panicked"))),
+            None => Ok(()),
+        }
     }
 
     /// Records the run's setup: call it before the first scan.
     pub fn setup(&mut self, setup: &Setup) -> Result<(), RecordError> {
-        let v = serde_json::to_value(setup).map_err(|e| self.err(e))?;
-        self.write(SETUP_TOPIC, ("odoless.Setup", SETUP_SCHEMA), 0.0, &v)
+        self.send(Entry::Setup(Box::new(setup.clone())))
     }
 
     /// Records a scan losslessly, and the first scan of each [`DISPLAY_SCAN_PERIOD_S`] of scan
-    /// time also as `foxglove.LaserScan` on `/scan`; the spec is written with the first scan.
+    /// time also as `foxglove.LaserScan` on `/scan` (with `--ros2` every scan, as
+    /// `sensor_msgs/msg/LaserScan`); the spec is written with the first scan.
     pub fn scan(&mut self, spec: &LaserSpec, scan: &Scan) -> Result<(), RecordError> {
         if self.spec.as_ref() != Some(spec) {
-            let v = serde_json::to_value(spec).map_err(|e| self.err(e))?;
-            self.write(
-                SPEC_TOPIC,
-                ("odoless.LaserSpec", ODOLESS_SPEC_SCHEMA),
-                scan.stamp_s,
-                &v,
-            )?;
+            self.send(Entry::Spec(scan.stamp_s, spec.clone()))?;
             self.spec = Some(spec.clone());
         }
-        let raw = serde_json::to_value(ScanMsg::packed(scan)).map_err(|e| self.err(e))?;
-        self.write(
-            SCAN_TOPIC,
-            ("odoless.Scan", ODOLESS_SCAN_SCHEMA),
-            scan.stamp_s,
-            &raw,
-        )?;
-        if self.ros2 {
-            let msg = super::ros2_write::laser_scan_msg(spec, scan, LASER_FRAME);
-            let data = super::ros2_write::encode_laser_scan(&msg);
-            return self.write_ros2(
-                "/scan",
-                super::ros2_write::laser_scan_schema(),
-                scan.stamp_s,
-                &data,
+        let display = self.ros2 || self.next_display_s.is_none_or(|next| scan.stamp_s >= next);
+        if display && !self.ros2 {
+            self.next_display_s = Some(
+                ((scan.stamp_s / DISPLAY_SCAN_PERIOD_S).floor() + 1.0) * DISPLAY_SCAN_PERIOD_S,
             );
         }
-        if self.next_display_s.is_some_and(|next| scan.stamp_s < next) {
-            return Ok(());
-        }
-        self.next_display_s =
-            Some(((scan.stamp_s / DISPLAY_SCAN_PERIOD_S).floor() + 1.0) * DISPLAY_SCAN_PERIOD_S);
-        let (start_angle, end_angle) = scan_angles_rad(spec, scan);
-        let fox = serde_json::json!({
-            "timestamp": timestamp(scan.stamp_s),
-            "frame_id": LASER_FRAME,
-            "pose": pose_json(&Pose2::identity()),
-            "start_angle": start_angle,
-            "end_angle": end_angle,
-            "ranges": ranges_m(spec, scan),
-            "intensities": [],
-        });
-        self.write(
-            "/scan",
-            ("foxglove.LaserScan", LASER_SCAN_SCHEMA),
-            scan.stamp_s,
-            &fox,
-        )
-    }
-
-    /// Records a pose on `topic` as `foxglove.PoseInFrame` in frame `map`.
-    pub fn pose(&mut self, topic: &'static str, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        let msg = serde_json::json!({
-            "timestamp": timestamp(t_s),
-            "frame_id": MAP_FRAME,
-            "pose": pose_json(pose),
-        });
-        self.write(
-            topic,
-            ("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA),
-            t_s,
-            &msg,
-        )
-    }
-
-    /// Records `pose` as the transform `map` → `child_frame` on `/tf`.
-    pub fn transform(
-        &mut self,
-        child_frame: &str,
-        t_s: f64,
-        pose: &Pose2,
-    ) -> Result<(), RecordError> {
-        let msg = serde_json::json!({
-            "timestamp": timestamp(t_s),
-            "parent_frame_id": MAP_FRAME,
-            "child_frame_id": child_frame,
-            "translation": { "x": pose.x(), "y": pose.y(), "z": 0.0 },
-            "rotation": quaternion_json(pose.theta()),
-        });
-        self.write(
-            TF_TOPIC,
-            ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
-            t_s,
-            &msg,
-        )
+        self.send(Entry::Scan {
+            scan: scan.clone(),
+            display,
+        })
     }
 
     /// Records the SLAM's estimate of a scan's pose: on `/odoless/pose_estimate` and as
     /// `map` → `laser` on `/tf`.
     pub fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        self.pose(POSE_ESTIMATE_TOPIC, t_s, pose)?;
-        if self.ros2 {
-            let data = super::ros2_write::encode_tf_message(
-                t_s,
-                &[
-                    (MAP_FRAME, ROS2_BASE_FRAME, *pose),
-                    (ROS2_BASE_FRAME, LASER_FRAME, Pose2::identity()),
-                ],
-            );
-            return self.write_ros2(TF_TOPIC, super::ros2_write::tf_message_schema(), t_s, &data);
-        }
-        self.transform(LASER_FRAME, t_s, pose)
+        self.send(Entry::Estimate(t_s, *pose))
     }
 
     /// Records the simulator's true pose of a scan: on `/odoless/pose_true` and as
     /// `map` → `laser_truth` on `/tf`.
     pub fn truth(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        self.pose(POSE_TRUE_TOPIC, t_s, pose)?;
-        if self.ros2 {
-            let data =
-                super::ros2_write::encode_tf_message(t_s, &[(MAP_FRAME, ROS2_TRUTH_FRAME, *pose)]);
-            return self.write_ros2(TF_TOPIC, super::ros2_write::tf_message_schema(), t_s, &data);
-        }
-        self.transform(LASER_TRUTH_FRAME, t_s, pose)
+        self.send(Entry::Truth(t_s, *pose))
     }
 
     /// Records the map as a `foxglove.Grid` on `/map`, stamped `t_s`. An empty map (no cells
     /// yet) writes nothing, and neither does a second call at the stamp of the last map (the
-    /// map changes only with a scan, which brings a new stamp).
+    /// map changes only with a scan, which brings a new stamp). The cells are read here, on
+    /// the run's thread (a pass over the map once a second), and encoded on the writer's.
     pub fn grid(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
-        let g = map.geometry();
+        let g = *map.geometry();
         if g.is_empty() || self.last_grid_s == Some(t_s) {
             return Ok(());
         }
-        if self.ros2 {
-            let data = super::ros2_write::encode_occupancy_grid(t_s, MAP_FRAME, map);
-            self.write_ros2(
-                MAP_TOPIC,
-                super::ros2_write::occupancy_grid_schema(),
-                t_s,
-                &data,
-            )?;
-            self.last_grid_s = Some(t_s);
-            self.next_grid_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
-            return Ok(());
-        }
-        let msg = serde_json::json!({
-            "timestamp": timestamp(t_s),
-            "frame_id": MAP_FRAME,
-            "pose": pose_json(&Pose2::new(g.origin_m[0], g.origin_m[1], 0.0)),
-            "column_count": g.width,
-            "cell_size": { "x": g.resolution_m, "y": g.resolution_m },
-            "row_stride": g.width,
-            "cell_stride": 1,
-            "fields": [{ "name": "occupancy", "offset": 0, "type": 1 }],
-            "data": base64(&grid_bytes(map)),
-        });
-        self.write(MAP_TOPIC, ("foxglove.Grid", GRID_SCHEMA), t_s, &msg)?;
+        let cells = if self.ros2 {
+            GridCells::Ros2(super::ros2_write::occupancy_values(map))
+        } else {
+            GridCells::Foxglove(grid_bytes(map))
+        };
+        self.send(Entry::Grid(t_s, g, cells))?;
         self.last_grid_s = Some(t_s);
         self.next_grid_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
         Ok(())
@@ -562,22 +800,21 @@ impl Recorder {
 
     /// Records a wheel command.
     pub fn wheels(&mut self, t_s: f64, cmd: &WheelCmd) -> Result<(), RecordError> {
-        let msg = serde_json::json!({ "stamp_s": t_s, "left_mps": cmd.left_mps, "right_mps": cmd.right_mps });
-        self.write(
-            "/odoless/wheel_cmd",
-            ("odoless.WheelCmd", WHEEL_SCHEMA),
-            t_s,
-            &msg,
-        )
+        self.send(Entry::Wheels(t_s, *cmd))
     }
 
-    /// Writes the summary and closes the file.
+    /// Waits for the writer to write what it was handed, the summary, and to close the file.
     pub fn finish(mut self) -> Result<(), RecordError> {
-        self.writer.finish().map_err(|e| self.err(e))?;
-        Ok(())
+        self.join()
     }
 }
 
+/// A recorder dropped without [`Recorder::finish`] (a run that failed) still closes its file.
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        let _ = self.join();
+    }
+}
 impl RunSink for Recorder {
     fn setup(&mut self, setup: &Setup) -> Result<(), RecordError> {
         Recorder::setup(self, setup)
@@ -661,7 +898,7 @@ pub fn read_scans(path: &Path) -> Result<Recorded, RecordError> {
     })
 }
 
-/// `foxglove.PoseInFrame` as [`Recorder::pose`] writes it, the parts read back.
+/// `foxglove.PoseInFrame` as the recorder writes it, the parts read back.
 #[derive(Deserialize)]
 struct PoseMsg {
     timestamp: StampMsg,

@@ -8,7 +8,7 @@
 //! reads back there. Only what the recorder needs is here: no general CDR serialiser.
 
 use super::ros2::LaserScanMsg;
-use odoless_robot::{Cell, LaserSpec, Pose2, Scan};
+use odoless_robot::{Cell, GridGeometry, LaserSpec, Pose2, Scan};
 use odoless_slam::Map;
 
 /// Between two definitions in a `ros2msg` schema.
@@ -255,10 +255,10 @@ pub fn occupancy_values(map: &Map) -> Vec<i8> {
     data
 }
 
-/// A `nav_msgs/msg/OccupancyGrid` of the map in frame `frame_id`, stamped `t_s`.
-pub fn encode_occupancy_grid(t_s: f64, frame_id: &str, map: &Map) -> Vec<u8> {
-    let g = *map.geometry();
-    let mut w = CdrWriter::new(128 + g.len());
+/// A `nav_msgs/msg/OccupancyGrid` of a map in frame `frame_id`, stamped `t_s`: its geometry
+/// and its cells as [`occupancy_values`] reads them.
+pub fn encode_occupancy_grid(t_s: f64, frame_id: &str, g: &GridGeometry, values: &[i8]) -> Vec<u8> {
+    let mut w = CdrWriter::new(128 + values.len());
     w.header(t_s, frame_id);
     w.time(t_s); // map_load_time
     w.f32(g.resolution_m as f32);
@@ -268,7 +268,7 @@ pub fn encode_occupancy_grid(t_s: f64, frame_id: &str, map: &Map) -> Vec<u8> {
         w.f64(v);
     }
     w.rotation(0.0);
-    w.i8_seq(&occupancy_values(map));
+    w.i8_seq(values);
     w.finish()
 }
 
