@@ -88,6 +88,11 @@ struct Received {
 /// Reads serverInfo and advertise, subscribes to `/scan`, `/map` and `/tf`, and reads until the
 /// server closes the connection at the end of the run.
 fn watch(port: u16) -> Received {
+    watch_topics(port, &["/scan", "/map", "/tf"])
+}
+
+/// [`watch`], subscribed to `topics` (all of them when empty).
+fn watch_topics(port: u16, topics: &[&str]) -> Received {
     let mut ws = connect(port);
     let mut received = Received {
         server_name: String::new(),
@@ -118,7 +123,7 @@ fn watch(port: u16) -> Received {
                                 topic.clone(),
                                 c["schemaName"].as_str().unwrap_or("").to_string(),
                             );
-                            if ["/scan", "/map", "/tf"].contains(&topic.as_str()) {
+                            if topics.is_empty() || topics.contains(&topic.as_str()) {
                                 let id = subscribed.len() as u32 + 1;
                                 subs.push(serde_json::json!({
                                     "id": id,
@@ -277,6 +282,53 @@ fn measure_scan_rate_at_real_time() {
         report["scans"],
         report["scans"].as_u64().unwrap() as i64 - n as i64,
         n as f64 / wall_s.max(1e-9)
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The figures of issue 17's overhead target (not a test: timings depend on the machine):
+/// paper-arena at full speed (`--speed max`), its own `wall_time_s` without `--live` and with a
+/// client subscribed to every topic from the first scan (`--wait-for-client`), 7 rounds
+/// interleaved. `cargo test --release --test live_view -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn measure_overhead_at_full_speed() {
+    let scenario = repo().join("scenarios/paper-arena.toml");
+    let out = std::env::temp_dir().join(format!("odoless-live-cost-{}", std::process::id()));
+    let wall_s = |report: &str| -> f64 {
+        let v: serde_json::Value = serde_json::from_str(report.lines().next().unwrap()).unwrap();
+        v["wall_time_s"].as_f64().unwrap()
+    };
+    let (mut without, mut with) = (Vec::new(), Vec::new());
+    for _ in 0..7 {
+        let alone = Command::new(env!("CARGO_BIN_EXE_odoless"))
+            .arg("run")
+            .arg(&scenario)
+            .args(["--json", "--no-gif", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        without.push(wall_s(&String::from_utf8_lossy(&alone.stdout)));
+        let (mut child, port) = start_live_run(
+            &scenario,
+            &out,
+            &["--speed", "max", "--no-gif", "--wait-for-client"],
+        );
+        let received = watch_topics(port, &[]);
+        let _ = child.wait();
+        let mut report = String::new();
+        std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut report).unwrap();
+        with.push(wall_s(&report));
+        assert!(!received.scans.is_empty());
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (a, b) = (median(&mut without), median(&mut with));
+    println!(
+        "paper-arena wall_time_s, median of 7: {a:.3} s without --live, {b:.3} s with a client on every topic ({:+.1} %)",
+        100.0 * (b / a - 1.0)
     );
     let _ = std::fs::remove_dir_all(&out);
 }

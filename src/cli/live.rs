@@ -19,6 +19,9 @@ pub struct LiveArgs {
     /// The live view's port; 0 takes any free port (printed on start).
     #[arg(long, default_value_t = DEFAULT_PORT, requires = "live")]
     pub port: u16,
+    /// With --live: start only once a client has subscribed, to watch from the first scan.
+    #[arg(long, requires = "live")]
+    pub wait_for_client: bool,
 }
 
 impl LiveArgs {
@@ -34,6 +37,10 @@ impl LiveArgs {
             self.bind,
             view.port()
         );
+        if self.wait_for_client {
+            errln!("live view: waiting for a client to subscribe (Ctrl-C to give up)");
+            view.wait_for_subscriber();
+        }
         Ok(Some(view))
     }
 }

@@ -7,10 +7,10 @@
 //!
 //! | topic | schema | when |
 //! |---|---|---|
-//! | `/scan` | `foxglove.LaserScan`, frame `laser` | every scan |
-//! | `/tf` | `foxglove.FrameTransforms`: `map` → `base_link` (estimate), `base_link` → `laser`, `map` → `truth` (simulator) | every scan, one message |
+//! | `/scan` | `foxglove.LaserScan`, frame `laser` | every scan, at most [`STREAM_RATE_HZ`] a wall second |
+//! | `/tf` | `foxglove.FrameTransforms`: `map` → `base_link` (estimate), `base_link` → `laser`, `map` → `truth` (simulator) | as `/scan`, one message |
 //! | `/map` | `foxglove.Grid`, frame `map`, field `occupancy` (255 occupied) | every [`MAP_PERIOD_S`] of scan time (at most every [`MAP_MIN_WALL_PERIOD`]), and at the end |
-//! | `/odoless/movers` | `foxglove.SceneUpdate`, frame `map` | every scan while there are movers |
+//! | `/odoless/movers` | `foxglove.SceneUpdate`, frame `map` | as `/scan`, while there are movers |
 //! | `/odoless/path`, `/odoless/tree`, `/odoless/goals` | `foxglove.SceneUpdate`, frame `map` | when the path or the goal changes, and every [`MAP_PERIOD_S`] |
 //! | `/odoless/footprint` | `foxglove.SceneUpdate`, frame `base_link` | as the path |
 //!
@@ -37,8 +37,20 @@ pub const MAP_PERIOD_S: f64 = 0.5;
 /// scan time in a few tens of milliseconds, and a map a client cannot look at in that time is
 /// only load. The only wall clock here: it decides what is sent, never what is computed.
 pub const MAP_MIN_WALL_PERIOD: std::time::Duration = std::time::Duration::from_millis(500);
+/// The most messages a second of wall time that a stream sent with every scan (`/scan`, `/tf`,
+/// `/odoless/movers`) sends, sustained: a run at real time (40 Hz) or at 2× sends every
+/// scan, and a faster one what a person can watch. At full speed, a client sent every scan
+/// (about 1200 a second on paper-arena) took 17 % more of the run's wall time on this 2-core
+/// machine: the server's and the client's wake-ups, not the run's own work (which encodes
+/// only what goes out).
+pub const STREAM_RATE_HZ: f64 = 100.0;
+/// How many messages of a stream may go out at once above [`STREAM_RATE_HZ`].
+pub const STREAM_BURST: f64 = 5.0;
 /// Messages queued per client before the oldest are dropped: 25 s of scans at 40 Hz.
 pub const BACKLOG_MESSAGES: usize = 8192;
+/// How long [`LiveView::wait_for_subscriber`] waits after the first subscription for the
+/// rest of a client's.
+pub const SUBSCRIPTIONS_SETTLE: std::time::Duration = std::time::Duration::from_millis(100);
 /// The default port, Foxglove's.
 pub const DEFAULT_PORT: u16 = 8765;
 /// The scan topic.
@@ -66,12 +78,58 @@ pub enum LiveError {
 /// A topic that encodes its messages only while a client listens.
 struct Topic<T: Encode> {
     channel: Channel<T>,
+    /// For a stream sent with every scan, its rate limit; `None` for the others.
+    limit: Option<RateLimit>,
+}
+
+/// A token bucket: [`STREAM_BURST`] messages at once, refilled at [`STREAM_RATE_HZ`] of wall
+/// time, so that a run paced at real time (whose scans the pacer may release two at a time
+/// after a slow one) sends every scan and a faster one sends what a person can watch.
+struct RateLimit {
+    tokens: f64,
+    last: Option<std::time::Instant>,
+}
+
+impl RateLimit {
+    fn new() -> Self {
+        Self {
+            tokens: STREAM_BURST,
+            last: None,
+        }
+    }
+
+    /// Whether a message may go out now.
+    fn available(&self) -> bool {
+        self.refilled() >= 1.0
+    }
+
+    fn refilled(&self) -> f64 {
+        let gained = self
+            .last
+            .map_or(0.0, |t| t.elapsed().as_secs_f64() * STREAM_RATE_HZ);
+        (self.tokens + gained).min(STREAM_BURST)
+    }
+
+    /// Counts a message that went out.
+    fn take(&mut self) {
+        self.tokens = self.refilled() - 1.0;
+        self.last = Some(std::time::Instant::now());
+    }
 }
 
 impl<T: Encode> Topic<T> {
     fn new(ctx: &Arc<Context>, topic: &str) -> Self {
         Self {
             channel: ctx.channel_builder(topic).build::<T>(),
+            limit: None,
+        }
+    }
+
+    /// A topic of [`Topic::new`] rate-limited as a stream ([`RateLimit`]).
+    fn stream(ctx: &Arc<Context>, topic: &str) -> Self {
+        Self {
+            limit: Some(RateLimit::new()),
+            ..Self::new(ctx, topic)
         }
     }
 
@@ -79,10 +137,19 @@ impl<T: Encode> Topic<T> {
         self.channel.has_sinks()
     }
 
-    fn send(&self, t_s: f64, make: impl FnOnce() -> T) {
-        if self.listened() {
+    /// Whether a message would go out now: a client listens and, for a stream, its rate
+    /// allows it.
+    fn due(&self) -> bool {
+        self.listened() && self.limit.as_ref().is_none_or(RateLimit::available)
+    }
+
+    fn send(&mut self, t_s: f64, make: impl FnOnce() -> T) {
+        if self.due() {
             self.channel
                 .log_with_time(&make(), crate::logs::record::nanos(t_s));
+            if let Some(l) = &mut self.limit {
+                l.take();
+            }
         }
     }
 }
@@ -161,14 +228,14 @@ impl LiveView {
             })?;
         Ok(Self {
             handle: Some(handle),
-            scan: Topic::new(&ctx, SCAN_TOPIC),
+            scan: Topic::stream(&ctx, SCAN_TOPIC),
             map: Topic::new(&ctx, MAP_TOPIC),
-            tf: Topic::new(&ctx, TF_TOPIC),
+            tf: Topic::stream(&ctx, TF_TOPIC),
             footprint: Topic::new(&ctx, "/odoless/footprint"),
             path: Topic::new(&ctx, "/odoless/path"),
             tree: Topic::new(&ctx, "/odoless/tree"),
             goals: Topic::new(&ctx, "/odoless/goals"),
-            movers: Topic::new(&ctx, "/odoless/movers"),
+            movers: Topic::stream(&ctx, "/odoless/movers"),
             _context: ctx,
             next_map_s: None,
             last_map_wall: None,
@@ -191,6 +258,28 @@ impl LiveView {
         self.handle
             .as_ref()
             .map_or(0, WebSocketServerHandle::client_count)
+    }
+
+    /// Returns once a client has subscribed to a topic, and a moment later, so that the rest
+    /// of its subscriptions (which a client sends together, on the server's advertisement)
+    /// have arrived: what `--wait-for-client` waits for before a run starts.
+    pub fn wait_for_subscriber(&self) {
+        let poll = std::time::Duration::from_millis(10);
+        while ![
+            self.scan.listened(),
+            self.map.listened(),
+            self.tf.listened(),
+            self.footprint.listened(),
+            self.path.listened(),
+            self.tree.listened(),
+            self.goals.listened(),
+            self.movers.listened(),
+        ]
+        .contains(&true)
+        {
+            std::thread::sleep(poll);
+        }
+        std::thread::sleep(SUBSCRIPTIONS_SETTLE);
     }
 
     /// Stops the server and waits for its tasks. The caller waits before it for the clients
@@ -277,7 +366,7 @@ impl RunSink for LiveView {
     }
 
     fn navigation(&mut self, t_s: f64, nav: &Navigator) -> Result<(), RecordError> {
-        if self.movers.listened() {
+        if self.movers.due() {
             let movers = nav.movers_at(t_s);
             if !(movers.is_empty() && self.movers_none) {
                 self.movers
