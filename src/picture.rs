@@ -34,6 +34,8 @@ pub mod colour {
     pub const TREE_2: Rgb<u8> = Rgb([215, 170, 110]);
     /// The planned (smoothed) path.
     pub const PATH: Rgb<u8> = Rgb([30, 80, 230]);
+    /// The paths planned before the last one (replans, goals reached on the way).
+    pub const EARLIER_PATH: Rgb<u8> = Rgb([125, 160, 245]);
     /// The raw RRT path before smoothing.
     pub const RAW_PATH: Rgb<u8> = Rgb([0, 175, 190]);
     /// The true trajectory (simulator).
@@ -60,9 +62,29 @@ pub mod colour {
     pub const REJECTED: Rgb<u8> = Rgb([170, 170, 170]);
 
     /// Every colour above, for the animation's fixed palette.
-    pub const ALL: [Rgb<u8>; 21] = [
-        WHITE, BLACK, UNKNOWN, SAFETY, WALL, WORLD, TREE, TREE_2, PATH, RAW_PATH, TRUTH, ESTIMATE,
-        LOCAL, START, GOAL, SCAN, FLAGGED, MOVER, ROBOT, CLOSURE, REJECTED,
+    pub const ALL: [Rgb<u8>; 22] = [
+        WHITE,
+        BLACK,
+        UNKNOWN,
+        SAFETY,
+        WALL,
+        WORLD,
+        TREE,
+        TREE_2,
+        PATH,
+        EARLIER_PATH,
+        RAW_PATH,
+        TRUTH,
+        ESTIMATE,
+        LOCAL,
+        START,
+        GOAL,
+        SCAN,
+        FLAGGED,
+        MOVER,
+        ROBOT,
+        CLOSURE,
+        REJECTED,
     ];
 }
 

@@ -235,3 +235,27 @@ fn a_run_without_its_animation_writes_no_gif_and_clears_an_old_one() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A run that plans more than once (multi-goal: a plan per goal and replans as the map
+/// grows) draws every plan in `map.png`, the earlier ones in their own colour with a swatch
+/// in the legend, not only the last.
+#[test]
+fn the_map_picture_draws_the_earlier_plans() {
+    let out = scratch("earlier-plans");
+    ok(odoless()
+        .args(["run", "scenarios/multi-goal.toml", "--no-gif", "--out"])
+        .arg(&out));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    assert!(
+        report["plans"].as_u64().unwrap_or(0) > 1,
+        "{}",
+        report["plans"]
+    );
+    let png = image::open(out.join("map.png")).unwrap().to_rgb8();
+    assert_explains("map.png", &png, &[colour::EARLIER_PATH, colour::PATH]);
+    // The earlier paths are drawn on the plot too, not only in the legend.
+    let plot_width = png.width() * 3 / 4;
+    let drawn = count(&png, (0, 0, plot_width, png.height()), colour::EARLIER_PATH);
+    assert!(drawn > 200, "{drawn} pixels of earlier paths");
+}

@@ -416,6 +416,8 @@ pub struct Navigator {
     path: Option<Vec<Point2<f64>>>,
     /// The last plan's raw path and tree, for pictures.
     last_plan: Option<odoless_planner::Plan>,
+    /// The smoothed paths of the plans before the last one, in order.
+    earlier_paths: Vec<Vec<Point2<f64>>>,
     goal: usize,
     stats: NavStats,
     uncertain_run: u32,
@@ -611,6 +613,7 @@ impl Navigator {
             follower,
             path: None,
             last_plan: None,
+            earlier_paths: Vec::new(),
             goal: 0,
             stats: NavStats::default(),
             uncertain_run: 0,
@@ -646,6 +649,21 @@ impl Navigator {
     /// The last plan (raw path, smoothed path, trees).
     pub fn last_plan(&self) -> Option<&odoless_planner::Plan> {
         self.last_plan.as_ref()
+    }
+
+    /// The smoothed paths of the plans before [`Navigator::last_plan`], oldest first: what
+    /// `map.png` draws under the last one.
+    pub fn earlier_paths(&self) -> &[Vec<Point2<f64>>] {
+        &self.earlier_paths
+    }
+
+    /// Follows a new plan: its smoothed path becomes the path, and the last plan's joins the
+    /// earlier ones.
+    fn adopt_plan(&mut self, plan: odoless_planner::Plan) {
+        self.path = Some(plan.smoothed.clone());
+        if let Some(old) = self.last_plan.replace(plan) {
+            self.earlier_paths.push(old.smoothed);
+        }
     }
 
     /// The goals with their tolerances, m, in the order they are visited.
@@ -804,8 +822,7 @@ impl Navigator {
                     if replanned {
                         self.stats.replans += 1;
                     }
-                    self.path = Some(p.smoothed.clone());
-                    self.last_plan = Some(p);
+                    self.adopt_plan(p);
                     self.follower.reset_path();
                     self.unreachable_run = 0;
                 }
@@ -885,8 +902,7 @@ impl Navigator {
                     yielding = false;
                     self.stats.plans += 1;
                     self.stats.mover_replans += 1;
-                    self.path = Some(p.smoothed.clone());
-                    self.last_plan = Some(p);
+                    self.adopt_plan(p);
                     self.follower.reset_path();
                     self.around_movers_until_s = scan.stamp_s + 0.5;
                     self.yield_run = 0;

@@ -395,6 +395,16 @@ pub fn draw_map(
         };
         c.cell(g.center_of(g.cell_at(i)), g.resolution_m, colour);
     }
+    let earlier = nav.earlier_paths();
+    for path in earlier {
+        c.polyline(path, 0, colour::EARLIER_PATH);
+    }
+    if !earlier.is_empty() {
+        legend.push((
+            Swatch::Line(colour::EARLIER_PATH),
+            format!("earlier planned paths ({})", earlier.len()),
+        ));
+    }
     if let Some(plan) = nav.last_plan() {
         for tree in &plan.trees {
             for (a, b) in tree.edges() {
