@@ -25,12 +25,15 @@ struct Msg {
     body: Value,
 }
 
+/// The JSON messages of a recording (the scene topics are protobuf: see
+/// `a_recording_holds_the_scene_of_the_loop`).
 fn messages(path: &Path) -> Vec<Msg> {
     let bytes = std::fs::read(path).unwrap();
     mcap::MessageStream::new(&bytes)
         .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.message_encoding == "json")
         .map(|m| {
-            let m = m.unwrap();
             let s = m
                 .channel
                 .schema
@@ -330,10 +333,11 @@ fn recordings_are_compressed_and_old_uncompressed_ones_still_read() {
     // The lossless message holds exactly one form of the ranges.
     let both = dir.join("both.mcap");
     copy_rewritten(&new, &both, None, |topic, data| {
-        let mut v: Value = serde_json::from_slice(data).unwrap();
-        if topic == "/odoless/scan" {
-            v["ranges_mm"] = serde_json::json!([1, 2, 3]);
+        if topic != "/odoless/scan" {
+            return Some(data.to_vec());
         }
+        let mut v: Value = serde_json::from_slice(data).unwrap();
+        v["ranges_mm"] = serde_json::json!([1, 2, 3]);
         Some(serde_json::to_vec(&v).unwrap())
     });
     let e = read_scans(&both).unwrap_err().to_string();
@@ -457,4 +461,57 @@ fn the_last_bytes_of_a_recording_are_checked() {
         .expect_err("/dev/full takes nothing")
         .to_string();
     assert!(e.contains("/dev/full"), "{e}");
+}
+
+/// Issue 17: a run's recording holds the live view's topics of the loop's state too (the
+/// path, the last plan's tree, the goals, the footprint and the movers), as the SDK's
+/// `foxglove.SceneUpdate` in protobuf with its schema, decodable by the SDK's own types: the
+/// movers with every scan while there are any, the path whenever it changes.
+#[test]
+fn a_recording_holds_the_scene_of_the_loop() {
+    use foxglove::Decode;
+    let file = Path::new("scenarios/crossing-mover.toml");
+    let scenario = load_with_overrides(file, &["time_limit_s=8".into()]).unwrap();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_scene");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("run.mcap");
+    let mut rec = Recorder::create(&path).unwrap();
+    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let mut updates: std::collections::BTreeMap<String, Vec<foxglove::messages::SceneUpdate>> =
+        Default::default();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if !odoless::logs::record::SCENE_TOPICS.contains(&m.channel.topic.as_str()) {
+            continue;
+        }
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(
+            (schema.name.as_str(), schema.encoding.as_str()),
+            ("foxglove.SceneUpdate", "protobuf")
+        );
+        assert_eq!(m.channel.message_encoding, "protobuf");
+        let u = foxglove::messages::SceneUpdate::decode(&m.data[..]).expect("a SceneUpdate");
+        updates.entry(m.channel.topic.clone()).or_default().push(u);
+    }
+    for topic in odoless::logs::record::SCENE_TOPICS {
+        assert!(
+            updates.contains_key(topic),
+            "no {topic}: {:?}",
+            updates.keys()
+        );
+    }
+    let with_movers = updates["/odoless/movers"]
+        .iter()
+        .filter(|u| u.entities.iter().any(|e| !e.cylinders.is_empty()))
+        .count();
+    assert!(with_movers > 20, "{with_movers} updates with a mover");
+    let path_lines = updates["/odoless/path"]
+        .iter()
+        .filter(|u| u.entities.iter().any(|e| !e.lines.is_empty()))
+        .count();
+    assert!(path_lines >= 1, "no path drawn");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -257,6 +257,32 @@ pub struct Recorder {
     next_grid_s: Option<f64>,
     /// Whether `/scan`, `/tf` and `/map` are ROS 2 messages ([`Recorder::create_ros2`]).
     ros2: bool,
+    /// What of the loop's state was written last ([`Recorder::navigation`]).
+    scene: SceneState,
+}
+
+/// The topics of the loop's state, as the live view's ([`crate::live`]): the path, the last
+/// plan's tree, the goals and the footprint, written when they change (the path, the tree
+/// and the goals also with each map, for a player that starts in the middle), and the movers
+/// with every scan while the loop tracks any.
+pub const SCENE_TOPICS: [&str; 5] = [
+    "/odoless/path",
+    "/odoless/tree",
+    "/odoless/goals",
+    "/odoless/footprint",
+    "/odoless/movers",
+];
+
+/// What [`Recorder::navigation`] wrote last.
+#[derive(Default)]
+struct SceneState {
+    path: Option<Vec<odoless_robot::nalgebra::Point2<f64>>>,
+    goal: Option<usize>,
+    plans: Option<u64>,
+    /// Whether the last movers written were none (then none again is not written).
+    movers_none: bool,
+    /// When the path, the goals and the footprint are written again unchanged, s.
+    next_s: Option<f64>,
 }
 
 /// Entries handed to the writer at once: about 16 scans' worth (a scan, a wheel command, an
@@ -280,6 +306,9 @@ enum Entry {
     Truth(f64, Pose2),
     Grid(f64, GridGeometry, GridCells),
     Wheels(f64, WheelCmd),
+    /// A `foxglove.SceneUpdate` of the loop's state on one of [`SCENE_TOPICS`], as the live
+    /// view sends it.
+    Scene(&'static str, f64, Box<foxglove::messages::SceneUpdate>),
 }
 
 /// A map's cells as a topic's message takes them.
@@ -418,6 +447,7 @@ impl Writer {
             Entry::Estimate(t_s, pose) => self.estimate(t_s, &pose),
             Entry::Truth(t_s, pose) => self.truth(t_s, &pose),
             Entry::Grid(t_s, g, cells) => self.grid(t_s, &g, &cells),
+            Entry::Scene(topic, t_s, update) => self.scene(topic, t_s, &update),
             Entry::Wheels(t_s, cmd) => {
                 let msg = serde_json::json!({ "stamp_s": t_s, "left_mps": cmd.left_mps, "right_mps": cmd.right_mps });
                 self.write(
@@ -597,6 +627,27 @@ impl Writer {
         self.transform(LASER_TRUTH_FRAME, t_s, pose)
     }
 
+    /// Writes a scene update in the Foxglove SDK's own encoding (protobuf, its schema's file
+    /// descriptors), the bytes the live view sends.
+    fn scene(
+        &mut self,
+        topic: &'static str,
+        t_s: f64,
+        update: &foxglove::messages::SceneUpdate,
+    ) -> Result<(), RecordError> {
+        use foxglove::Encode;
+        type Scene = foxglove::messages::SceneUpdate;
+        let schema = Scene::get_schema().ok_or_else(|| self.err("SceneUpdate has no schema"))?;
+        let channel = self.channel(
+            topic,
+            (&schema.name, &schema.encoding, &schema.data),
+            &Scene::get_message_encoding(),
+        )?;
+        let mut data = Vec::with_capacity(update.encoded_len().unwrap_or(256));
+        update.encode(&mut data).map_err(|e| self.err(e))?;
+        self.write_bytes(channel, t_s, &data)
+    }
+
     fn grid(&mut self, t_s: f64, g: &GridGeometry, cells: &GridCells) -> Result<(), RecordError> {
         match cells {
             GridCells::Ros2(values) => {
@@ -690,6 +741,7 @@ impl Recorder {
             next_display_s: None,
             next_grid_s: None,
             ros2,
+            scene: SceneState::default(),
         })
     }
 
@@ -798,6 +850,52 @@ impl Recorder {
         self.grid(t_s, map)
     }
 
+    /// Records the loop's state after a scan on [`SCENE_TOPICS`], as the live view serves it
+    /// (the same messages, [`crate::live::messages`]).
+    pub fn navigation(&mut self, t_s: f64, nav: &crate::nav::Navigator) -> Result<(), RecordError> {
+        use crate::live::messages;
+        let scene = |topic: &'static str, entity| {
+            Entry::Scene(
+                topic,
+                t_s,
+                Box::new(foxglove::messages::SceneUpdate {
+                    deletions: Vec::new(),
+                    entities: vec![entity],
+                }),
+            )
+        };
+        let movers = nav.movers_at(t_s);
+        if !(movers.is_empty() && self.scene.movers_none) {
+            self.send(scene(SCENE_TOPICS[4], messages::movers(t_s, &movers)))?;
+            self.scene.movers_none = movers.is_empty();
+        }
+        let plans = nav.stats().plans;
+        let new_plan = self.scene.plans != Some(plans);
+        let changed = new_plan
+            || self.scene.path.as_deref() != nav.path()
+            || self.scene.goal != Some(nav.goal_index());
+        if !changed && self.scene.next_s.is_some_and(|next| t_s < next) {
+            return Ok(());
+        }
+        self.send(scene(
+            SCENE_TOPICS[3],
+            messages::footprint(t_s, nav.footprint_m()),
+        ))?;
+        self.send(scene(
+            SCENE_TOPICS[2],
+            messages::goals(t_s, nav.goals(), nav.goal_index()),
+        ))?;
+        self.send(scene(SCENE_TOPICS[0], messages::path(t_s, nav.path())))?;
+        if new_plan {
+            self.send(scene(SCENE_TOPICS[1], messages::tree(t_s, nav.last_plan())))?;
+        }
+        self.scene.plans = Some(plans);
+        self.scene.path = nav.path().map(<[_]>::to_vec);
+        self.scene.goal = Some(nav.goal_index());
+        self.scene.next_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
+        Ok(())
+    }
+
     /// Records a wheel command.
     pub fn wheels(&mut self, t_s: f64, cmd: &WheelCmd) -> Result<(), RecordError> {
         self.send(Entry::Wheels(t_s, *cmd))
@@ -836,6 +934,9 @@ impl RunSink for Recorder {
     }
     fn final_map(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
         self.grid(t_s, map)
+    }
+    fn navigation(&mut self, t_s: f64, nav: &crate::nav::Navigator) -> Result<(), RecordError> {
+        Recorder::navigation(self, t_s, nav)
     }
 }
 
