@@ -22,7 +22,7 @@
 
 use super::packed::{unpack, varints};
 use super::sink::RunSink;
-use odoless_robot::{GridGeometry, LaserSpec, Pose2, Scan, WheelCmd};
+use odoless_robot::{LaserSpec, Pose2, Scan, WheelCmd};
 use odoless_slam::{Map, SlamParams};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -200,24 +200,6 @@ pub fn nanos(t_s: f64) -> u64 {
     (t_s.max(0.0) * 1e9).round() as u64
 }
 
-fn timestamp(t_s: f64) -> serde_json::Value {
-    let ns = nanos(t_s);
-    serde_json::json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
-}
-
-/// The rotation by `theta` about z as a unit quaternion.
-fn quaternion_json(theta: f64) -> serde_json::Value {
-    let half = 0.5 * theta;
-    serde_json::json!({ "x": 0.0, "y": 0.0, "z": half.sin(), "w": half.cos() })
-}
-
-fn pose_json(p: &Pose2) -> serde_json::Value {
-    serde_json::json!({
-        "position": { "x": p.x(), "y": p.y(), "z": 0.0 },
-        "orientation": quaternion_json(p.theta()),
-    })
-}
-
 /// The map as `foxglove.Grid` cells: one byte per cell, rows of increasing y, each row of
 /// increasing x; [`GRID_OCCUPIED`] where the map holds an obstacle, 0 elsewhere. The live view
 /// sends the same cells.
@@ -304,19 +286,13 @@ enum Entry {
     },
     Estimate(f64, Pose2),
     Truth(f64, Pose2),
-    Grid(f64, GridGeometry, GridCells),
+    /// A copy of the map: its tiles are copied on the run's thread, its cells read on the
+    /// writer's.
+    Grid(f64, Box<Map>),
     Wheels(f64, WheelCmd),
     /// A `foxglove.SceneUpdate` of the loop's state on one of [`SCENE_TOPICS`], as the live
     /// view sends it.
     Scene(&'static str, f64, Box<foxglove::messages::SceneUpdate>),
-}
-
-/// A map's cells as a topic's message takes them.
-enum GridCells {
-    /// `foxglove.Grid`'s bytes ([`grid_bytes`]).
-    Foxglove(Vec<u8>),
-    /// `nav_msgs/msg/OccupancyGrid`'s values ([`super::ros2_write::occupancy_values`]).
-    Ros2(Vec<i8>),
 }
 
 /// A JSON object written by hand, for the large messages (the lossless scans, the map):
@@ -367,10 +343,52 @@ impl JsonObject {
         self
     }
 
+    /// A value already written as JSON (a nested object of this writer's).
+    fn raw(&mut self, key: &str, json: &[u8]) -> &mut Self {
+        self.key(key);
+        self.out.extend_from_slice(json);
+        self
+    }
+
     fn finish(mut self) -> Vec<u8> {
         self.out.push(b'}');
         self.out
     }
+}
+
+/// `{"nsec":…,"sec":…}`: a stamp as Foxglove's JSON takes it.
+fn stamp_json(t_s: f64) -> Vec<u8> {
+    let ns = nanos(t_s);
+    let mut o = JsonObject::new(32);
+    o.value("nsec", &(ns % 1_000_000_000))
+        .value("sec", &(ns / 1_000_000_000));
+    o.finish()
+}
+
+/// `{"x":…,"y":…,"z":…}`.
+fn xyz_json(x: f64, y: f64, z: f64) -> Vec<u8> {
+    let mut o = JsonObject::new(64);
+    o.value("x", &x).value("y", &y).value("z", &z);
+    o.finish()
+}
+
+/// The rotation by `theta` about z as a unit quaternion `{"w":…,"x":…,"y":…,"z":…}`.
+fn rotation_json(theta: f64) -> Vec<u8> {
+    let half = 0.5 * theta;
+    let mut o = JsonObject::new(80);
+    o.value("w", &half.cos())
+        .value("x", &0.0)
+        .value("y", &0.0)
+        .value("z", &half.sin());
+    o.finish()
+}
+
+/// A pose in the plane as `foxglove.Pose`: `{"orientation":…,"position":…}`.
+fn pose_json(x: f64, y: f64, theta: f64) -> Vec<u8> {
+    let mut o = JsonObject::new(160);
+    o.raw("orientation", &rotation_json(theta))
+        .raw("position", &xyz_json(x, y, 0.0));
+    o.finish()
 }
 
 /// The writer's side: the MCAP file, its channels, and the serialisation of each entry.
@@ -446,7 +464,7 @@ impl Writer {
             Entry::Scan { scan, display } => self.scan(&scan, display),
             Entry::Estimate(t_s, pose) => self.estimate(t_s, &pose),
             Entry::Truth(t_s, pose) => self.truth(t_s, &pose),
-            Entry::Grid(t_s, g, cells) => self.grid(t_s, &g, &cells),
+            Entry::Grid(t_s, map) => self.grid(t_s, &map),
             Entry::Scene(topic, t_s, update) => self.scene(topic, t_s, &update),
             Entry::Wheels(t_s, cmd) => {
                 let msg = serde_json::json!({ "stamp_s": t_s, "left_mps": cmd.left_mps, "right_mps": cmd.right_mps });
@@ -552,54 +570,66 @@ impl Writer {
                 &data,
             );
         }
+        // `foxglove.LaserScan` by hand, the keys sorted as serde_json's maps keep them.
         let (start_angle, end_angle) = scan_angles_rad(&spec, scan);
-        let fox = serde_json::json!({
-            "timestamp": timestamp(scan.stamp_s),
-            "frame_id": LASER_FRAME,
-            "pose": pose_json(&Pose2::identity()),
-            "start_angle": start_angle,
-            "end_angle": end_angle,
-            "ranges": ranges_m(&spec, scan),
-            "intensities": [],
-        });
-        self.write(
+        let mut fox = JsonObject::new(8 * scan.ranges_mm.len() + 256);
+        fox.value("end_angle", &end_angle)
+            .value("frame_id", LASER_FRAME)
+            .raw("intensities", b"[]")
+            .raw("pose", &pose_json(0.0, 0.0, 0.0))
+            .value("ranges", &ranges_m(&spec, scan))
+            .value("start_angle", &start_angle)
+            .raw("timestamp", &stamp_json(scan.stamp_s));
+        let channel = self.channel(
             "/scan",
-            ("foxglove.LaserScan", LASER_SCAN_SCHEMA),
-            scan.stamp_s,
-            &fox,
-        )
+            (
+                "foxglove.LaserScan",
+                "jsonschema",
+                LASER_SCAN_SCHEMA.as_bytes(),
+            ),
+            "json",
+        )?;
+        self.write_bytes(channel, scan.stamp_s, &fox.finish())
     }
 
-    /// Writes a pose on `topic` as `foxglove.PoseInFrame` in frame `map`.
+    /// Writes a pose on `topic` as `foxglove.PoseInFrame` in frame `map` (by hand, the keys
+    /// sorted as serde_json's maps keep them).
     fn pose(&mut self, topic: &'static str, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        let msg = serde_json::json!({
-            "timestamp": timestamp(t_s),
-            "frame_id": MAP_FRAME,
-            "pose": pose_json(pose),
-        });
-        self.write(
+        let mut msg = JsonObject::new(256);
+        msg.value("frame_id", MAP_FRAME)
+            .raw("pose", &pose_json(pose.x(), pose.y(), pose.theta()))
+            .raw("timestamp", &stamp_json(t_s));
+        let channel = self.channel(
             topic,
-            ("foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA),
-            t_s,
-            &msg,
-        )
+            (
+                "foxglove.PoseInFrame",
+                "jsonschema",
+                POSE_IN_FRAME_SCHEMA.as_bytes(),
+            ),
+            "json",
+        )?;
+        self.write_bytes(channel, t_s, &msg.finish())
     }
 
-    /// Writes `pose` as the transform `map` → `child_frame` on `/tf`.
+    /// Writes `pose` as the transform `map` → `child_frame` on `/tf` (by hand, as
+    /// [`Writer::pose`]).
     fn transform(&mut self, child_frame: &str, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
-        let msg = serde_json::json!({
-            "timestamp": timestamp(t_s),
-            "parent_frame_id": MAP_FRAME,
-            "child_frame_id": child_frame,
-            "translation": { "x": pose.x(), "y": pose.y(), "z": 0.0 },
-            "rotation": quaternion_json(pose.theta()),
-        });
-        self.write(
+        let mut msg = JsonObject::new(256);
+        msg.value("child_frame_id", child_frame)
+            .value("parent_frame_id", MAP_FRAME)
+            .raw("rotation", &rotation_json(pose.theta()))
+            .raw("timestamp", &stamp_json(t_s))
+            .raw("translation", &xyz_json(pose.x(), pose.y(), 0.0));
+        let channel = self.channel(
             TF_TOPIC,
-            ("foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA),
-            t_s,
-            &msg,
-        )
+            (
+                "foxglove.FrameTransform",
+                "jsonschema",
+                FRAME_TRANSFORM_SCHEMA.as_bytes(),
+            ),
+            "json",
+        )?;
+        self.write_bytes(channel, t_s, &msg.finish())
     }
 
     fn estimate(&mut self, t_s: f64, pose: &Pose2) -> Result<(), RecordError> {
@@ -648,46 +678,42 @@ impl Writer {
         self.write_bytes(channel, t_s, &data)
     }
 
-    fn grid(&mut self, t_s: f64, g: &GridGeometry, cells: &GridCells) -> Result<(), RecordError> {
-        match cells {
-            GridCells::Ros2(values) => {
-                let data = super::ros2_write::encode_occupancy_grid(t_s, MAP_FRAME, g, values);
-                self.write_ros2(
-                    MAP_TOPIC,
-                    super::ros2_write::occupancy_grid_schema(),
-                    t_s,
-                    &data,
-                )
-            }
-            GridCells::Foxglove(bytes) => {
-                // `foxglove.Grid`, its keys in the order serde_json's maps keep (sorted).
-                let mut msg = JsonObject::new(bytes.len() * 4 / 3 + 512);
-                msg.value(
-                    "cell_size",
-                    &serde_json::json!({ "x": g.resolution_m, "y": g.resolution_m }),
-                )
-                .value("cell_stride", &1)
-                .value("column_count", &g.width)
-                .base64("data", bytes)
-                .value(
-                    "fields",
-                    &serde_json::json!([{ "name": "occupancy", "offset": 0, "type": 1 }]),
-                )
-                .value("frame_id", MAP_FRAME)
-                .value(
-                    "pose",
-                    &pose_json(&Pose2::new(g.origin_m[0], g.origin_m[1], 0.0)),
-                )
-                .value("row_stride", &g.width)
-                .value("timestamp", &timestamp(t_s));
-                let channel = self.channel(
-                    MAP_TOPIC,
-                    ("foxglove.Grid", "jsonschema", GRID_SCHEMA.as_bytes()),
-                    "json",
-                )?;
-                self.write_bytes(channel, t_s, &msg.finish())
-            }
+    fn grid(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
+        let g = map.geometry();
+        if self.ros2 {
+            let values = super::ros2_write::occupancy_values(map);
+            let data = super::ros2_write::encode_occupancy_grid(t_s, MAP_FRAME, g, &values);
+            return self.write_ros2(
+                MAP_TOPIC,
+                super::ros2_write::occupancy_grid_schema(),
+                t_s,
+                &data,
+            );
         }
+        let bytes = &grid_bytes(map);
+        // `foxglove.Grid`, its keys in the order serde_json's maps keep (sorted).
+        let mut msg = JsonObject::new(bytes.len() * 4 / 3 + 512);
+        msg.value(
+            "cell_size",
+            &serde_json::json!({ "x": g.resolution_m, "y": g.resolution_m }),
+        )
+        .value("cell_stride", &1)
+        .value("column_count", &g.width)
+        .base64("data", bytes)
+        .value(
+            "fields",
+            &serde_json::json!([{ "name": "occupancy", "offset": 0, "type": 1 }]),
+        )
+        .value("frame_id", MAP_FRAME)
+        .raw("pose", &pose_json(g.origin_m[0], g.origin_m[1], 0.0))
+        .value("row_stride", &g.width)
+        .raw("timestamp", &stamp_json(t_s));
+        let channel = self.channel(
+            MAP_TOPIC,
+            ("foxglove.Grid", "jsonschema", GRID_SCHEMA.as_bytes()),
+            "json",
+        )?;
+        self.write_bytes(channel, t_s, &msg.finish())
     }
 }
 
@@ -823,19 +849,14 @@ impl Recorder {
 
     /// Records the map as a `foxglove.Grid` on `/map`, stamped `t_s`. An empty map (no cells
     /// yet) writes nothing, and neither does a second call at the stamp of the last map (the
-    /// map changes only with a scan, which brings a new stamp). The cells are read here, on
-    /// the run's thread (a pass over the map once a second), and encoded on the writer's.
+    /// map changes only with a scan, which brings a new stamp). The run's thread only copies
+    /// the map's tiles (once a second); its cells are read and encoded on the writer's (with
+    /// `--ros2`, a pass over every cell took 4 % of paper-arena's run).
     pub fn grid(&mut self, t_s: f64, map: &Map) -> Result<(), RecordError> {
-        let g = *map.geometry();
-        if g.is_empty() || self.last_grid_s == Some(t_s) {
+        if map.geometry().is_empty() || self.last_grid_s == Some(t_s) {
             return Ok(());
         }
-        let cells = if self.ros2 {
-            GridCells::Ros2(super::ros2_write::occupancy_values(map))
-        } else {
-            GridCells::Foxglove(grid_bytes(map))
-        };
-        self.send(Entry::Grid(t_s, g, cells))?;
+        self.send(Entry::Grid(t_s, Box::new(map.clone())))?;
         self.last_grid_s = Some(t_s);
         self.next_grid_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
         Ok(())

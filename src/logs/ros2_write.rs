@@ -242,14 +242,17 @@ pub fn occupancy_values(map: &Map) -> Vec<i8> {
     let mut data = Vec::with_capacity(g.len());
     for row in 0..g.height as i32 {
         for col in 0..g.width as i32 {
-            let cell = Cell::new(col, row);
-            data.push(if map.is_occupied(cell) {
-                100
-            } else if map.value(cell) < 0.0 {
+            data.push(if map.value(Cell::new(col, row)) < 0.0 {
                 0
             } else {
                 -1
             });
+        }
+    }
+    // The occupied cells over the rest, read a word of them at a time.
+    for cell in map.occupied_cells() {
+        if let Some(i) = g.index_of(cell) {
+            data[i] = 100;
         }
     }
     data
