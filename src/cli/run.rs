@@ -214,10 +214,16 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 };
                 // One bar on the terminal at a time: with several runs at once, lines only.
                 let bar = progress && !parallel;
-                let mut view = view
-                    .lock()
-                    .unwrap_or_else(std::sync::PoisonError::into_inner);
-                let live = view.as_mut().map(|v| (v, args.speed.unwrap_or(1.0)));
+                // Locked only when there is a view (one scenario): a lock held by every run
+                // would make the suite's runs take turns.
+                let mut view = args.live.live.then(|| {
+                    view.lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                });
+                let live = view
+                    .as_mut()
+                    .and_then(|v| v.as_mut())
+                    .map(|v| (v, args.speed.unwrap_or(1.0)));
                 let result = run_one(
                     file,
                     scenario,
