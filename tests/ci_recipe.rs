@@ -7,19 +7,13 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod output_common;
+use output_common::text;
+
 const WORKFLOW: &str = ".github/workflows/odoless.yml";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// One step of a job: its `run:` script (inline or a `|` block) and its `with:` values.

@@ -6,6 +6,9 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod output_common;
+use output_common::text;
+
 fn odoless() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_odoless"));
     c.current_dir(env!("CARGO_MANIFEST_DIR"));
@@ -17,15 +20,6 @@ fn scratch(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\nstdout:\n{}\nstderr:\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
 }
 
 /// `odoless plan MAP --start … --goal … --out OUT`, and its plan.json when it succeeded.

@@ -6,11 +6,14 @@ use odoless::logs::packed::unpack;
 use odoless::logs::record::{
     DISPLAY_SCAN_PERIOD_S, GRID_OCCUPIED, GRID_PERIOD_S, Recorder, read_scans,
 };
-use odoless::scenario::run::{load_with_overrides, nav_config, run_scenario_recorded};
+use odoless::scenario::report::RunReport;
+use odoless::scenario::run::{
+    RunArtifacts, load_with_overrides, nav_config, run_scenario_recorded,
+};
 use odoless_robot::{Cell, Pose2};
 use odoless_slam::Slam;
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 mod mcap_copy;
 use mcap_copy::{chunk_compressions, copy_compressed, copy_rewritten};
@@ -23,6 +26,25 @@ struct Msg {
     encoding: String,
     log_time: u64,
     body: Value,
+}
+
+/// A fresh folder `tag` under the tests' scratch space.
+fn scratch(tag: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(tag);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Runs the first `seconds` of scenario `file` recorded into `path`; the recorder comes back
+/// unfinished (the caller finishes or drops it) with the run's report and artifacts.
+fn record_run(file: &str, seconds: f64, path: &Path) -> (Recorder, RunReport, RunArtifacts) {
+    let file = Path::new(file);
+    let scenario = load_with_overrides(file, &[format!("time_limit_s={seconds}")]).unwrap();
+    let mut rec = Recorder::create(path).unwrap();
+    let (report, art) =
+        run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    (rec, report, art)
 }
 
 /// The JSON messages of a recording (the scene topics are protobuf: see
@@ -268,14 +290,9 @@ fn a_recorded_run_replays_to_the_identical_trajectory() {
 /// setup and truth.
 #[test]
 fn recordings_are_compressed_and_old_uncompressed_ones_still_read() {
-    let file = Path::new("scenarios/hidden-obstacle.toml");
-    let scenario = load_with_overrides(file, &["time_limit_s=1".into()]).unwrap();
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_compressed");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("record_compressed");
     let new = dir.join("run.mcap");
-    let mut rec = Recorder::create(&new).unwrap();
-    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    let (rec, _, _) = record_run("scenarios/hidden-obstacle.toml", 1.0, &new);
     rec.finish().unwrap();
     let chunks = chunk_compressions(&new);
     assert!(
@@ -352,14 +369,9 @@ fn recordings_are_compressed_and_old_uncompressed_ones_still_read() {
 /// with the scan's ranges in metres (0 for the device's error codes).
 #[test]
 fn the_display_scans_are_ten_a_second() {
-    let file = Path::new("scenarios/paper-arena.toml");
-    let scenario = load_with_overrides(file, &["time_limit_s=2".into()]).unwrap();
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_display");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("record_display");
     let path = dir.join("run.mcap");
-    let mut rec = Recorder::create(&path).unwrap();
-    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    let (rec, _, _) = record_run("scenarios/paper-arena.toml", 2.0, &path);
     rec.finish().unwrap();
     let recorded = read_scans(&path).unwrap();
     let msgs = messages(&path);
@@ -428,14 +440,9 @@ fn a_recording_that_cannot_be_written_is_an_error() {
 /// what was handed over reads back.
 #[test]
 fn a_recorder_dropped_unfinished_leaves_a_readable_file() {
-    let file = Path::new("scenarios/paper-arena.toml");
-    let scenario = load_with_overrides(file, &["time_limit_s=1".into()]).unwrap();
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_dropped");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("record_dropped");
     let path = dir.join("run.mcap");
-    let mut rec = Recorder::create(&path).unwrap();
-    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    let (rec, _, _) = record_run("scenarios/paper-arena.toml", 1.0, &path);
     drop(rec);
     let recorded = read_scans(&path).unwrap();
     assert!(recorded.scans.len() >= 39, "{}", recorded.scans.len());
@@ -470,14 +477,9 @@ fn the_last_bytes_of_a_recording_are_checked() {
 #[test]
 fn a_recording_holds_the_scene_of_the_loop() {
     use foxglove::Decode;
-    let file = Path::new("scenarios/crossing-mover.toml");
-    let scenario = load_with_overrides(file, &["time_limit_s=8".into()]).unwrap();
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_scene");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("record_scene");
     let path = dir.join("run.mcap");
-    let mut rec = Recorder::create(&path).unwrap();
-    run_scenario_recorded(&scenario, file, &mut |_| {}, Some(&mut rec)).unwrap();
+    let (rec, _, _) = record_run("scenarios/crossing-mover.toml", 8.0, &path);
     rec.finish().unwrap();
     let bytes = std::fs::read(&path).unwrap();
     let mut updates: std::collections::BTreeMap<String, Vec<foxglove::messages::SceneUpdate>> =

@@ -268,3 +268,59 @@ pub fn movers(t_s: f64, movers: &[Mover]) -> SceneEntity {
     }
     e
 }
+
+/// What of the loop's scene (path, goals, footprint, tree, movers) went out last: the live
+/// view and the recorder send it again only when it changed, and every so often for a client
+/// or a player that starts late.
+#[derive(Debug, Default)]
+pub struct SceneChanges {
+    path: Option<Vec<Point2<f64>>>,
+    goal: Option<usize>,
+    plans: Option<u64>,
+    /// Whether the last movers sent were none (then none again is not sent).
+    movers_none: bool,
+    /// When the scene is next due unchanged, s of scan time.
+    next_s: Option<f64>,
+}
+
+/// What [`SceneChanges::due`] found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SceneDue {
+    /// A plan was made since the scene last went out (the tree changed).
+    pub new_plan: bool,
+}
+
+impl SceneChanges {
+    /// Whether movers are to be sent (`none`: the loop tracks none): not when none would
+    /// follow none. Counts them as sent when they are.
+    pub fn movers_due(&mut self, none: bool) -> bool {
+        let due = !(none && self.movers_none);
+        if due {
+            self.movers_none = none;
+        }
+        due
+    }
+
+    /// Whether the scene is to be sent after the scan at `t_s`: it changed (the path, the
+    /// goal or a new plan) or `period_s` of scan time has passed since the last whole multiple
+    /// of it. Counts it as sent when it is.
+    pub fn due(
+        &mut self,
+        t_s: f64,
+        nav: &crate::nav::Navigator,
+        period_s: f64,
+    ) -> Option<SceneDue> {
+        let plans = nav.stats().plans;
+        let new_plan = self.plans != Some(plans);
+        let changed =
+            new_plan || self.path.as_deref() != nav.path() || self.goal != Some(nav.goal_index());
+        if !changed && self.next_s.is_some_and(|next| t_s < next) {
+            return None;
+        }
+        self.plans = Some(plans);
+        self.path = nav.path().map(<[_]>::to_vec);
+        self.goal = Some(nav.goal_index());
+        self.next_s = Some(((t_s / period_s).floor() + 1.0) * period_s);
+        Some(SceneDue { new_plan })
+    }
+}

@@ -25,7 +25,6 @@ use crate::logs::sink::RunSink;
 use crate::nav::Navigator;
 use foxglove::messages::{FrameTransforms, Grid, LaserScan, SceneEntity, SceneUpdate};
 use foxglove::{Channel, Context, Encode, WebSocketServer, WebSocketServerHandle};
-use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2, Scan};
 use odoless_slam::Map;
 use std::sync::Arc;
@@ -171,18 +170,12 @@ pub struct LiveView {
     next_map_s: Option<f64>,
     /// When the last map was sent, wall time.
     last_map_wall: Option<std::time::Instant>,
-    /// When the path and tree are next sent unchanged, s of scan time.
-    next_path_s: Option<f64>,
-    /// The path last sent.
-    last_path: Option<Vec<Point2<f64>>>,
-    /// The goal index last sent.
-    last_goal: Option<usize>,
+    /// What of the loop's scene went out last.
+    scene: messages::SceneChanges,
     /// Whether the run has true poses (the simulator): the estimate's frames then wait for them.
     with_truth: bool,
     /// The estimate waiting for its true pose.
     pending_estimate: Option<Pose2>,
-    /// Whether the last movers sent were none (then none again is not sent).
-    movers_none: bool,
 }
 
 /// `map` → `base_link` at the estimate, and the laser at the robot's centre.
@@ -239,12 +232,9 @@ impl LiveView {
             _context: ctx,
             next_map_s: None,
             last_map_wall: None,
-            next_path_s: None,
-            last_path: None,
-            last_goal: None,
+            scene: messages::SceneChanges::default(),
             with_truth: false,
             pending_estimate: None,
-            movers_none: false,
         })
     }
 
@@ -368,30 +358,24 @@ impl RunSink for LiveView {
     fn navigation(&mut self, t_s: f64, nav: &Navigator) -> Result<(), RecordError> {
         if self.movers.due() {
             let movers = nav.movers_at(t_s);
-            if !(movers.is_empty() && self.movers_none) {
+            if self.scene.movers_due(movers.is_empty()) {
                 self.movers
                     .send(t_s, || update(messages::movers(t_s, &movers)));
-                self.movers_none = movers.is_empty();
             }
         }
         // The rest changes seldom: sent when it changes and every MAP_PERIOD_S (for a client
         // that connects late); the entities have no lifetime, so Foxglove keeps them.
-        let changed =
-            self.last_path.as_deref() != nav.path() || self.last_goal != Some(nav.goal_index());
-        if changed || self.next_path_s.is_none_or(|next| t_s >= next) {
+        if self.scene.due(t_s, nav, MAP_PERIOD_S).is_some() {
             let footprint_m = nav.footprint_m();
             self.footprint
                 .send(t_s, || update(messages::footprint(t_s, footprint_m)));
             self.goals.send(t_s, || {
                 update(messages::goals(t_s, nav.goals(), nav.goal_index()))
             });
-            self.last_goal = Some(nav.goal_index());
             self.path
                 .send(t_s, || update(messages::path(t_s, nav.path())));
             self.tree
                 .send(t_s, || update(messages::tree(t_s, nav.last_plan())));
-            self.last_path = nav.path().map(<[_]>::to_vec);
-            self.next_path_s = Some(next_multiple(t_s, MAP_PERIOD_S));
         }
         Ok(())
     }

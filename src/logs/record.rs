@@ -239,8 +239,8 @@ pub struct Recorder {
     next_grid_s: Option<f64>,
     /// Whether `/scan`, `/tf` and `/map` are ROS 2 messages ([`Recorder::create_ros2`]).
     ros2: bool,
-    /// What of the loop's state was written last ([`Recorder::navigation`]).
-    scene: SceneState,
+    /// What of the loop's scene was written last ([`Recorder::navigation`]).
+    scene: crate::live::messages::SceneChanges,
 }
 
 /// The topics of the loop's state, as the live view's ([`crate::live`]): the path, the last
@@ -254,18 +254,6 @@ pub const SCENE_TOPICS: [&str; 5] = [
     "/odoless/footprint",
     "/odoless/movers",
 ];
-
-/// What [`Recorder::navigation`] wrote last.
-#[derive(Default)]
-struct SceneState {
-    path: Option<Vec<odoless_robot::nalgebra::Point2<f64>>>,
-    goal: Option<usize>,
-    plans: Option<u64>,
-    /// Whether the last movers written were none (then none again is not written).
-    movers_none: bool,
-    /// When the path, the goals and the footprint are written again unchanged, s.
-    next_s: Option<f64>,
-}
 
 /// Entries handed to the writer at once: about 16 scans' worth (a scan, a wheel command, an
 /// estimate and a true pose each), so that the writer wakes a few times a second of scans
@@ -767,7 +755,7 @@ impl Recorder {
             next_display_s: None,
             next_grid_s: None,
             ros2,
-            scene: SceneState::default(),
+            scene: crate::live::messages::SceneChanges::default(),
         })
     }
 
@@ -886,18 +874,12 @@ impl Recorder {
             )
         };
         let movers = nav.movers_at(t_s);
-        if !(movers.is_empty() && self.scene.movers_none) {
+        if self.scene.movers_due(movers.is_empty()) {
             self.send(scene(SCENE_TOPICS[4], messages::movers(t_s, &movers)))?;
-            self.scene.movers_none = movers.is_empty();
         }
-        let plans = nav.stats().plans;
-        let new_plan = self.scene.plans != Some(plans);
-        let changed = new_plan
-            || self.scene.path.as_deref() != nav.path()
-            || self.scene.goal != Some(nav.goal_index());
-        if !changed && self.scene.next_s.is_some_and(|next| t_s < next) {
+        let Some(due) = self.scene.due(t_s, nav, GRID_PERIOD_S) else {
             return Ok(());
-        }
+        };
         self.send(scene(
             SCENE_TOPICS[3],
             messages::footprint(t_s, nav.footprint_m()),
@@ -907,13 +889,9 @@ impl Recorder {
             messages::goals(t_s, nav.goals(), nav.goal_index()),
         ))?;
         self.send(scene(SCENE_TOPICS[0], messages::path(t_s, nav.path())))?;
-        if new_plan {
+        if due.new_plan {
             self.send(scene(SCENE_TOPICS[1], messages::tree(t_s, nav.last_plan())))?;
         }
-        self.scene.plans = Some(plans);
-        self.scene.path = nav.path().map(<[_]>::to_vec);
-        self.scene.goal = Some(nav.goal_index());
-        self.scene.next_s = Some(((t_s / GRID_PERIOD_S).floor() + 1.0) * GRID_PERIOD_S);
         Ok(())
     }
 

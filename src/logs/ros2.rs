@@ -266,43 +266,6 @@ fn scan_of(spec: &LaserSpec, s: &LaserScanMsg) -> Scan {
 pub(crate) mod tests {
     use super::*;
 
-    /// Encodes a LaserScan as CDR little endian (what rosbag2 writes).
-    pub(crate) fn encode(s: &LaserScanMsg) -> Vec<u8> {
-        let mut b = vec![0u8, 1, 0, 0];
-        let mut body: Vec<u8> = Vec::new();
-        let pad = |body: &mut Vec<u8>| {
-            while !body.len().is_multiple_of(4) {
-                body.push(0);
-            }
-        };
-        let sec = s.stamp_s.floor();
-        body.extend((sec as i32).to_le_bytes());
-        body.extend((((s.stamp_s - sec) * 1e9).round() as u32).to_le_bytes());
-        body.extend((s.frame_id.len() as u32 + 1).to_le_bytes());
-        body.extend(s.frame_id.as_bytes());
-        body.push(0);
-        pad(&mut body);
-        for v in [
-            s.angle_min,
-            s.angle_max,
-            s.angle_increment,
-            s.time_increment,
-            s.scan_time,
-            s.range_min,
-            s.range_max,
-        ] {
-            body.extend(v.to_le_bytes());
-        }
-        for seq in [&s.ranges, &s.intensities] {
-            body.extend((seq.len() as u32).to_le_bytes());
-            for v in seq.iter() {
-                body.extend(v.to_le_bytes());
-            }
-        }
-        b.extend(body);
-        b
-    }
-
     pub(crate) fn sample(k: u32) -> LaserScanMsg {
         LaserScanMsg {
             stamp_s: 100.0 + f64::from(k) * 0.1,
@@ -330,7 +293,7 @@ pub(crate) mod tests {
     #[test]
     fn cdr_round_trip_and_truncation() {
         let s = sample(3);
-        let bytes = encode(&s);
+        let bytes = crate::logs::ros2_write::encode_laser_scan(&s);
         assert_eq!(decode_laser_scan(&bytes).unwrap().ranges, s.ranges);
         assert_eq!(decode_laser_scan(&bytes).unwrap().frame_id, "laser");
         for cut in [0, 3, 10, 40, bytes.len() - 1] {
