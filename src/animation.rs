@@ -8,7 +8,7 @@
 //! quantiser), each frame keeping only the pixels that changed.
 
 use crate::output::{self, OutputError};
-use crate::picture::{Bounds, Canvas, Figure, Swatch, colour};
+use crate::picture::{Bounds, Canvas, Figure, Layout, Swatch, colour};
 use image::{Rgb, RgbImage};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -139,15 +139,16 @@ impl Animation {
         let mut encoder: Option<gif::Encoder<std::io::BufWriter<std::fs::File>>> = None;
         let mut file = Some(std::io::BufWriter::new(file));
         let mut previous: Option<Vec<u8>> = None;
+        let mut frames = FrameIndices::default();
         let delay_cs = (100.0 / (FRAMES_PER_S * PLAYBACK_SPEED)).round() as u16;
         for (k, snap) in self.frames.iter().enumerate() {
             for c in &snap.removed {
                 cells.remove(c);
             }
             cells.extend(snap.added.iter().copied());
-            let image = self.frame(view, snap, &cells, px_per_m).render();
-            let (w, h) = (image.width() as u16, image.height() as u16);
-            let indices = palette.indices(&image);
+            let figure = self.frame(view, snap, &cells, px_per_m);
+            let (indices, (w, h)) = frames.indices(&figure, &palette);
+            let (w, h) = (w as u16, h as u16);
             if encoder.is_none() {
                 let writer = file.take().ok_or_else(|| {
                     output::at(path)(std::io::Error::other("the GIF was started twice"))
@@ -308,6 +309,60 @@ impl Occupied {
     }
 }
 
+/// The palette indices of an animation's frames, drawn cheaply: the frames differ only in
+/// their plot and their subtitle, so the first is rendered whole and each next one only
+/// there (the title, axes and legend, most of the text, are drawn once). The same indices as
+/// rendering every frame whole (test `frames_drawn_in_part_are_the_whole_renders`).
+#[derive(Default)]
+struct FrameIndices {
+    /// The first frame's render and layout, its subtitle band white, and its indices.
+    base: Option<(RgbImage, Layout, Vec<u8>)>,
+    /// How many frames were rendered whole.
+    whole: usize,
+}
+
+impl FrameIndices {
+    /// The palette indices of `figure`'s render and its size, px.
+    fn indices(&mut self, figure: &Figure, palette: &Palette) -> (Vec<u8>, (u32, u32)) {
+        let layout = figure.layout();
+        let (top, bottom) = figure.subtitle_rows();
+        let Some((blank, base_layout, base_indices)) = self.base.as_ref().filter(|b| b.1 == layout)
+        else {
+            let image = figure.render();
+            let indices = palette.indices(&image);
+            self.whole += 1;
+            let mut blank = image.clone();
+            for y in top..bottom.min(blank.height()) {
+                for x in 0..blank.width() {
+                    blank.put_pixel(x, y, colour::WHITE);
+                }
+            }
+            self.base = Some((blank, layout, indices.clone()));
+            return (indices, layout.size);
+        };
+        let w = base_layout.size.0 as usize;
+        let mut indices = base_indices.clone();
+        // The subtitle band, drawn again on white.
+        let mut band = blank.clone();
+        figure.draw_subtitle(&mut band);
+        let rows = top as usize..(bottom.min(band.height()) as usize);
+        palette.index_row(
+            &band.as_raw()[3 * w * rows.start..3 * w * rows.end],
+            &mut indices[w * rows.start..w * rows.end],
+        );
+        // The plot: the canvas's pixels where render() puts them.
+        let (px, py, pw, ph) = layout.plot;
+        let canvas = &figure.canvas.image;
+        let cw = canvas.width() as usize;
+        let (n, rows) = ((pw as usize).min(cw), ph.min(canvas.height()) as usize);
+        for (y, src) in canvas.as_raw().chunks_exact(3 * cw).take(rows).enumerate() {
+            let at = (py as usize + y) * w + px as usize;
+            palette.index_row(&src[..3 * n], &mut indices[at..at + n]);
+        }
+        (indices, layout.size)
+    }
+}
+
 /// A filled disc of `radius_m`.
 fn disc(c: &mut Canvas, centre: Point2<f64>, radius_m: f64, col: Rgb<u8>) {
     let (cx, cy) = c.to_px(centre);
@@ -341,12 +396,13 @@ fn delta_frame(
         });
     };
     let (mut x0, mut y0, mut x1, mut y1) = (wu, hu, 0, 0);
-    for y in 0..hu {
-        for x in 0..wu {
-            if prev[y * wu + x] != now[y * wu + x] {
-                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-            }
+    for (y, (a, b)) in prev.chunks_exact(wu).zip(now.chunks_exact(wu)).enumerate() {
+        if a == b {
+            continue;
         }
+        let first = a.iter().zip(b).position(|(p, q)| p != q).unwrap_or(0);
+        let last = a.iter().zip(b).rposition(|(p, q)| p != q).unwrap_or(0);
+        (x0, y0, x1, y1) = (x0.min(first), y0.min(y), x1.max(last), y1.max(y));
     }
     if x0 > x1 {
         // Nothing changed: one transparent pixel carries the frame's delay.
@@ -428,6 +484,13 @@ impl Palette {
     fn indices(&self, image: &RgbImage) -> Vec<u8> {
         image.pixels().map(|p| self.lut[key(p)]).collect()
     }
+
+    /// The palette indices of the RGB bytes `rgb` into `out` (one per three bytes).
+    fn index_row(&self, rgb: &[u8], out: &mut [u8]) {
+        for (o, p) in out.iter_mut().zip(rgb.chunks_exact(3)) {
+            *o = self.lut[key(&Rgb([p[0], p[1], p[2]]))];
+        }
+    }
 }
 
 /// The lookup key of a colour: 5 bits a channel.
@@ -448,6 +511,65 @@ mod tests {
             let back = [p.rgb[3 * i], p.rgb[3 * i + 1], p.rgb[3 * i + 2]];
             assert_eq!(back, c.0, "{c:?}");
         }
+    }
+
+    /// Frames drawn only in their plot and subtitle are, index for index, what rendering
+    /// each whole gives (a subtitle of another width too).
+    #[test]
+    fn frames_drawn_in_part_are_the_whole_renders() {
+        let params = odoless_slam::SlamParams::default();
+        let mut map = odoless_slam::Map::new(&params);
+        let mut animation = Animation::new(0.025, [0.3, 0.2]);
+        let mut truth = Vec::new();
+        for k in 0..6 {
+            let pose = Pose2::new(0.5 + 0.1 * f64::from(k), 1.0, 0.2 * f64::from(k));
+            let wall: Vec<Point2<f64>> = (0..40)
+                .map(|i| Point2::new(1.0 + 0.01 * f64::from(k), -0.5 + 0.025 * f64::from(i)))
+                .collect();
+            map.insert(&pose, &wall);
+            truth.push((f64::from(k), pose));
+            let scan: Vec<Point2<f64>> = wall.iter().map(|p| pose.transform_point(p)).collect();
+            animation.snapshot(Moment {
+                // The last stamp takes five digits: a wider subtitle.
+                stamp_s: if k == 5 { 12345.0 } else { f64::from(k) },
+                trail_len: truth.len(),
+                truth: pose,
+                map: &map,
+                scan_m: &scan,
+                path: Some(&[Point2::new(0.5, 1.0), Point2::new(1.5, 1.2)]),
+                movers: vec![[1.2, 0.4, 0.1]],
+            });
+        }
+        let view = View {
+            bounds: Bounds {
+                min_m: Point2::new(0.0, 0.0),
+                max_m: Point2::new(2.5, 2.0),
+            },
+            title: "a test — frames".into(),
+            goals: &[Point2::new(1.5, 1.2)],
+            truth: &truth,
+            estimate: &truth,
+        };
+        let palette = Palette::new();
+        let px_per_m = PLOT_PX / view.bounds.span_m();
+        let mut cells = HashSet::new();
+        let mut frames = FrameIndices::default();
+        for snap in &animation.frames {
+            for c in &snap.removed {
+                cells.remove(c);
+            }
+            cells.extend(snap.added.iter().copied());
+            let figure = animation.frame(&view, snap, &cells, px_per_m);
+            let whole = figure.render();
+            let (indices, size) = frames.indices(&figure, &palette);
+            assert_eq!(size, whole.dimensions());
+            assert!(
+                indices == palette.indices(&whole),
+                "frame at {} s",
+                snap.stamp_s
+            );
+        }
+        assert_eq!(frames.whole, 1, "frames rendered whole");
     }
 
     #[test]

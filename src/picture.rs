@@ -514,6 +514,28 @@ impl Figure {
         }
     }
 
+    /// The rows (first, past the last) that hold the subtitle and nothing else: the band
+    /// between the title and the plot's axis label.
+    pub fn subtitle_rows(&self) -> (u32, u32) {
+        let top = (PAD as f32 + TITLE_PX * 1.3) as u32;
+        (top, top + (TEXT_PX * 1.5) as u32)
+    }
+
+    /// Draws the subtitle as [`Self::render`] does.
+    pub fn draw_subtitle(&self, img: &mut RgbImage) {
+        if !self.subtitle.is_empty() {
+            draw_text(
+                img,
+                PAD as f32,
+                PAD as f32 + TITLE_PX * 1.3,
+                TEXT_PX,
+                &self.subtitle,
+                Rgb([60, 60, 60]),
+                false,
+            );
+        }
+    }
+
     /// The finished picture.
     pub fn render(&self) -> RgbImage {
         let l = self.layout();
@@ -527,17 +549,7 @@ impl Figure {
             colour::BLACK,
             true,
         );
-        if !self.subtitle.is_empty() {
-            draw_text(
-                &mut img,
-                PAD as f32,
-                PAD as f32 + TITLE_PX * 1.3,
-                TEXT_PX,
-                &self.subtitle,
-                Rgb([60, 60, 60]),
-                false,
-            );
-        }
+        self.draw_subtitle(&mut img);
         let (px, py, pw, ph) = l.plot;
         image::imageops::replace(&mut img, &self.canvas.image, i64::from(px), i64::from(py));
         let frame = Rgb([90, 90, 90]);
