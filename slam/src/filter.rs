@@ -214,7 +214,47 @@ fn intensity_side(v: &[u32], i: isize, ia: isize, ib: isize, params: &SlamParams
 
 /// The valid points of `scan` in the sensor frame, with their step times.
 pub fn filter_scan(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> FilteredScan {
+    filter_scan_with(scan, spec, params, None)
+}
+
+/// The direction (sine, cosine) of each step of a laser, worked out once: what
+/// [`filter_scan_with`] (and the loop's passes over each scan for movers) place the points
+/// with instead of a `sin_cos` per beam (a tenth of a 40 Hz update). The same numbers as
+/// computing them, to the bit.
+#[derive(Clone, Debug)]
+pub struct BeamDirections {
+    sin_cos: Vec<(f64, f64)>,
+}
+
+impl BeamDirections {
+    /// The directions of steps 0 to `spec.amax`.
+    pub fn new(spec: &LaserSpec) -> Self {
+        Self {
+            sin_cos: (0..=spec.amax)
+                .map(|s| spec.angle_rad(s).sin_cos())
+                .collect(),
+        }
+    }
+
+    /// (sin, cos) of `step`'s angle; steps beyond the table are worked out.
+    #[inline]
+    pub fn of(&self, spec: &LaserSpec, step: u32) -> (f64, f64) {
+        match self.sin_cos.get(step as usize) {
+            Some(sc) => *sc,
+            None => spec.angle_rad(step).sin_cos(),
+        }
+    }
+}
+
+/// [`filter_scan`] with the step directions taken from `directions` when given.
+pub fn filter_scan_with(
+    scan: &Scan,
+    spec: &LaserSpec,
+    params: &SlamParams,
+    directions: Option<&BeamDirections>,
+) -> FilteredScan {
     let classes = classify(scan, spec, params);
+    let step_time_s = spec.step_time_s();
     let points = classes
         .iter()
         .enumerate()
@@ -222,11 +262,16 @@ pub fn filter_scan(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> Filter
         .map(|(i, _)| {
             let step = scan.step(i);
             let range_m = f64::from(scan.ranges_mm[i]) / 1000.0;
-            let (s, c) = spec.angle_rad(step).sin_cos();
+            let (s, c) = match directions {
+                Some(d) => d.of(spec, step),
+                None => spec.angle_rad(step).sin_cos(),
+            };
             ScanPoint {
                 local: Point2::new(range_m * c, range_m * s),
                 step,
-                dt_s: scan.step_stamp_s(spec, step) - scan.stamp_s,
+                dt_s: (scan.stamp_s
+                    + f64::from(step.saturating_sub(scan.first_step)) * step_time_s)
+                    - scan.stamp_s,
                 range_m,
             }
         })

@@ -37,7 +37,9 @@ mod synth;
 pub use consistency::{Consistency, Correction};
 pub use corrected::CorrectedFrame;
 pub use error::SlamError;
-pub use filter::{BeamClass, FilteredScan, ScanPoint, classify, filter_scan};
+pub use filter::{
+    BeamClass, BeamDirections, FilteredScan, ScanPoint, classify, filter_scan, filter_scan_with,
+};
 pub use gate::Uncertainty;
 pub use map::Map;
 pub use matcher::{MatchResult, match_in_window, match_scan, match_with_prior};

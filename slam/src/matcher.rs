@@ -5,7 +5,7 @@
 
 use crate::brute_force::{WindowOptimum, brute_force_match};
 use crate::fast::fast_match;
-use crate::refine::refine;
+use crate::refine::{refine, refine_with_outcome};
 use crate::{MatcherKind, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -106,6 +106,60 @@ pub fn match_with_prior(
     }
 }
 
+/// Data_fit (eq. 3) of `points` placed at `pose`: the sum of g over the cells they fall in.
+pub fn score_at(grid: &ScoreGrid, points: &[Point2<f64>], pose: &Pose2) -> u32 {
+    let g = grid.geometry();
+    points
+        .iter()
+        .map(|p| u32::from(grid.value(g.cell_of(pose.transform_point(p)))))
+        .sum()
+}
+
+/// Damped steps tried again where a tracking step did not lower the cost: starting from the
+/// prediction rather than from a window's cell, the refinement meets a cell edge of the
+/// bilinear grid on the way more often, where an undamped step overshoots.
+const TRACKING_RETRIES: u32 = 3;
+
+/// Tracking without a window: the prediction `guess` polished directly by the sub-cell
+/// refinement, bounded by the first window (`params.first_window_*`). `None` unless the
+/// refinement settled inside those bounds (see [`refine_with_outcome`]): then the pose is the
+/// floor of the prediction's basin, which at 40 Hz, where the constant-velocity prediction is
+/// millimetres off, is the first window's answer without its search. Its fit is the Data_fit
+/// at the refined pose; the caller decides whether it stands.
+pub fn track(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: Pose2,
+    params: &SlamParams,
+) -> Option<MatchResult> {
+    if points.is_empty() || grid.max_value() == 0 {
+        return None;
+    }
+    let (pose, settled) = refine_with_outcome(
+        grid,
+        points,
+        &guess,
+        params.first_window_linear_m,
+        params.first_window_angular_rad,
+        TRACKING_RETRIES,
+    );
+    if !settled {
+        return None;
+    }
+    let score = score_at(grid, points, &pose);
+    let full = points.len() as f64 * f64::from(grid.max_value());
+    Some(MatchResult {
+        pose,
+        window_pose: pose,
+        z: WindowIndex::default(),
+        score,
+        fit: f64::from(score) / full,
+        on_border: false,
+        points: points.len(),
+        lookups: points.len() as u64,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -199,6 +253,101 @@ mod tests {
             ..SlamParams::paper()
         };
         round_trip(&params, 0.0, 0..40);
+    }
+
+    /// A seeded random pose in the arena and the score grid of one noisy scan from it, with
+    /// the generator to draw the rest of the test from.
+    fn mapped_at_random(
+        world: &World,
+        seed: u64,
+        params: &SlamParams,
+    ) -> (ChaCha8Rng, Pose2, ScoreGrid) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let truth = free_pose(world, &mut rng);
+        let mut map = Map::new(params);
+        map.insert(&truth, &points_of(world, &truth, 0.01, seed, params));
+        let grid = ScoreGrid::build(&map, params);
+        (rng, truth, grid)
+    }
+
+    /// Tracking (the prediction refined, no window) from predictions a few millimetres and a
+    /// few tenths of a degree off, as at 40 Hz: it nearly always settles, within 3 mm and 0.2°
+    /// of the truth, on average as close as the first window's answer, and fits at least as
+    /// well (measured: 0.4–1.1 % better, off the cells).
+    #[test]
+    fn tracking_settles_where_the_first_window_would() {
+        let params = SlamParams::default();
+        let world = World::arena();
+        let first = SearchWindow::first_from_params(&params).expect("a first window");
+        let mut unsettled = 0;
+        // Errors against the truth, summed: tracked (m, °), first window (m, °).
+        let mut sums = [0.0f64; 4];
+        for seed in 0..40u64 {
+            let (mut rng, truth, grid) = mapped_at_random(&world, seed, &params);
+            let guess = Pose2::new(
+                truth.x() + rng.random_range(-0.004..0.004),
+                truth.y() + rng.random_range(-0.004..0.004),
+                truth.theta() + rng.random_range(-0.3..0.3f64).to_radians(),
+            );
+            let pts = points_of(&world, &truth, 0.01, seed + 1000, &params);
+            let Some(t) = track(&grid, &pts, guess, &params) else {
+                unsettled += 1;
+                continue;
+            };
+            let w = match_with_prior(&grid, &pts, guess, &first, &params, 1.0);
+            let (tm, td) = (
+                t.pose.distance_m(&truth),
+                t.pose.heading_error_rad(&truth).to_degrees(),
+            );
+            assert!(
+                tm < 0.003 && td < 0.2,
+                "seed {seed}: tracked {} vs {truth}",
+                t.pose
+            );
+            sums[0] += tm;
+            sums[1] += td;
+            sums[2] += w.pose.distance_m(&truth);
+            sums[3] += w.pose.heading_error_rad(&truth).to_degrees();
+            assert!(
+                t.fit >= w.fit - 0.005,
+                "seed {seed}: fits {} {}",
+                t.fit,
+                w.fit
+            );
+        }
+        // Where it does not settle, the first window is searched.
+        assert!(unsettled <= 4, "{unsettled} of 40 did not settle");
+        // As accurate as the window's answer (measured: all 40 settle, 1.02 mm / 0.053° on
+        // average beside the first window's 1.00 mm / 0.052°).
+        assert!(
+            sums[0] <= 1.1 * sums[2] && sums[1] <= 1.1 * sums[3],
+            "{sums:?}"
+        );
+    }
+
+    /// A prediction outside the right basin (3 cm off: beyond the first window's ±2 cm
+    /// bounds) is not tracked: the refinement reaches the bounds or the iteration limit
+    /// before it settles, and the first window is searched instead.
+    #[test]
+    fn tracking_refuses_a_prediction_beyond_its_bounds() {
+        let params = SlamParams::default();
+        let world = World::arena();
+        let mut refused = 0;
+        for seed in 0..20u64 {
+            let (_, truth, grid) = mapped_at_random(&world, seed, &params);
+            let guess = Pose2::new(truth.x() + 0.03, truth.y() - 0.03, truth.theta());
+            let pts = points_of(&world, &truth, 0.01, seed + 1000, &params);
+            match track(&grid, &pts, guess, &params) {
+                None => refused += 1,
+                // Settled inside the bounds: then it cannot have reached the truth, 4 cm away.
+                Some(t) => assert!(
+                    t.pose.distance_m(&guess) <= 2f64.sqrt() * params.first_window_linear_m,
+                    "seed {seed}: {}",
+                    t.pose
+                ),
+            }
+        }
+        assert!(refused >= 15, "refused {refused} of 20");
     }
 
     #[test]

@@ -134,6 +134,23 @@ pub struct SlamParams {
     /// inside it and its fit is at least `first_window_fit_ratio` of the recent fits; otherwise
     /// the normal window is searched as without it.
     pub first_window_linear_m: f64,
+    /// Before any window, polish the prediction directly with the sub-cell refinement (Gauss–
+    /// Newton on the score grid, as Hector SLAM tracks), bounded by the first window, when the
+    /// scan comes at most this long after the last one, s; 0 never (the paper). Its answer
+    /// stands when the refinement settled inside those bounds and its fit is at least
+    /// `first_window_fit_ratio` of the recent fits, and the first window is searched
+    /// otherwise. The constant-velocity prediction is off by what the robot accelerated
+    /// since the last scan, ½·a·dt²: 1 mm at 2 m/s² after 25 ms (40 Hz), inside the basin of
+    /// the right pose, where a refinement costs a third of the first window's search with its
+    /// refinement; after a second (the CARMEN logs keep a scan every 20 cm) it is decimetres,
+    /// and a basin next to the right one fits nearly as well (tried with no limit: Intel's
+    /// catastrophic steps 6 → 10, infinite-corridor's aligned error 0.93 → 2.67 m). A scan
+    /// due to be written into the map (moved `insert_min_*` since the last one) is matched in
+    /// the windows: the map is built from their answers only (tracked poses written into it
+    /// too made the drift of loop-building seed 32 twice as large, 3.8 → 7.1 cm, and failed
+    /// 3 of 50 noisy-sensor seeds). Needs `refine` and a first window. Default 0.05 (two
+    /// periods at 40 Hz).
+    pub tracking_max_interval_s: f64,
     /// Half-width of the first window's rotation, rad. Default 1° (paper: 0, no first window).
     pub first_window_angular_rad: f64,
     /// The first window's answer stands when its fit is at least this fraction of the median
@@ -249,6 +266,7 @@ impl Default for SlamParams {
             first_window_angular_rad: 1f64.to_radians(),
             first_window_fit_ratio: 0.9,
             first_window_check_ratio: 0.7,
+            tracking_max_interval_s: 0.05,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
             angular_step_rad: 0.2f64.to_radians(),
@@ -298,6 +316,7 @@ impl SlamParams {
             relocalise: false,
             first_window_linear_m: 0.0,
             first_window_angular_rad: 0.0,
+            tracking_max_interval_s: 0.0,
             surface_max_gap_m: 0.0,
             insert_min_translation_m: 0.0,
             insert_min_rotation_rad: 0.0,
@@ -345,6 +364,7 @@ impl SlamParams {
             ("first_window_angular_rad", self.first_window_angular_rad),
             ("first_window_fit_ratio", self.first_window_fit_ratio),
             ("first_window_check_ratio", self.first_window_check_ratio),
+            ("tracking_max_interval_s", self.tracking_max_interval_s),
             ("score_radius_m", self.score_radius_m),
             ("min_fit", self.min_fit),
             ("min_constraint_ratio", self.min_constraint_ratio),

@@ -1,11 +1,11 @@
 //! The mapper: one [`Slam::update`] per scan, as the paper's Fig. 3 flowchart.
 
 use crate::corrected::{CorrectedFrame, Follower};
-use crate::filter::{ScanPoint, filter_scan};
+use crate::filter::{BeamDirections, ScanPoint, filter_scan_with};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
 use crate::loop_closure_worker::{Closer, KeyframeData};
-use crate::matcher::{MatchResult, match_in_window, match_with_prior};
+use crate::matcher::{MatchResult, match_in_window, match_with_prior, track};
 use crate::motion::Velocity;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
@@ -42,6 +42,8 @@ pub struct Estimate {
     /// Whether the first (small) window's answer stood (see
     /// [`SlamParams::first_window_linear_m`]).
     pub first_window: bool,
+    /// Whether the refined prediction stood, without a window (see [`SlamParams::tracking_max_interval_s`]).
+    pub tracked: bool,
     /// Whether the wide window was needed.
     pub relocalised: bool,
     /// Data_valid: valid points in the scan (all of them, before taking every N-th).
@@ -64,6 +66,7 @@ impl Estimate {
             inserted: false,
             border_searches: 0,
             first_window: false,
+            tracked: false,
             relocalised: false,
             valid_points: 0,
             lookups: 0,
@@ -126,6 +129,8 @@ struct Submaps {
 pub struct Slam {
     params: SlamParams,
     spec: LaserSpec,
+    /// The laser's step directions, worked out once.
+    directions: BeamDirections,
     start: Pose2,
     map: Map,
     /// The whole map's score grid, when the scans are matched against the whole map.
@@ -161,6 +166,7 @@ impl Slam {
         let closer = params.loop_closure.enabled.then(|| Closer::new(&params));
         Ok(Self {
             params,
+            directions: BeamDirections::new(&spec),
             spec,
             start,
             map,
@@ -227,7 +233,7 @@ impl Slam {
     /// Processes one scan (paper Fig. 3).
     pub fn update(&mut self, scan: &Scan) -> Estimate {
         // 1. Data_valid: drop error codes, near and far points, mixed pixels.
-        let valid = filter_scan(scan, &self.spec, &self.params).points;
+        let valid = filter_scan_with(scan, &self.spec, &self.params, Some(&self.directions)).points;
         // 2. Predict: constant velocity from the last two poses, or the previous pose.
         let dt = self.trajectory.last().map(|t| scan.stamp_s - t.stamp_s);
         if dt.is_some_and(|dt| !(dt > 0.0 && dt < 1.0)) {
@@ -266,9 +272,27 @@ impl Slam {
             let window = SearchWindow::from_params(&self.params);
             let reference = self.recent_fit();
             let grid = self.score_grid();
-            // 5a. The small window first: its answer stands when it lies inside the window
+            // 5a. The prediction refined where it lies, when the last scan came just before
+            // (40 Hz, not a log that keeps one per 20 cm) and this one is not due to be
+            // written into the map: its answer stands when the refinement settled and the fit
+            // is as good as the recent matches' were.
+            let recent = dt.is_some_and(|dt| dt > 0.0 && dt <= self.params.tracking_max_interval_s);
+            let tracked = reference
+                .filter(|_| recent && self.params.refine && !self.moved_since_insert(&guess))
+                .and_then(|r| {
+                    track(grid, &sparse, guess, &self.params).filter(|t| {
+                        t.fit >= self.params.min_fit
+                            && t.fit >= r * self.params.first_window_fit_ratio
+                    })
+                });
+            if let Some(t) = &tracked {
+                estimate.lookups += t.lookups;
+            }
+            estimate.tracked = tracked.is_some();
+            // 5b. The small window next: its answer stands when it lies inside the window
             // and fits as well as the recent matches did.
             let first = SearchWindow::first_from_params(&self.params)
+                .filter(|_| tracked.is_none())
                 .map(|first| {
                     let f = match_with_prior(grid, &sparse, guess, &first, &self.params, 1.0);
                     estimate.lookups += f.lookups;
@@ -301,7 +325,7 @@ impl Slam {
                             <= 1.5 * self.params.angular_step_rad
                 });
             estimate.first_window = first.is_some();
-            let mut m = first.unwrap_or_else(|| {
+            let mut m = tracked.or(first).unwrap_or_else(|| {
                 let m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0);
                 estimate.lookups += m.lookups;
                 m

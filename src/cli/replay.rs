@@ -83,7 +83,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
     outln!(
-        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} placed by the first window, {} followed past the window's border, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} placed by the refined prediction alone, {} by the first window, {} followed past the window's border, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
         args.file.display(),
         r.scans,
         r.log_duration_s,
@@ -93,6 +93,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.fit.median,
         r.fit.min,
         r.uncertain_scans,
+        r.tracked_scans,
         r.first_window_scans,
         r.border_searched_scans,
         r.relocalised_scans,

@@ -297,6 +297,8 @@ pub struct ReplayReport {
     pub relocalised_scans: usize,
     /// Scans whose first (small) window's answer stood, without the normal window.
     pub first_window_scans: usize,
+    /// Scans placed by refining the prediction alone, before any window (40 Hz logs).
+    pub tracked_scans: usize,
     /// Scans written into the map.
     pub inserted_scans: usize,
     /// Longest run of consecutive uncertain scans.
@@ -426,6 +428,7 @@ pub fn replay_into(
     let mut uncertain_stamps_s = Vec::new();
     let (mut relocalised, mut inserted, mut border_searched) = (0, 0, 0);
     let mut first_window = 0;
+    let mut tracked = 0;
     let mut runs = Vec::new();
     let (mut run_len, mut longest) = (0usize, 0usize);
     for (i, record) in log.records.iter().enumerate() {
@@ -454,6 +457,7 @@ pub fn replay_into(
         }
         relocalised += usize::from(e.relocalised);
         first_window += usize::from(e.first_window);
+        tracked += usize::from(e.tracked);
         inserted += usize::from(e.inserted);
         border_searched += usize::from(e.border_searches > 0);
         if e.uncertain {
@@ -503,6 +507,7 @@ pub fn replay_into(
         border_searched_scans: border_searched,
         relocalised_scans: relocalised,
         first_window_scans: first_window,
+        tracked_scans: tracked,
         inserted_scans: inserted,
         longest_uncertain_run: longest,
         lost_track: !runs.is_empty(),

@@ -309,6 +309,8 @@ pub struct NavStats {
     pub uncertain_scans: u64,
     /// Scans the SLAM placed by its small first window alone.
     pub first_window_scans: u64,
+    /// Scans the SLAM placed by refining its prediction alone, before any window.
+    pub tracked_scans: u64,
     /// Failed planning attempts.
     pub plan_failures: u64,
     /// Scans on which the reactive stop held the robot.
@@ -744,6 +746,7 @@ impl Navigator {
         let estimate = self.slam.update(masked.as_ref().unwrap_or(&scan));
         profiler.end(Stage::Slam);
         self.stats.first_window_scans += u64::from(estimate.first_window);
+        self.stats.tracked_scans += u64::from(estimate.tracked);
 
         // 3. Occupancy: the map's new obstacle cells, inflated (paper §4). When loop closure
         // has corrected the map, the matrices are rebuilt from the corrected one and the path

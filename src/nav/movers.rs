@@ -8,7 +8,7 @@ use odoless_planner::Occupancy;
 use odoless_planner::movers::Track;
 use odoless_robot::nalgebra::{Point2, Vector2};
 use odoless_robot::{LaserSpec, Pose2, Scan};
-use odoless_slam::{Map, ScoreGrid};
+use odoless_slam::{BeamDirections, Map, ScoreGrid};
 
 /// The movers' predicted motion is checked every this many seconds, s.
 const PREDICTION_STEP_S: f64 = 0.1;
@@ -74,20 +74,18 @@ impl Mover {
     }
 }
 
-/// The direction (sin, cos) of every step of a laser, computed once: the two passes over each
-/// scan below would otherwise take a `sin_cos` per beam, most of their cost.
+/// The direction of every step of a laser, computed once: the two passes over each scan
+/// below would otherwise take a `sin_cos` per beam, most of their cost.
 #[derive(Clone, Debug)]
 pub struct Beams {
-    sin_cos: Vec<(f64, f64)>,
+    directions: BeamDirections,
 }
 
 impl Beams {
-    /// The directions of `spec`'s steps 0 ..= AMAX.
+    /// The directions of `spec`'s steps.
     pub fn new(spec: &LaserSpec) -> Self {
         Self {
-            sin_cos: (0..=spec.amax)
-                .map(|step| spec.angle_rad(step).sin_cos())
-                .collect(),
+            directions: BeamDirections::new(spec),
         }
     }
 
@@ -103,11 +101,7 @@ impl Beams {
             .filter(move |(_, mm)| **mm >= spec.dmin_mm)
             .map(move |(i, mm)| {
                 let step = scan.step(i);
-                let (s, c) = self
-                    .sin_cos
-                    .get(step as usize)
-                    .copied()
-                    .unwrap_or_else(|| spec.angle_rad(step).sin_cos());
+                let (s, c) = self.directions.of(spec, step);
                 let r = f64::from(*mm) / 1000.0;
                 (i, r, Point2::new(r * c, r * s))
             })

@@ -145,6 +145,9 @@ pub struct RunReport {
     /// Scans the SLAM placed by its small first window alone (`slam.first_window_*`): the
     /// rest took the normal window's search as well.
     pub first_window_scans: u64,
+    /// Scans the SLAM placed by refining its prediction alone, before any window
+    /// (`slam.tracking_max_interval_s`); counted apart from `first_window_scans`.
+    pub tracked_scans: u64,
     /// Mean time per scan of each stage, ms.
     pub stage_ms_per_scan: StageTimes,
     /// The expectations and whether they held.

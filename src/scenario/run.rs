@@ -372,6 +372,7 @@ pub fn run_scenario_with(
         scans: stats.scans,
         uncertain_scans: stats.uncertain_scans,
         first_window_scans: stats.first_window_scans,
+        tracked_scans: stats.tracked_scans,
         stage_ms_per_scan: StageTimes {
             scan: stage(Stage::Scan),
             slam: stage(Stage::Slam),
