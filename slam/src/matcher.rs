@@ -115,11 +115,6 @@ pub fn score_at(grid: &ScoreGrid, points: &[Point2<f64>], pose: &Pose2) -> u32 {
         .sum()
 }
 
-/// Damped steps tried again where a tracking step did not lower the cost: starting from the
-/// prediction rather than from a window's cell, the refinement meets a cell edge of the
-/// bilinear grid on the way more often, where an undamped step overshoots.
-const TRACKING_RETRIES: u32 = 3;
-
 /// Tracking without a window: the prediction `guess` polished directly by the sub-cell
 /// refinement, bounded by the first window (`params.first_window_*`). `None` unless the
 /// refinement settled inside those bounds (see [`refine_with_outcome`]): then the pose is the
@@ -141,7 +136,6 @@ pub fn track(
         &guess,
         params.first_window_linear_m,
         params.first_window_angular_rad,
-        TRACKING_RETRIES,
     );
     if !settled {
         return None;
@@ -317,8 +311,8 @@ mod tests {
         }
         // Where it does not settle, the first window is searched.
         assert!(unsettled <= 4, "{unsettled} of 40 did not settle");
-        // As accurate as the window's answer (measured: all 40 settle, 1.02 mm / 0.053° on
-        // average beside the first window's 1.00 mm / 0.052°).
+        // As accurate as the window's answer (measured: 37 of 40 settle, 1.02 mm / 0.053° on
+        // average beside the first window's 0.99 mm / 0.052° on the same 37).
         assert!(
             sums[0] <= 1.1 * sums[2] && sums[1] <= 1.1 * sums[3],
             "{sums:?}"

@@ -148,8 +148,9 @@ pub struct SlamParams {
     /// due to be written into the map (moved `insert_min_*` since the last one) is matched in
     /// the windows: the map is built from their answers only (tracked poses written into it
     /// too made the drift of loop-building seed 32 twice as large, 3.8 → 7.1 cm, and failed
-    /// 3 of 50 noisy-sensor seeds). Needs `refine` and a first window. Default 0.05 (two
-    /// periods at 40 Hz).
+    /// 3 of 50 noisy-sensor seeds; Levenberg–Marquardt retries where a step fails, which
+    /// let more noisy scans settle, failed 8 of 50). Needs `refine` and a first window.
+    /// Default 0.05 (two periods at 40 Hz).
     pub tracking_max_interval_s: f64,
     /// Half-width of the first window's rotation, rad. Default 1° (paper: 0, no first window).
     pub first_window_angular_rad: f64,

@@ -115,7 +115,7 @@ pub fn refine(
     max_shift_m: f64,
     max_turn_rad: f64,
 ) -> Pose2 {
-    refine_with_outcome(grid, points, start, max_shift_m, max_turn_rad, 0).0
+    refine_with_outcome(grid, points, start, max_shift_m, max_turn_rad).0
 }
 
 /// Largest step, m and rad, that still counts as convergence when it no longer lowers the
@@ -123,8 +123,7 @@ pub fn refine(
 /// to within the grid's interpolation, not a slope left half-way.
 const SETTLED_STEP: f64 = 1e-3;
 
-/// [`refine`] with up to `retries` steps taken again ten times as damped where a step did not
-/// lower the cost (`refine`: none), and whether the refinement settled: it stopped on a step below 0.1 mm and
+/// [`refine`], and whether the refinement settled: it stopped on a step below 0.1 mm and
 /// 0.006° (or one below [`SETTLED_STEP`] that did not lower the cost), not on the bounds, the
 /// iteration limit or a flat grid. Only a settled refinement has found the basin's floor.
 pub fn refine_with_outcome(
@@ -133,7 +132,6 @@ pub fn refine_with_outcome(
     start: &Pose2,
     max_shift_m: f64,
     max_turn_rad: f64,
-    retries: u32,
 ) -> (Pose2, bool) {
     if points.is_empty() {
         return (*start, false);
@@ -141,10 +139,9 @@ pub fn refine_with_outcome(
     let mut pose = *start;
     // The cost of a step's result and the system for the next step come from one pass.
     let (mut best, mut h, mut b) = linearise(grid, points, &pose);
-    let (mut damping, mut retried) = (1e-3, 0);
-    for _ in 0..8 + retries {
+    for _ in 0..8 {
         // Levenberg damping keeps the step sane where the grid is flat.
-        let damped = h + Matrix3::from_diagonal(&(h.diagonal() * damping + Vector3::repeat(1e-9)));
+        let damped = h + Matrix3::from_diagonal(&(h.diagonal() * 1e-3 + Vector3::repeat(1e-9)));
         let Some(step) = damped.try_inverse().map(|inv| -(inv * b)) else {
             return (pose, false);
         };
@@ -161,15 +158,8 @@ pub fn refine_with_outcome(
         }
         let (c_next, h_next, b_next) = linearise(grid, points, &next);
         if c_next >= best {
-            // Levenberg–Marquardt: a shorter, steeper step before giving up.
-            if retried < retries {
-                retried += 1;
-                damping *= 10.0;
-                continue;
-            }
             return (pose, step.iter().all(|v| v.abs() < SETTLED_STEP));
         }
-        damping = 1e-3;
         // 0.1 mm and 0.006°: two orders of magnitude below the 1 cm cell, where further
         // steps change nothing that matters and only cost passes over the points.
         let converged = step.x.abs() < 1e-4 && step.y.abs() < 1e-4 && step.z.abs() < 1e-4;
