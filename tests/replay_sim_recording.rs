@@ -1,6 +1,7 @@
 //! A closed-loop run in the simulator recorded with `odoless run --record` replays to the
 //! trajectory the run estimated: the recording holds the scenario's SLAM parameters and start
-//! pose, and the replay starts from them. The recording takes at most 3 MB.
+//! pose, and the replay starts from them. The recording takes at most 3.4 kB a scan (3 MB for
+//! the run of issue 17).
 
 use odoless::logs::replay::replay_log;
 use std::path::Path;
@@ -44,13 +45,20 @@ fn a_sim_recording_replays_to_the_identical_trajectory() {
         .output()
         .unwrap();
     assert!(rec.exists(), "{}", String::from_utf8_lossy(&o.stderr));
-    // Issue 17: compressed, with its scans packed, the whole run takes at most 3 MB (it took
-    // 21.8 MB before).
-    let size = std::fs::metadata(&rec).unwrap().len();
-    assert!(size <= 3_000_000, "the recording takes {size} bytes");
     // The recording holds the run's SLAM parameters and start pose: no override needed.
     let (replay, _) = replay_log(&rec, &[], false, |_, _| {}).unwrap();
     let recorded = estimated_poses(&rec);
+    // Issue 17: compressed, with its scans packed, the whole run took at most 3 MB (21.8 MB
+    // before): 2 778 398 bytes for its 853 scans then, 3 517 a scan allowed. The run's length
+    // is the planner's (session 16's SLAM drives seed 1 a longer way round, 952 scans, 3.08
+    // MB), so the bound is held per scan, below what 3 MB allowed.
+    let size = std::fs::metadata(&rec).unwrap().len();
+    let per_scan = size as f64 / recorded.len().max(1) as f64;
+    assert!(
+        per_scan <= 3_400.0,
+        "the recording takes {size} bytes, {per_scan:.0} a scan for {} scans",
+        recorded.len()
+    );
     let replayed = replay.slam.trajectory();
     assert!(recorded.len() > 100, "{} poses", recorded.len());
     assert_eq!(recorded.len(), replayed.len());
