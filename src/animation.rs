@@ -317,6 +317,8 @@ impl Occupied {
 struct FrameIndices {
     /// The first frame's render and layout, its subtitle band white, and its indices.
     base: Option<(RgbImage, Layout, Vec<u8>)>,
+    /// Where each next frame's subtitle is drawn: the base, its band restored every frame.
+    work: RgbImage,
     /// How many frames were rendered whole.
     whole: usize,
 }
@@ -337,17 +339,20 @@ impl FrameIndices {
                     blank.put_pixel(x, y, colour::WHITE);
                 }
             }
+            self.work = blank.clone();
             self.base = Some((blank, layout, indices.clone()));
             return (indices, layout.size);
         };
         let w = base_layout.size.0 as usize;
         let mut indices = base_indices.clone();
         // The subtitle band, drawn again on white.
-        let mut band = blank.clone();
-        figure.draw_subtitle(&mut band);
-        let rows = top as usize..(bottom.min(band.height()) as usize);
+        let rows = top as usize..(bottom.min(blank.height()) as usize);
+        let band = 3 * w * rows.start..3 * w * rows.end;
+        let work: &mut [u8] = &mut self.work;
+        work[band.clone()].copy_from_slice(&blank.as_raw()[band.clone()]);
+        figure.draw_subtitle(&mut self.work);
         palette.index_row(
-            &band.as_raw()[3 * w * rows.start..3 * w * rows.end],
+            &self.work.as_raw()[band],
             &mut indices[w * rows.start..w * rows.end],
         );
         // The plot: the canvas's pixels where render() puts them.

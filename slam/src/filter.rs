@@ -214,7 +214,7 @@ fn intensity_side(v: &[u32], i: isize, ia: isize, ib: isize, params: &SlamParams
 
 /// The valid points of `scan` in the sensor frame, with their step times.
 pub fn filter_scan(scan: &Scan, spec: &LaserSpec, params: &SlamParams) -> FilteredScan {
-    filter_scan_with(scan, spec, params, None)
+    filter_scan_with(scan, spec, params, &BeamDirections::new(spec))
 }
 
 /// The direction (sine, cosine) of each step of a laser, worked out once: what
@@ -246,15 +246,15 @@ impl BeamDirections {
     }
 }
 
-/// [`filter_scan`] with the step directions taken from `directions` when given.
+/// [`filter_scan`] with the step directions of `spec` worked out before (by the caller that
+/// filters every scan of one laser).
 pub fn filter_scan_with(
     scan: &Scan,
     spec: &LaserSpec,
     params: &SlamParams,
-    directions: Option<&BeamDirections>,
+    directions: &BeamDirections,
 ) -> FilteredScan {
     let classes = classify(scan, spec, params);
-    let step_time_s = spec.step_time_s();
     let points = classes
         .iter()
         .enumerate()
@@ -262,16 +262,11 @@ pub fn filter_scan_with(
         .map(|(i, _)| {
             let step = scan.step(i);
             let range_m = f64::from(scan.ranges_mm[i]) / 1000.0;
-            let (s, c) = match directions {
-                Some(d) => d.of(spec, step),
-                None => spec.angle_rad(step).sin_cos(),
-            };
+            let (s, c) = directions.of(spec, step);
             ScanPoint {
                 local: Point2::new(range_m * c, range_m * s),
                 step,
-                dt_s: (scan.stamp_s
-                    + f64::from(step.saturating_sub(scan.first_step)) * step_time_s)
-                    - scan.stamp_s,
+                dt_s: scan.step_stamp_s(spec, step) - scan.stamp_s,
                 range_m,
             }
         })

@@ -106,15 +106,6 @@ pub fn match_with_prior(
     }
 }
 
-/// Data_fit (eq. 3) of `points` placed at `pose`: the sum of g over the cells they fall in.
-pub fn score_at(grid: &ScoreGrid, points: &[Point2<f64>], pose: &Pose2) -> u32 {
-    let g = grid.geometry();
-    points
-        .iter()
-        .map(|p| u32::from(grid.value(g.cell_of(pose.transform_point(p)))))
-        .sum()
-}
-
 /// Tracking without a window: the prediction `guess` polished directly by the sub-cell
 /// refinement, bounded by the first window (`params.first_window_*`). `None` unless the
 /// refinement settled inside those bounds (see [`refine_with_outcome`]): then the pose is the
@@ -140,7 +131,14 @@ pub fn track(
     if !settled {
         return None;
     }
-    let score = score_at(grid, points, &pose);
+    // Data_fit (eq. 3) at the refined pose: a window of that one pose.
+    let single = SearchWindow::new(
+        0.0,
+        0.0,
+        params.angular_step_rad,
+        grid.geometry().resolution_m,
+    );
+    let score = brute_force_match(grid, points, &pose, &single, &Penalty::default()).score;
     let full = points.len() as f64 * f64::from(grid.max_value());
     Some(MatchResult {
         pose,

@@ -233,7 +233,7 @@ impl Slam {
     /// Processes one scan (paper Fig. 3).
     pub fn update(&mut self, scan: &Scan) -> Estimate {
         // 1. Data_valid: drop error codes, near and far points, mixed pixels.
-        let valid = filter_scan_with(scan, &self.spec, &self.params, Some(&self.directions)).points;
+        let valid = filter_scan_with(scan, &self.spec, &self.params, &self.directions).points;
         // 2. Predict: constant velocity from the last two poses, or the previous pose.
         let dt = self.trajectory.last().map(|t| scan.stamp_s - t.stamp_s);
         if dt.is_some_and(|dt| !(dt > 0.0 && dt < 1.0)) {
