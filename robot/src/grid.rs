@@ -54,8 +54,8 @@ impl GridGeometry {
     #[inline]
     pub fn cell_of(&self, p: Point2<f64>) -> Cell {
         Cell {
-            ix: ((p.x - self.origin_m[0]) / self.resolution_m).floor() as i32,
-            iy: ((p.y - self.origin_m[1]) / self.resolution_m).floor() as i32,
+            ix: floor_as_i32((p.x - self.origin_m[0]) / self.resolution_m),
+            iy: floor_as_i32((p.y - self.origin_m[1]) / self.resolution_m),
         }
     }
 
@@ -115,10 +115,55 @@ impl GridGeometry {
     }
 }
 
+/// `v.floor() as i32`, to the bit (saturating, NaN to 0), without the call into libm that
+/// `floor` is on the baseline x86-64 target (no rounding instruction before SSE4.1): the
+/// saturating truncation, one less where it rounded up. Every world point the SLAM, the
+/// occupancy matrices and the mover passes place in a cell goes through it, some 5 000 times a
+/// scan in the closed loop.
+#[inline]
+pub fn floor_as_i32(v: f64) -> i32 {
+    let t = v as i32;
+    if f64::from(t) > v {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn floor_as_i32_is_floor_then_cast() {
+        let cases = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -3.0,
+            2.999_999_999_999,
+            -2.000_000_000_001,
+            1e-300,
+            -1e-300,
+            2_147_483_647.0,
+            2_147_483_647.5,
+            -2_147_483_647.5,
+            -2_147_483_648.0,
+            -2_147_483_648.5,
+            1e12,
+            -1e12,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for v in cases {
+            assert_eq!(floor_as_i32(v), v.floor() as i32, "{v}");
+        }
+    }
 
     fn grid() -> GridGeometry {
         GridGeometry {
@@ -130,6 +175,11 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn floor_as_i32_matches_std(v in -3e9..3e9f64) {
+            prop_assert_eq!(floor_as_i32(v), v.floor() as i32);
+        }
+
         #[test]
         fn cell_centre_round_trips(ix in 0i32..300, iy in 0i32..200) {
             let g = grid();
