@@ -82,6 +82,14 @@ impl Scan {
             })
     }
 
+    /// The ranges of [`Self::returns`], m, without their steps and angles.
+    pub fn return_ranges_m<'a>(&'a self, spec: &'a LaserSpec) -> impl Iterator<Item = f64> + 'a {
+        self.ranges_mm
+            .iter()
+            .filter(move |r| **r >= spec.dmin_mm)
+            .map(|r| f64::from(*r) / 1000.0)
+    }
+
     /// The sensor time at which step `step` was measured, seconds.
     pub fn step_stamp_s(&self, spec: &LaserSpec, step: u32) -> f64 {
         self.stamp_s + f64::from(step.saturating_sub(self.first_step)) * spec.step_time_s()

@@ -371,6 +371,52 @@ impl Map {
         }
     }
 
+    /// Calls `visit` on each occupied cell of the rectangle from `lo` to `hi` (both
+    /// included), row by row: [`Self::is_occupied`] over the rectangle, read a word of 64 cells
+    /// at a time where the map holds them (what a clearance check round the robot costs is the
+    /// obstacles near it, not the 1 cm cells).
+    pub fn occupied_in(&self, lo: Cell, hi: Cell, mut visit: impl FnMut(Cell)) {
+        if 0.0 > self.occupied_above {
+            // Unknown cells count as occupied, inside the grid and out: cell by cell.
+            for iy in lo.iy..=hi.iy {
+                for ix in lo.ix..=hi.ix {
+                    let c = Cell::new(ix, iy);
+                    if self.is_occupied(c) {
+                        visit(c);
+                    }
+                }
+            }
+            return;
+        }
+        let (w, h) = (self.geometry.width as i32, self.geometry.height as i32);
+        let (x0, x1) = (lo.ix.max(0), hi.ix.min(w - 1));
+        let (y0, y1) = (lo.iy.max(0), hi.iy.min(h - 1));
+        if x0 > x1 || y0 > y1 {
+            return;
+        }
+        let (sx, sy) = self.shift;
+        let (fx0, fx1) = (x0 as usize + sx, x1 as usize + sx);
+        for iy in y0..=y1 {
+            let y = iy as usize + sy;
+            let row = (y >> TILE_BITS) * self.tile_cols;
+            for tx in (fx0 >> TILE_BITS)..=(fx1 >> TILE_BITS) {
+                let Some(tile) = &self.tiles[row + tx] else {
+                    continue;
+                };
+                let base = tx << TILE_BITS;
+                // The tile's columns inside [fx0, fx1], as bits.
+                let (a, b) = (fx0.max(base) - base, fx1.min(base + TILE_MASK) - base);
+                let keep = (u64::MAX >> (63 - b)) & (u64::MAX << a);
+                let mut bits = tile.cells.occupied[y & TILE_MASK] & keep;
+                while bits != 0 {
+                    let x = base + bits.trailing_zeros() as usize;
+                    visit(Cell::new((x - sx) as i32, iy));
+                    bits &= bits - 1;
+                }
+            }
+        }
+    }
+
     /// Whether the cell of row-major index `index` holds an obstacle.
     pub fn is_occupied_index(&self, index: usize) -> bool {
         let (cells, w) = self.cells_width;
@@ -1086,6 +1132,40 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// A rectangle's occupied cells read by words are those `is_occupied` finds cell by
+        /// cell, in the same order, wherever the rectangle lies (across tiles, past the grid's
+        /// edges, outside it), also where unknown cells count as occupied.
+        #[test]
+        fn occupied_in_is_is_occupied_over_the_rectangle(
+            (res, inserts) in inserts_strategy(),
+            occupied in prop::sample::select(vec![0.5f32, -0.5]),
+            corner in (-40i32..360, -40i32..360),
+            size in (0i32..150, 0i32..150),
+        ) {
+            let p = SlamParams {
+                resolution_m: res,
+                log_odds_occupied: occupied,
+                ..params(MapKind::LogOdds)
+            };
+            let mut m = Map::new(&p);
+            for ((x, y, theta), points, surface) in &inserts {
+                m.insert_scan(&Pose2::new(*x, *y, *theta), &to_points(points), &to_points(surface));
+            }
+            let lo = Cell::new(corner.0 - 20, corner.1 - 20);
+            let hi = Cell::new(lo.ix + size.0, lo.iy + size.1);
+            let mut read = Vec::new();
+            m.occupied_in(lo, hi, |c| read.push(c));
+            let mut expected = Vec::new();
+            for iy in lo.iy..=hi.iy {
+                for ix in lo.ix..=hi.ix {
+                    if m.is_occupied(Cell::new(ix, iy)) {
+                        expected.push(Cell::new(ix, iy));
+                    }
+                }
+            }
+            prop_assert_eq!(read, expected);
+        }
 
         /// Hits: whatever the order of growth, the tiles hold what a map keyed by cell holds.
         #[test]

@@ -437,11 +437,22 @@ pub struct Navigator {
 /// range noise and a lone noisy or mixed return is not (with 25 mm of noise, a wall 17 cm
 /// away returns under 15 cm on one beam in five); infinity when there is none.
 fn near_surface_m(ranges: &[f64], min_range_m: f64) -> f64 {
-    ranges
-        .windows(NEAR_RUN)
-        .filter(|run| run.iter().filter(|r| **r < min_range_m).count() > NEAR_RUN / 2)
-        .map(|run| median_of::<NEAR_RUN>(run.iter().copied()))
-        .fold(f64::INFINITY, f64::min)
+    if ranges.len() < NEAR_RUN {
+        return f64::INFINITY;
+    }
+    // The count of near returns in each run, slid along the scan a return at a time.
+    let near = |r: f64| usize::from(r < min_range_m);
+    let mut count: usize = ranges[..NEAR_RUN].iter().map(|&r| near(r)).sum();
+    let mut best = f64::INFINITY;
+    for (start, run) in ranges.windows(NEAR_RUN).enumerate() {
+        if start > 0 {
+            count = count + near(run[NEAR_RUN - 1]) - near(ranges[start - 1]);
+        }
+        if count > NEAR_RUN / 2 {
+            best = best.min(median_of::<NEAR_RUN>(run.iter().copied()));
+        }
+    }
+    best
 }
 
 /// The median of the `N` (odd) values of `run`.
@@ -1505,7 +1516,7 @@ impl Navigator {
         scan: &odoless_robot::Scan,
         spec: &odoless_robot::LaserSpec,
     ) -> f64 {
-        let ranges: Vec<f64> = scan.returns(spec).map(|(_, _, r)| r).collect();
+        let ranges: Vec<f64> = scan.return_ranges_m(spec).collect();
         if near_surface_m(&ranges, self.cfg.slam.min_range_m).is_finite() {
             0.0
         } else {
@@ -1524,14 +1535,7 @@ impl Navigator {
         let lo = g.cell_of(here - odoless_robot::nalgebra::Vector2::new(r, r));
         let hi = g.cell_of(here + odoless_robot::nalgebra::Vector2::new(r, r));
         let mut best = r;
-        for iy in lo.iy..=hi.iy {
-            for ix in lo.ix..=hi.ix {
-                let c = Cell::new(ix, iy);
-                if map.is_occupied(c) {
-                    best = best.min((g.center_of(c) - here).norm());
-                }
-            }
-        }
+        map.occupied_in(lo, hi, |c| best = best.min((g.center_of(c) - here).norm()));
         best
     }
 
@@ -1702,5 +1706,22 @@ mod tests {
         far[50] = 0.05;
         assert!(near_surface_m(&far, 0.15).is_infinite());
         assert!(near_surface_m(&[], 0.15).is_infinite());
+    }
+
+    proptest::proptest! {
+        /// The sliding count of near returns picks the runs that counting each run afresh
+        /// picks: the same nearest median, to the bit.
+        #[test]
+        fn near_surface_slides_its_count(
+            ranges in proptest::collection::vec(0.0..0.4f64, 0..60),
+            min_range_m in 0.05..0.3f64,
+        ) {
+            let counted = ranges
+                .windows(NEAR_RUN)
+                .filter(|run| run.iter().filter(|r| **r < min_range_m).count() > NEAR_RUN / 2)
+                .map(|run| median_of::<NEAR_RUN>(run.iter().copied()))
+                .fold(f64::INFINITY, f64::min);
+            proptest::prop_assert_eq!(near_surface_m(&ranges, min_range_m).to_bits(), counted.to_bits());
+        }
     }
 }
