@@ -130,6 +130,13 @@ pub fn floor_as_i32(v: f64) -> i32 {
     }
 }
 
+/// `v.floor() as i64`, to the bit, as [`floor_as_i32`] does for `i32`.
+#[inline]
+pub fn floor_as_i64(v: f64) -> i64 {
+    let t = v as i64;
+    if t as f64 > v { t.saturating_sub(1) } else { t }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,6 +169,15 @@ mod tests {
         ];
         for v in cases {
             assert_eq!(floor_as_i32(v), v.floor() as i32, "{v}");
+            assert_eq!(floor_as_i64(v), v.floor() as i64, "{v}");
+        }
+        for v in [
+            9.3e18,
+            -9.3e18,
+            9_007_199_254_740_993.0,
+            -4_503_599_627_370_495.5,
+        ] {
+            assert_eq!(floor_as_i64(v), v.floor() as i64, "{v}");
         }
     }
 
@@ -178,6 +194,7 @@ mod tests {
         #[test]
         fn floor_as_i32_matches_std(v in -3e9..3e9f64) {
             prop_assert_eq!(floor_as_i32(v), v.floor() as i32);
+            prop_assert_eq!(floor_as_i64(v), v.floor() as i64);
         }
 
         #[test]

@@ -17,7 +17,7 @@ mod scan;
 mod wheel;
 
 pub use device::{DeviceError, Drive, Laser};
-pub use grid::{Cell, GridGeometry, floor_as_i32};
+pub use grid::{Cell, GridGeometry, floor_as_i32, floor_as_i64};
 pub use laser::LaserSpec;
 pub use pose::Pose2;
 pub use scan::{RangeCode, Scan};

@@ -10,7 +10,7 @@ use crate::motion::Velocity;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
 use odoless_robot::nalgebra::Point2;
-use odoless_robot::{LaserSpec, Pose2, Scan};
+use odoless_robot::{LaserSpec, Pose2, Scan, floor_as_i64};
 
 /// How many trusted matches the first window's fit is compared with.
 const RECENT_FITS: usize = 5;
@@ -575,8 +575,8 @@ pub(crate) fn thin<'a>(
             return Some(*p);
         }
         let key = (
-            (v.local.x / voxel_m).floor() as i64,
-            (v.local.y / voxel_m).floor() as i64,
+            floor_as_i64(v.local.x / voxel_m),
+            floor_as_i64(v.local.y / voxel_m),
         );
         if last == Some(key) {
             return None;

@@ -465,18 +465,17 @@ fn median_of<const N: usize>(run: impl Iterator<Item = f64>) -> f64 {
     window[N / 2]
 }
 
-/// The returns (`(angle, range)`, laser frame) within `radius_m`, each at the median range of
-/// the [`GUARD_RUN`] returns around it.
-fn denoised_points(returns: &[(f64, f64)], radius_m: f64) -> Vec<Point2<f64>> {
+/// The returns (`((sin, cos) of the angle, range)`, laser frame) within `radius_m`, each at
+/// the median range of the [`GUARD_RUN`] returns around it.
+fn denoised_points(returns: &[((f64, f64), f64)], radius_m: f64) -> Vec<Point2<f64>> {
     returns
         .windows(GUARD_RUN)
         .filter_map(|run| {
-            let (a, r) = run[GUARD_RUN / 2];
+            let ((s, c), r) = run[GUARD_RUN / 2];
             if r > radius_m + 0.05 {
                 return None;
             }
             let r = median_of::<GUARD_RUN>(run.iter().map(|&(_, r)| r));
-            let (s, c) = a.sin_cos();
             (r <= radius_m).then(|| Point2::new(r * c, r * s))
         })
         .collect()
@@ -1457,7 +1456,7 @@ impl Navigator {
         // reach (25 mm on a noisy laser) does not stop the robot in every narrow passage (nor
         // one 2.5 cm short of a wall at the safety zone's edge in the box ahead: noisy-sensor
         // seed 26 stood there for 22 s).
-        let returns: Vec<(f64, f64)> = scan.returns(spec).map(|(_, a, r)| (a, r)).collect();
+        let returns: Vec<((f64, f64), f64)> = self.beams.directed_ranges(scan, spec).collect();
         let radius = front_box.map_or(reach, |b| reach.max(b.radius_m()));
         let points = denoised_points(&returns, radius);
         let ahead = front_box.is_some_and(|b| points.iter().any(|p| b.holds(p)));
@@ -1643,21 +1642,21 @@ mod tests {
             half_width_m: 0.09,
             zone_m: 0.16,
         };
-        let wall = |x: f64| -> Vec<(f64, f64)> {
+        let wall = |x: f64| -> Vec<((f64, f64), f64)> {
             (0..200)
                 .map(|i| {
                     let a = (f64::from(i) - 100.0).to_radians() * 0.25;
                     let r = x / a.cos() + if i % 4 == 0 { -0.03 } else { 0.005 };
-                    (a, r)
+                    (a.sin_cos(), r)
                 })
                 .collect()
         };
         let far = wall(0.17);
-        assert!(far.iter().any(|&(a, r)| {
-            let p = Point2::new(r * a.cos(), r * a.sin());
+        assert!(far.iter().any(|&((s, c), r)| {
+            let p = Point2::new(r * c, r * s);
             front_box.holds(&p)
         }));
-        let seen = |returns: &[(f64, f64)]| {
+        let seen = |returns: &[((f64, f64), f64)]| {
             denoised_points(returns, front_box.radius_m())
                 .iter()
                 .any(|p| front_box.holds(p))

@@ -89,6 +89,25 @@ impl Beams {
         }
     }
 
+    /// The returns of `scan` as ((sin, cos) of their step's angle, range m), in scan order:
+    /// [`odoless_robot::Scan::returns`] with the directions read from the table.
+    pub fn directed_ranges<'a>(
+        &'a self,
+        scan: &'a Scan,
+        spec: &'a LaserSpec,
+    ) -> impl Iterator<Item = ((f64, f64), f64)> + 'a {
+        scan.ranges_mm
+            .iter()
+            .enumerate()
+            .filter(move |(_, mm)| **mm >= spec.dmin_mm)
+            .map(move |(i, mm)| {
+                (
+                    self.directions.of(spec, scan.step(i)),
+                    f64::from(*mm) / 1000.0,
+                )
+            })
+    }
+
     /// The returns of `scan`: (index in `ranges_mm`, point in the sensor frame).
     fn returns<'a>(
         &'a self,
