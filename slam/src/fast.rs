@@ -233,8 +233,28 @@ pub fn fast_match(
     penalty: &Penalty,
     max_level: Option<u32>,
 ) -> WindowOptimum {
+    fast_match_from(grid, points, guess, window, penalty, max_level, None)
+}
+
+/// [`fast_match`] started from a candidate already scored (see [`Only::start`]): the same
+/// optimum.
+pub fn fast_match_from(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    window: &SearchWindow,
+    penalty: &Penalty,
+    max_level: Option<u32>,
+    start: Option<(WindowIndex, u32)>,
+) -> WindowOptimum {
     Prepared::new(grid, points, guess, window, max_level)
-        .search(penalty, Only::default())
+        .search(
+            penalty,
+            Only {
+                start,
+                ..Only::default()
+            },
+        )
         .unwrap_or(WindowOptimum {
             z: WindowIndex::default(),
             score: 0,
@@ -260,6 +280,7 @@ pub fn fast_match_at_least(
         Only {
             min_score: Some(min_score),
             exclude: None,
+            start: None,
         },
     )
 }
@@ -272,6 +293,11 @@ pub struct Only {
     pub min_score: Option<u32>,
     /// The translations never returned (none: all allowed).
     pub exclude: Option<Exclusion>,
+    /// A candidate of the window already scored, (z, Data_fit at z), to start from instead of
+    /// the prediction when it is better: a smaller window's optimum around the same guess,
+    /// with the same points and angle step. It is one of the window's candidates, so the
+    /// optimum is the same; the search only prunes sooner.
+    pub start: Option<(WindowIndex, u32)>,
 }
 
 /// A candidate no real one ties with: its tie key is larger than any window's.
@@ -403,7 +429,11 @@ impl<'a> Prepared<'a> {
     /// The best candidate under `penalty` among those `only` allows (see
     /// [`fast_match_at_least`], [`Exclusion`]); `None` when none qualifies.
     pub fn search(&self, penalty: &Penalty, only: Only) -> Option<WindowOptimum> {
-        let Only { min_score, exclude } = only;
+        let Only {
+            min_score,
+            exclude,
+            start,
+        } = only;
         let mut search = Search {
             grid: self.grid,
             scans: &self.scans,
@@ -430,6 +460,17 @@ impl<'a> Prepared<'a> {
         if let Some(min) = min_score.filter(|&m| s0 < m || centre_excluded) {
             search.best = Some((i64::from(min) * Penalty::SCALE - 1, NO_CANDIDATE));
             search.best_score = 0;
+        }
+        if let Some((z, score)) = start
+            && self.window.contains(z)
+            && !exclude.is_some_and(|e| e.holds(z.dx, z.dy))
+            && min_score.is_none_or(|m| score >= m)
+        {
+            let value = penalty.value(score, z);
+            if better(value, z, search.best) {
+                search.best = Some((value, z));
+                search.best_score = score;
+            }
         }
         let mut roots: Vec<Node> = self
             .roots
@@ -601,7 +642,11 @@ mod tests {
                     }
                 }
                 let prepared = Prepared::new(&grid, &points, &guess, &window, None);
-                let only = |exclude| Only { min_score: Some(min), exclude };
+                let only = |exclude| Only {
+                    min_score: Some(min),
+                    exclude,
+                    start: None,
+                };
                 // Searched twice, as the loop closure does: first the optimum, then elsewhere.
                 let first = prepared.search(&penalty, only(None)).map(|f| (f.score, f.z));
                 prop_assert_eq!(first, (brute.score >= min).then_some((brute.score, brute.z)));
@@ -613,6 +658,18 @@ mod tests {
                     exclude
                 );
             }
+            // Started from a smaller window's optimum (the first window's, around the same
+            // guess): the same optimum as the brute force over the whole window.
+            let small = SearchWindow {
+                linear_cells: linear_cells / 2,
+                angular_steps: angular_steps / 2,
+                ..window
+            };
+            let inner = fast_match(&grid, &points, &guess, &small, &penalty, None);
+            let from = fast_match_from(
+                &grid, &points, &guess, &window, &penalty, None, Some((inner.z, inner.score)),
+            );
+            prop_assert_eq!((from.score, from.z), (brute.score, brute.z));
             // The roots bounded on several threads are the roots bounded on one, in order.
             let one = Prepared::with_threads(&grid, &points, &guess, &window, None, Some(1));
             let three = Prepared::with_threads(&grid, &points, &guess, &window, None, Some(3));

@@ -557,6 +557,7 @@ impl LoopCloser {
                     Only {
                         min_score: Some(min_score),
                         exclude,
+                        start: None,
                     },
                 )
             };

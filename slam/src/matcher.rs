@@ -4,7 +4,7 @@
 //! refines the winner below one cell.
 
 use crate::brute_force::{WindowOptimum, brute_force_match};
-use crate::fast::fast_match;
+use crate::fast::fast_match_from;
 use crate::refine::{refine, refine_with_outcome};
 use crate::{MatcherKind, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
 use odoless_robot::Pose2;
@@ -70,6 +70,22 @@ pub fn match_with_prior(
     params: &SlamParams,
     prior_scale: f64,
 ) -> MatchResult {
+    match_with_prior_from(grid, points, guess, window, params, prior_scale, None)
+}
+
+/// [`match_with_prior`] where a smaller window's match `start`, around the same `guess` with
+/// the same points and angle step, is one of this window's candidates: the fast matcher
+/// starts from it and prunes sooner (the same optimum; the brute force scores every candidate
+/// anyway).
+pub fn match_with_prior_from(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+    prior_scale: f64,
+    start: Option<&MatchResult>,
+) -> MatchResult {
     let penalty = Penalty::from_fit_weights(
         params.prior_translation_weight * prior_scale,
         params.prior_rotation_weight * prior_scale,
@@ -80,7 +96,15 @@ pub fn match_with_prior(
     );
     let opt: WindowOptimum = match params.matcher {
         MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window, &penalty),
-        MatcherKind::Fast => fast_match(grid, points, &guess, window, &penalty, None),
+        MatcherKind::Fast => fast_match_from(
+            grid,
+            points,
+            &guess,
+            window,
+            &penalty,
+            None,
+            start.map(|m| (m.z, m.score)),
+        ),
     };
     let res = grid.geometry().resolution_m;
     let window_pose = window.pose_of(&guess, opt.z, res);

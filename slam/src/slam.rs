@@ -5,7 +5,9 @@ use crate::filter::{BeamDirections, ScanPoint, filter_scan_with};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
 use crate::loop_closure_worker::{Closer, KeyframeData};
-use crate::matcher::{MatchResult, match_in_window, match_with_prior, track};
+use crate::matcher::{
+    MatchResult, match_in_window, match_with_prior, match_with_prior_from, track,
+};
 use crate::motion::Velocity;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
@@ -291,42 +293,46 @@ impl Slam {
             estimate.tracked = tracked.is_some();
             // 5b. The small window next: its answer stands when it lies inside the window
             // and fits as well as the recent matches did.
-            let first = SearchWindow::first_from_params(&self.params)
+            let first_match = SearchWindow::first_from_params(&self.params)
                 .filter(|_| tracked.is_none())
                 .map(|first| {
                     let f = match_with_prior(grid, &sparse, guess, &first, &self.params, 1.0);
                     estimate.lookups += f.lookups;
                     f
-                })
-                .filter(|f| {
-                    let Some(r) = reference else { return false };
-                    if f.on_border || f.fit < self.params.min_fit {
-                        return false;
-                    }
-                    if f.fit >= r * self.params.first_window_fit_ratio {
-                        return true;
-                    }
-                    if f.fit < r * self.params.first_window_check_ratio {
-                        return false;
-                    }
-                    // Between the two ratios the answer stands only if no place along the
-                    // normal window's translations, at about its heading, beats it.
-                    let check = SearchWindow::new(
-                        self.params.window_linear_m,
-                        CHECK_HEADING_RAD,
-                        self.params.angular_step_rad,
-                        self.params.resolution_m,
-                    );
-                    let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
-                    let c = match_with_prior(grid, &sparse, centre, &check, &self.params, 1.0);
-                    estimate.lookups += c.lookups;
-                    c.window_pose.distance_m(&f.window_pose) <= 1.5 * self.params.resolution_m
-                        && c.window_pose.heading_error_rad(&f.window_pose)
-                            <= 1.5 * self.params.angular_step_rad
                 });
+            let first = first_match.filter(|f| {
+                let Some(r) = reference else { return false };
+                if f.on_border || f.fit < self.params.min_fit {
+                    return false;
+                }
+                if f.fit >= r * self.params.first_window_fit_ratio {
+                    return true;
+                }
+                if f.fit < r * self.params.first_window_check_ratio {
+                    return false;
+                }
+                // Between the two ratios the answer stands only if no place along the
+                // normal window's translations, at about its heading, beats it.
+                let check = SearchWindow::new(
+                    self.params.window_linear_m,
+                    CHECK_HEADING_RAD,
+                    self.params.angular_step_rad,
+                    self.params.resolution_m,
+                );
+                let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
+                let c = match_with_prior(grid, &sparse, centre, &check, &self.params, 1.0);
+                estimate.lookups += c.lookups;
+                c.window_pose.distance_m(&f.window_pose) <= 1.5 * self.params.resolution_m
+                    && c.window_pose.heading_error_rad(&f.window_pose)
+                        <= 1.5 * self.params.angular_step_rad
+            });
             estimate.first_window = first.is_some();
             let mut m = tracked.or(first).unwrap_or_else(|| {
-                let m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0);
+                // The first window lies inside the normal one, around the same prediction:
+                // its optimum is one of the normal window's candidates to start from.
+                let start = first_match.as_ref();
+                let m =
+                    match_with_prior_from(grid, &sparse, guess, &window, &self.params, 1.0, start);
                 estimate.lookups += m.lookups;
                 m
             });

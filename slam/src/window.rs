@@ -185,6 +185,13 @@ impl SearchWindow {
         false
     }
 
+    /// Whether `z` is one of the window's candidates.
+    pub fn contains(&self, z: WindowIndex) -> bool {
+        z.dx.abs() <= self.linear_cells
+            && z.dy.abs() <= self.linear_cells
+            && z.da.abs() <= self.angular_steps
+    }
+
     /// Whether `z` lies on the window's border in any of its three coordinates (a quality-gate
     /// signal: the true optimum may lie outside). A zero-width axis has no border.
     pub fn on_border(&self, z: WindowIndex) -> bool {
