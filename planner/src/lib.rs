@@ -20,6 +20,7 @@
 
 pub mod audit;
 pub mod components;
+pub mod dilate;
 pub mod edt;
 mod error;
 mod escape;

@@ -16,7 +16,7 @@
 //! world metres or a grid of blocked cells.
 
 use crate::components::Components;
-use crate::edt::squared_edt;
+use crate::dilate::{self, disc_dilation};
 use crate::error::PlanError;
 use crate::params::PlannerParams;
 use crate::supercover::{self, Along};
@@ -156,6 +156,21 @@ const SET_BLOCK: usize = 64;
 /// Slack on the squared radius so that a cell exactly at the radius counts as inside.
 const RADIUS_SLACK: f64 = 1e-9;
 
+/// The cells within the squared radius `radius2_cells` of a cell, row by row, up to `reach`
+/// cells away: `(dr, half)` for the cells `(−half..=half, dr)`. Row dr holds the cells
+/// |dc| ≤ half with dc² + dr² within the radius: the largest such dc, found from the reach
+/// down with the same test a cell-by-cell scan makes.
+fn disc_rows(reach: i32, radius2_cells: f64) -> Vec<(i32, i32)> {
+    (-reach..=reach)
+        .filter_map(|dr| {
+            (0..=reach)
+                .rev()
+                .find(|dc| f64::from(dc * dc + dr * dr) <= radius2_cells + RADIUS_SLACK)
+                .map(|half| (dr, half))
+        })
+        .collect()
+}
+
 impl Occupancy {
     /// An empty matrix: every cell never observed, hence free (or [`CellClass::Unknown`] when
     /// `unknown_blocked`). `inflation_m` is the safety-zone radius, metres.
@@ -203,17 +218,7 @@ impl Occupancy {
             )));
         }
         let radius2_cells = radius_cells * radius_cells;
-        let reach = radius_cells.floor() as i32;
-        // Row dr holds the cells |dc| ≤ half with dc² + dr² within the radius: the largest
-        // such dc, found from the reach down with the same test a cell-by-cell scan makes.
-        let disc_rows = (-reach..=reach)
-            .filter_map(|dr| {
-                (0..=reach)
-                    .rev()
-                    .find(|dc| f64::from(dc * dc + dr * dr) <= radius2_cells + RADIUS_SLACK)
-                    .map(|half| (dr, half))
-            })
-            .collect();
+        let disc_rows = disc_rows(radius_cells.floor() as i32, radius2_cells);
         let n = geometry.len();
         Ok(Self {
             geometry,
@@ -437,22 +442,35 @@ impl Occupancy {
         s == Seen::Obstacle || (s == Seen::Never && self.unknown_blocked)
     }
 
-    fn class_for(&self, s: Seen, d2: f64) -> CellClass {
+    /// The class of a cell observed as `s`, `within` the inflation radius of a source or not.
+    fn class_for(&self, s: Seen, within: bool) -> CellClass {
         match s {
             Seen::Obstacle => CellClass::Obstacle,
             Seen::Never if self.unknown_blocked => CellClass::Unknown,
-            _ if d2 <= self.radius2_cells + RADIUS_SLACK => CellClass::Safety,
+            _ if within => CellClass::Safety,
             _ => CellClass::Free,
         }
     }
 
-    /// Recomputes every class from what was observed (a full distance transform).
+    /// The disc the full recomputations dilate the sources by: every cell whose squared
+    /// distance passes [`Self::class_for`]'s test, the slack included. (`disc_rows`, which
+    /// the additions use, reaches `floor(radius)` cells only: where the radius is a hair below
+    /// a whole number of cells, 0.16 m / 0.01 m = 15.999…, it leaves out the cells at the whole
+    /// number that this disc holds.)
+    fn slack_disc_rows(&self) -> Vec<(i32, i32)> {
+        let reach = (self.radius2_cells + RADIUS_SLACK).sqrt().floor() as i32;
+        disc_rows(reach, self.radius2_cells)
+    }
+
+    /// Recomputes every class from what was observed (the sources dilated by the disc, as an
+    /// exact distance transform within the radius would have it).
     fn rebuild(&mut self) -> Update {
         let (w, h) = (self.geometry.width as usize, self.geometry.height as usize);
-        let d2 = squared_edt(w, h, |i| self.is_source(self.seen[i]));
+        let disc = self.slack_disc_rows();
+        let within = disc_dilation(w, h, &disc, |i| self.is_source(self.seen[i]));
         let mut update = Update::default();
-        for (i, d) in d2.iter().enumerate() {
-            let class = self.class_for(self.seen[i], *d);
+        for i in 0..w * h {
+            let class = self.class_for(self.seen[i], dilate::is_set(&within, w, i % w, i / w));
             update.record(self.class[i], class);
             self.set_class(i, class);
         }
@@ -628,13 +646,14 @@ impl Occupancy {
             let (c, r) = (outer[0] as usize + k % ow, outer[1] as usize + k / ow);
             r * w as usize + c
         };
-        let d2 = squared_edt(ow, oh, |k| self.is_source(self.seen[global(k)]));
+        let disc = self.slack_disc_rows();
+        let within = disc_dilation(ow, oh, &disc, |k| self.is_source(self.seen[global(k)]));
         let mut update = Update::default();
         for r in inner[1]..=inner[3] {
             for c in inner[0]..=inner[2] {
-                let k = (r - outer[1]) as usize * ow + (c - outer[0]) as usize;
-                let i = global(k);
-                let class = self.class_for(self.seen[i], d2[k]);
+                let (kc, kr) = ((c - outer[0]) as usize, (r - outer[1]) as usize);
+                let i = global(kr * ow + kc);
+                let class = self.class_for(self.seen[i], dilate::is_set(&within, ow, kc, kr));
                 update.record(self.class[i], class);
                 self.set_class(i, class);
             }

@@ -600,6 +600,9 @@ impl Map {
     /// `update_once` and `mark_dirty` for every cell, with the tile looked up only when the
     /// beam enters a new one (a beam crosses tens of cells of each tile; the lookup per cell was
     /// a good part of an insertion's cost). Cells outside the grid are skipped.
+    // Kept out of `insert_scan`: inlined, its ray loop's code came out with a tenth more
+    // instructions a cell whenever the code round it changed (room-8m, callgrind).
+    #[inline(never)]
     fn mark_free(&mut self, start: Cell, end: Cell, stamp: u32, miss: f32, clamp: f32) {
         if !(self.geometry.contains(start) && self.geometry.contains(end)) {
             // Not reached by insert_scan, which grows the grid round the sensor and the
