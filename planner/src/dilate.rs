@@ -58,7 +58,7 @@ pub fn disc_dilation(
         }
     }
     // The dilation runs past the row's end into its last word: not cells.
-    if width % 64 != 0 {
+    if !width.is_multiple_of(64) {
         let keep = (1u64 << (width % 64)) - 1;
         for r in 0..height {
             out[r * wpr + wpr - 1] &= keep;
@@ -132,7 +132,7 @@ mod tests {
                     prop_assert_eq!(is_set(&bits, w, c, r), d2[r * w + c] <= r2 + 1e-9, "({}, {})", c, r);
                 }
                 let last = bits[r * words_per_row(w) + words_per_row(w) - 1];
-                if w % 64 != 0 {
+                if !w.is_multiple_of(64) {
                     prop_assert_eq!(last >> (w % 64), 0, "bits past the row's end");
                 }
             }
