@@ -469,10 +469,16 @@ impl Occupancy {
         let disc = self.slack_disc_rows();
         let within = disc_dilation(w, h, &disc, |i| self.is_source(self.seen[i]));
         let mut update = Update::default();
-        for i in 0..w * h {
-            let class = self.class_for(self.seen[i], dilate::is_set(&within, w, i % w, i / w));
-            update.record(self.class[i], class);
-            self.set_class(i, class);
+        for r in 0..h {
+            for c in 0..w {
+                let i = r * w + c;
+                let class = self.class_for(self.seen[i], dilate::is_set(&within, w, c, r));
+                // A class that stays keeps its blocked bits: only the changes are written.
+                if class != self.class[i] {
+                    update.record(self.class[i], class);
+                    self.set_class(i, class);
+                }
+            }
         }
         self.components = OnceLock::new();
         update
@@ -654,8 +660,10 @@ impl Occupancy {
                 let (kc, kr) = ((c - outer[0]) as usize, (r - outer[1]) as usize);
                 let i = global(kr * ow + kc);
                 let class = self.class_for(self.seen[i], dilate::is_set(&within, ow, kc, kr));
-                update.record(self.class[i], class);
-                self.set_class(i, class);
+                if class != self.class[i] {
+                    update.record(self.class[i], class);
+                    self.set_class(i, class);
+                }
             }
         }
         update
