@@ -144,18 +144,12 @@ mod tests {
 
     #[test]
     fn floor_as_i32_is_floor_then_cast() {
+        // The edges: signed zeros and tiny negatives, both ends of i32, past them, infinities
+        // and NaN (the proptest below covers the values between).
         let cases = [
-            0.0,
             -0.0,
-            0.5,
-            -0.5,
-            1.0,
-            -1.0,
-            -3.0,
-            2.999_999_999_999,
-            -2.000_000_000_001,
-            1e-300,
             -1e-300,
+            -2.000_000_000_001,
             2_147_483_647.0,
             2_147_483_647.5,
             -2_147_483_647.5,

@@ -224,21 +224,9 @@ pub fn top_level(grid: &ScoreGrid, window: &SearchWindow) -> u32 {
 
 /// Branch and bound over the window; the same optimum as
 /// [`crate::brute_force::brute_force_match`]. `max_level` caps the pyramid level of the roots
-/// (`None`: [`top_level`]).
+/// (`None`: [`top_level`]); `start` is a candidate already scored to start from (see
+/// [`Only::start`]), which leaves the optimum as it is.
 pub fn fast_match(
-    grid: &ScoreGrid,
-    points: &[Point2<f64>],
-    guess: &Pose2,
-    window: &SearchWindow,
-    penalty: &Penalty,
-    max_level: Option<u32>,
-) -> WindowOptimum {
-    fast_match_from(grid, points, guess, window, penalty, max_level, None)
-}
-
-/// [`fast_match`] started from a candidate already scored (see [`Only::start`]): the same
-/// optimum.
-pub fn fast_match_from(
     grid: &ScoreGrid,
     points: &[Point2<f64>],
     guess: &Pose2,
@@ -602,7 +590,7 @@ mod tests {
             };
             let guess = Pose2::new(gx - 0.3, gy - 0.25, gt);
             let brute = brute_force_match(&grid, &points, &guess, &window, &penalty);
-            let fast = fast_match(&grid, &points, &guess, &window, &penalty, None);
+            let fast = fast_match(&grid, &points, &guess, &window, &penalty, None, None);
             prop_assert_eq!((fast.score, fast.z), (brute.score, brute.z));
             // With a threshold: the same optimum when it reaches it, none when it does not.
             let min = brute.score.saturating_sub(3) + (gx * 7.0) as u32;
@@ -665,8 +653,8 @@ mod tests {
                 angular_steps: angular_steps / 2,
                 ..window
             };
-            let inner = fast_match(&grid, &points, &guess, &small, &penalty, None);
-            let from = fast_match_from(
+            let inner = fast_match(&grid, &points, &guess, &small, &penalty, None, None);
+            let from = fast_match(
                 &grid, &points, &guess, &window, &penalty, None, Some((inner.z, inner.score)),
             );
             prop_assert_eq!((from.score, from.z), (brute.score, brute.z));
@@ -679,7 +667,7 @@ mod tests {
             prop_assert_eq!(found, Some((brute.score, brute.z)));
             // And with every possible cap on the pyramid.
             for cap in 0..=levels {
-                let f = fast_match(&grid, &points, &guess, &window, &penalty, Some(cap));
+                let f = fast_match(&grid, &points, &guess, &window, &penalty, Some(cap), None);
                 prop_assert_eq!((f.score, f.z), (brute.score, brute.z), "cap {}", cap);
             }
         }
@@ -703,6 +691,7 @@ mod tests {
                 &Pose2::new(0.15, 0.15, 0.0),
                 &w,
                 &Penalty::default(),
+                None,
                 None,
             );
             assert_eq!((f.score, f.z), (0, WindowIndex::default()));

@@ -4,7 +4,7 @@
 //! refines the winner below one cell.
 
 use crate::brute_force::{WindowOptimum, brute_force_match};
-use crate::fast::fast_match_from;
+use crate::fast::fast_match;
 use crate::refine::{refine, refine_with_outcome};
 use crate::{MatcherKind, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
 use odoless_robot::Pose2;
@@ -56,28 +56,16 @@ pub fn match_in_window(
     window: &SearchWindow,
     params: &SlamParams,
 ) -> MatchResult {
-    match_with_prior(grid, points, guess, window, params, 0.0)
+    match_with_prior(grid, points, guess, window, params, 0.0, None)
 }
 
 /// Matches in an explicit window with the motion prior of `params`
 /// (`prior_translation_weight`, `prior_rotation_weight`) around `guess`, scaled by
 /// `prior_scale` (0: none, 1: as given): the optimum maximises the fit less the prior's cost.
+/// `start`, a smaller window's match around the same `guess` with the same points and angle
+/// step, is one of this window's candidates: the fast matcher starts from it and prunes sooner
+/// (the same optimum; the brute force scores every candidate anyway).
 pub fn match_with_prior(
-    grid: &ScoreGrid,
-    points: &[Point2<f64>],
-    guess: Pose2,
-    window: &SearchWindow,
-    params: &SlamParams,
-    prior_scale: f64,
-) -> MatchResult {
-    match_with_prior_from(grid, points, guess, window, params, prior_scale, None)
-}
-
-/// [`match_with_prior`] where a smaller window's match `start`, around the same `guess` with
-/// the same points and angle step, is one of this window's candidates: the fast matcher
-/// starts from it and prunes sooner (the same optimum; the brute force scores every candidate
-/// anyway).
-pub fn match_with_prior_from(
     grid: &ScoreGrid,
     points: &[Point2<f64>],
     guess: Pose2,
@@ -96,7 +84,7 @@ pub fn match_with_prior_from(
     );
     let opt: WindowOptimum = match params.matcher {
         MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window, &penalty),
-        MatcherKind::Fast => fast_match_from(
+        MatcherKind::Fast => fast_match(
             grid,
             points,
             &guess,
@@ -310,7 +298,7 @@ mod tests {
                 unsettled += 1;
                 continue;
             };
-            let w = match_with_prior(&grid, &pts, guess, &first, &params, 1.0);
+            let w = match_with_prior(&grid, &pts, guess, &first, &params, 1.0, None);
             let (tm, td) = (
                 t.pose.distance_m(&truth),
                 t.pose.heading_error_rad(&truth).to_degrees(),
@@ -415,6 +403,7 @@ mod tests {
                 ..params.clone()
             },
             1.0,
+            None,
         );
         let along = |p: &Pose2| (p.x() - truth.x()).abs();
         eprintln!(

@@ -5,9 +5,7 @@ use crate::filter::{BeamDirections, ScanPoint, filter_scan_with};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
 use crate::loop_closure_worker::{Closer, KeyframeData};
-use crate::matcher::{
-    MatchResult, match_in_window, match_with_prior, match_with_prior_from, track,
-};
+use crate::matcher::{MatchResult, match_in_window, match_with_prior, track};
 use crate::motion::Velocity;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
@@ -296,7 +294,7 @@ impl Slam {
             let first_match = SearchWindow::first_from_params(&self.params)
                 .filter(|_| tracked.is_none())
                 .map(|first| {
-                    let f = match_with_prior(grid, &sparse, guess, &first, &self.params, 1.0);
+                    let f = match_with_prior(grid, &sparse, guess, &first, &self.params, 1.0, None);
                     estimate.lookups += f.lookups;
                     f
                 });
@@ -320,7 +318,7 @@ impl Slam {
                     self.params.resolution_m,
                 );
                 let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
-                let c = match_with_prior(grid, &sparse, centre, &check, &self.params, 1.0);
+                let c = match_with_prior(grid, &sparse, centre, &check, &self.params, 1.0, None);
                 estimate.lookups += c.lookups;
                 c.window_pose.distance_m(&f.window_pose) <= 1.5 * self.params.resolution_m
                     && c.window_pose.heading_error_rad(&f.window_pose)
@@ -331,8 +329,7 @@ impl Slam {
                 // The first window lies inside the normal one, around the same prediction:
                 // its optimum is one of the normal window's candidates to start from.
                 let start = first_match.as_ref();
-                let m =
-                    match_with_prior_from(grid, &sparse, guess, &window, &self.params, 1.0, start);
+                let m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0, start);
                 estimate.lookups += m.lookups;
                 m
             });
@@ -348,7 +345,7 @@ impl Slam {
             // 7. Gate; when the normal window fails, search the wide one.
             if self.params.relocalise && self.gate(&m).is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
-                let w = match_with_prior(grid, &sparse, guess, &wide, &self.params, 1.0);
+                let w = match_with_prior(grid, &sparse, guess, &wide, &self.params, 1.0, None);
                 estimate.lookups += w.lookups;
                 estimate.relocalised = true;
                 // An optimum on the normal window's border with a good fit is kept unless the

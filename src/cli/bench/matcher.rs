@@ -335,7 +335,7 @@ pub fn run(args: &MatcherBenchArgs) -> anyhow::Result<()> {
             let r = if v.brute {
                 brute_force_match(grid, &pts, &centre, window, &Penalty::default())
             } else {
-                fast_match(grid, &pts, &centre, window, &Penalty::default(), None)
+                fast_match(grid, &pts, &centre, window, &Penalty::default(), None, None)
             };
             f.ms.push(t.elapsed().as_secs_f64() * 1e3);
             f.lookups.push(r.lookups as f64);
