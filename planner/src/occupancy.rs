@@ -218,7 +218,12 @@ impl Occupancy {
             )));
         }
         let radius2_cells = radius_cells * radius_cells;
-        let disc_rows = disc_rows(radius_cells.floor() as i32, radius2_cells);
+        // Out to every cell whose squared distance passes `class_for`'s test, the slack
+        // included: floor(radius) alone leaves out, where the radius is a hair below a whole
+        // number of cells (0.17 m / 0.01 m = 16.999…), the cells at that number which a full
+        // recomputation holds, and additions and recomputations disagreed there.
+        let reach = (radius2_cells + RADIUS_SLACK).sqrt().floor() as i32;
+        let disc_rows = disc_rows(reach, radius2_cells);
         let n = geometry.len();
         Ok(Self {
             geometry,
@@ -452,22 +457,11 @@ impl Occupancy {
         }
     }
 
-    /// The disc the full recomputations dilate the sources by: every cell whose squared
-    /// distance passes [`Self::class_for`]'s test, the slack included. (`disc_rows`, which
-    /// the additions use, reaches `floor(radius)` cells only: where the radius is a hair below
-    /// a whole number of cells, 0.16 m / 0.01 m = 15.999…, it leaves out the cells at the whole
-    /// number that this disc holds.)
-    fn slack_disc_rows(&self) -> Vec<(i32, i32)> {
-        let reach = (self.radius2_cells + RADIUS_SLACK).sqrt().floor() as i32;
-        disc_rows(reach, self.radius2_cells)
-    }
-
     /// Recomputes every class from what was observed (the sources dilated by the disc, as an
     /// exact distance transform within the radius would have it).
     fn rebuild(&mut self) -> Update {
         let (w, h) = (self.geometry.width as usize, self.geometry.height as usize);
-        let disc = self.slack_disc_rows();
-        let within = disc_dilation(w, h, &disc, |i| self.is_source(self.seen[i]));
+        let within = disc_dilation(w, h, &self.disc_rows, |i| self.is_source(self.seen[i]));
         let mut update = Update::default();
         for r in 0..h {
             for c in 0..w {
@@ -652,8 +646,9 @@ impl Occupancy {
             let (c, r) = (outer[0] as usize + k % ow, outer[1] as usize + k / ow);
             r * w as usize + c
         };
-        let disc = self.slack_disc_rows();
-        let within = disc_dilation(ow, oh, &disc, |k| self.is_source(self.seen[global(k)]));
+        let within = disc_dilation(ow, oh, &self.disc_rows, |k| {
+            self.is_source(self.seen[global(k)])
+        });
         let mut update = Update::default();
         for r in inner[1]..=inner[3] {
             for c in inner[0]..=inner[2] {
@@ -773,7 +768,9 @@ mod tests {
         /// ever adds blocked cells.
         #[test]
         fn inflation_is_exact_and_only_adds(
-            w in 5u32..30, h in 5u32..30, r_m in 0.0..0.06f64,
+            w in 5u32..30, h in 5u32..30,
+            // The robot's default, 0.15 + 0.02 m, is a hair below 17 cells.
+            r_m in prop_oneof![0.0..0.06f64, Just(0.15 + 0.02)],
             pts in proptest::collection::vec((0.0..0.3f64, 0.0..0.3f64), 0..12),
         ) {
             let g = geom(w, h);
@@ -790,7 +787,10 @@ mod tests {
         /// Incremental updates give exactly the matrix a full rebuild gives.
         #[test]
         fn incremental_equals_rebuild(
-            w in 5u32..40, h in 5u32..40, r_m in 0.0..0.08f64, unknown_blocked: bool,
+            w in 5u32..40, h in 5u32..40,
+            // The robot's default, 0.15 + 0.02 m, is a hair below 17 cells.
+            r_m in prop_oneof![0.0..0.08f64, Just(0.15 + 0.02)],
+            unknown_blocked: bool,
             first in proptest::collection::vec((0.0..0.4f64, 0.0..0.4f64), 0..10),
             later in proptest::collection::vec((0.0..0.4f64, 0.0..0.4f64), 0..10),
             observed in proptest::collection::vec((0i32..40, 0i32..40), 0..60),
