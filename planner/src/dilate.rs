@@ -4,6 +4,26 @@
 //! fraction of an exact distance transform over the same cells (an 8 m room at 1 cm: some
 //! 170 M instructions each time the matrix was read again from the map).
 
+/// Slack on the squared radius so that a cell exactly at the radius counts as inside.
+pub const RADIUS_SLACK: f64 = 1e-9;
+
+/// The cells within the squared radius `radius2_cells` (cells², [`RADIUS_SLACK`] included) of
+/// a cell, row by row: `(dr, half)` for the cells `(−half..=half, dr)`, each row at most once.
+/// It reaches every cell whose squared distance passes the test: floor(radius) alone leaves
+/// out, where the radius is a hair below a whole number of cells (0.17 m / 0.01 m = 16.999…),
+/// the cells at that number.
+pub fn disc_rows(radius2_cells: f64) -> Vec<(i32, i32)> {
+    let reach = (radius2_cells + RADIUS_SLACK).sqrt().floor() as i32;
+    (-reach..=reach)
+        .filter_map(|dr| {
+            (0..=reach)
+                .rev()
+                .find(|dc| f64::from(dc * dc + dr * dr) <= radius2_cells + RADIUS_SLACK)
+                .map(|half| (dr, half))
+        })
+        .collect()
+}
+
 /// The cells within the disc of a source, row-major in rows of `words_per_row(width)` words
 /// (bit `c % 64` of word `r · words_per_row + c / 64` for cell (`c`, `r`)); bits past `width`
 /// are 0. `disc_rows` holds the disc as `(dr, half)` rows (cells `−half..=half` in row `dr`,
@@ -84,20 +104,6 @@ mod tests {
     use crate::edt::squared_edt;
     use proptest::prelude::*;
 
-    /// The disc of squared radius `r2` as `(dr, half)` rows, as the occupancy matrix builds it
-    /// for its full recomputations (the slack of its test included).
-    fn disc(r2: f64) -> Vec<(i32, i32)> {
-        let reach = (r2 + 1e-9).sqrt().floor() as i32;
-        (-reach..=reach)
-            .filter_map(|dr| {
-                (0..=reach)
-                    .rev()
-                    .find(|dc| f64::from(dc * dc + dr * dr) <= r2 + 1e-9)
-                    .map(|half| (dr, half))
-            })
-            .collect()
-    }
-
     proptest! {
         /// A cell is set exactly where the distance transform puts a source within the
         /// radius: across word boundaries, at the grid's edges, with no source at all.
@@ -125,11 +131,11 @@ mod tests {
                 })
                 .collect();
             let r2 = radius * radius;
-            let bits = disc_dilation(w, h, &disc(r2), |i| sources[i]);
+            let bits = disc_dilation(w, h, &disc_rows(r2), |i| sources[i]);
             let d2 = squared_edt(w, h, |i| sources[i]);
             for r in 0..h {
                 for c in 0..w {
-                    prop_assert_eq!(is_set(&bits, w, c, r), d2[r * w + c] <= r2 + 1e-9, "({}, {})", c, r);
+                    prop_assert_eq!(is_set(&bits, w, c, r), d2[r * w + c] <= r2 + RADIUS_SLACK, "({}, {})", c, r);
                 }
                 let last = bits[r * words_per_row(w) + words_per_row(w) - 1];
                 if !w.is_multiple_of(64) {

@@ -153,24 +153,6 @@ const MAX_CELLS: usize = 1 << 27;
 /// The side of the blocks [`Occupancy::set_obstacles`] recomputes a window for, cells.
 const SET_BLOCK: usize = 64;
 
-/// Slack on the squared radius so that a cell exactly at the radius counts as inside.
-const RADIUS_SLACK: f64 = 1e-9;
-
-/// The cells within the squared radius `radius2_cells` of a cell, row by row, up to `reach`
-/// cells away: `(dr, half)` for the cells `(−half..=half, dr)`. Row dr holds the cells
-/// |dc| ≤ half with dc² + dr² within the radius: the largest such dc, found from the reach
-/// down with the same test a cell-by-cell scan makes.
-fn disc_rows(reach: i32, radius2_cells: f64) -> Vec<(i32, i32)> {
-    (-reach..=reach)
-        .filter_map(|dr| {
-            (0..=reach)
-                .rev()
-                .find(|dc| f64::from(dc * dc + dr * dr) <= radius2_cells + RADIUS_SLACK)
-                .map(|half| (dr, half))
-        })
-        .collect()
-}
-
 impl Occupancy {
     /// An empty matrix: every cell never observed, hence free (or [`CellClass::Unknown`] when
     /// `unknown_blocked`). `inflation_m` is the safety-zone radius, metres.
@@ -218,12 +200,7 @@ impl Occupancy {
             )));
         }
         let radius2_cells = radius_cells * radius_cells;
-        // Out to every cell whose squared distance passes `class_for`'s test, the slack
-        // included: floor(radius) alone leaves out, where the radius is a hair below a whole
-        // number of cells (0.17 m / 0.01 m = 16.999…), the cells at that number which a full
-        // recomputation holds, and additions and recomputations disagreed there.
-        let reach = (radius2_cells + RADIUS_SLACK).sqrt().floor() as i32;
-        let disc_rows = disc_rows(reach, radius2_cells);
+        let disc_rows = dilate::disc_rows(radius2_cells);
         let n = geometry.len();
         Ok(Self {
             geometry,

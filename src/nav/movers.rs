@@ -96,16 +96,7 @@ impl Beams {
         scan: &'a Scan,
         spec: &'a LaserSpec,
     ) -> impl Iterator<Item = ((f64, f64), f64)> + 'a {
-        scan.ranges_mm
-            .iter()
-            .enumerate()
-            .filter(move |(_, mm)| **mm >= spec.dmin_mm)
-            .map(move |(i, mm)| {
-                (
-                    self.directions.of(spec, scan.step(i)),
-                    f64::from(*mm) / 1000.0,
-                )
-            })
+        self.indexed(scan, spec).map(|(_, sc, r)| (sc, r))
     }
 
     /// The returns of `scan`: (index in `ranges_mm`, point in the sensor frame).
@@ -114,15 +105,23 @@ impl Beams {
         scan: &'a Scan,
         spec: &'a LaserSpec,
     ) -> impl Iterator<Item = (usize, f64, Point2<f64>)> + 'a {
+        self.indexed(scan, spec)
+            .map(|(i, (s, c), r)| (i, r, Point2::new(r * c, r * s)))
+    }
+
+    /// The returns of `scan`: (index in `ranges_mm`, (sin, cos) of the step's angle, range m).
+    fn indexed<'a>(
+        &'a self,
+        scan: &'a Scan,
+        spec: &'a LaserSpec,
+    ) -> impl Iterator<Item = (usize, (f64, f64), f64)> + 'a {
         scan.ranges_mm
             .iter()
             .enumerate()
             .filter(move |(_, mm)| **mm >= spec.dmin_mm)
             .map(move |(i, mm)| {
-                let step = scan.step(i);
-                let (s, c) = self.directions.of(spec, step);
-                let r = f64::from(*mm) / 1000.0;
-                (i, r, Point2::new(r * c, r * s))
+                let sc = self.directions.of(spec, scan.step(i));
+                (i, sc, f64::from(*mm) / 1000.0)
             })
     }
 }
