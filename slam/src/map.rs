@@ -103,6 +103,10 @@ struct Tile {
 struct Dirty {
     /// Everything (the grid was re-laid).
     all: bool,
+    /// The grid's extent before it grew, in the cells of its extent now, when it grew once
+    /// with nothing changed before (see [`Map::take_growth`]); the rectangles hold what
+    /// changed after.
+    grown_from: Option<CellRect>,
     /// Per tile slot, the rectangle of its changed cells.
     rects: Vec<Option<CellRect>>,
     /// The slots with a rectangle, in the order they were first marked.
@@ -483,6 +487,7 @@ impl Map {
     /// them: a rectangle of every cell a scan touched would be the whole room each time.
     pub fn take_dirty(&mut self) -> Vec<CellRect> {
         let d = &mut self.dirty;
+        d.grown_from = None;
         if std::mem::take(&mut d.all) {
             for slot in d.slots.drain(..) {
                 d.rects[slot] = None;
@@ -503,6 +508,23 @@ impl Map {
             .drain(..)
             .filter_map(|slot| d.rects[slot].take())
             .collect()
+    }
+
+    /// Where the grid lay before it grew, in grid cells of its extent now, when it grew once
+    /// since the last [`Self::take_dirty`] and nothing had changed before: then the cells
+    /// outside that rectangle hold nothing but what [`Self::take_dirty`] names (unknown
+    /// cells are not occupied), and a reader that was up to date over the old extent need
+    /// only look at those and at the old extent's border. `None` after any other growth,
+    /// which [`Self::take_dirty`] reports as everything. Call before
+    /// [`Self::take_dirty`], which clears it.
+    pub fn take_growth(&mut self) -> Option<CellRect> {
+        self.dirty.grown_from.take()
+    }
+
+    /// Whether [`Self::take_growth`] would name the old extent (tests).
+    #[cfg(test)]
+    pub(crate) fn take_growth_peek(&self) -> bool {
+        self.dirty.grown_from.is_some()
     }
 
     /// The cells the last scan written fell in, its returns' and its surfaces' (grid cells,
@@ -722,6 +744,7 @@ impl Map {
     /// Re-lays the grid to cover the current-grid cells `min ..= max`, keeping every value:
     /// the tiles stay where they are on the lattice, only their slots in the index move.
     fn resize(&mut self, min: Cell, max: Cell) {
+        let old = self.geometry;
         let res = self.geometry.resolution_m;
         let offset = Cell::new(self.offset.ix + min.ix, self.offset.iy + min.iy);
         let geometry = GridGeometry {
@@ -760,8 +783,21 @@ impl Map {
             offset.iy.rem_euclid(TILE) as usize,
         );
         self.cells_width = (geometry.len(), geometry.width as usize);
+        // Growth that follows a reader's catching up (nothing dirty) keeps the changes
+        // apart from the old extent; any other is everything.
+        let clean =
+            !self.dirty.all && self.dirty.slots.is_empty() && self.dirty.grown_from.is_none();
+        let unknown_is_free = 0.0 <= self.occupied_above;
+        let grown_from = (clean && unknown_is_free && !old.is_empty()).then(|| CellRect {
+            min: Cell::new(-min.ix, -min.iy),
+            max: Cell::new(
+                -min.ix + old.width as i32 - 1,
+                -min.iy + old.height as i32 - 1,
+            ),
+        });
         self.dirty = Dirty {
-            all: true,
+            all: grown_from.is_none(),
+            grown_from,
             rects: vec![None; self.tiles.len()],
             slots: Vec::new(),
         };

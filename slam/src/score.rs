@@ -200,16 +200,19 @@ impl<T: Copy + Default + PartialEq> Plane<T> {
         }
     }
 
-    /// The plane re-laid from `old` onto `new` (a grid that holds the old one). The tiles keep
-    /// their places on the lattice and their values; a dense plane is replaced by zeros (the
-    /// caller recomputes the whole grid after growth).
+    /// The plane re-laid from `old` onto `new` (a grid that holds the old one), every cell
+    /// keeping its value: tiles keep their places on the lattice, a dense plane's rows are
+    /// copied to where its cells lie in the new grid (dense or tiled). A cell the new grid
+    /// does not hold (only if the grid shrank) is dropped: the caller recomputes then.
     fn relaid(self, old: &Lattice, new: &Lattice, dense: bool) -> Self {
-        let Plane::Tiled(tiles) = self else {
-            return Self::zeros(new, dense);
+        let tiles = match self {
+            Plane::Tiled(tiles) if !dense => tiles,
+            source => {
+                let mut out = Self::zeros(new, dense);
+                source.copy_into(old, &mut out, new);
+                return out;
+            }
         };
-        if dense {
-            return Self::zeros(new, dense);
-        }
         let mut slots: Vec<Option<Tile<T>>> =
             std::iter::repeat_with(|| None).take(new.slots()).collect();
         let (from, to) = (old.tile_min(), new.tile_min());
@@ -217,13 +220,68 @@ impl<T: Copy + Default + PartialEq> Plane<T> {
             let Some(tile) = tile else { continue };
             let tx = from.ix + (k & ((1 << old.stride_bits) - 1)) as i32 - to.ix;
             let ty = from.iy + (k >> old.stride_bits) as i32 - to.iy;
-            // A tile outside the new grid (only if the grid shrank) holds nothing the
-            // recomputation will not rewrite: dropped.
             if (0..new.cols as i32).contains(&tx) && (0..new.rows as i32).contains(&ty) {
                 slots[new.slot_of(tx as usize, ty as usize)] = Some(tile);
             }
         }
         Plane::Tiled(slots)
+    }
+
+    /// Copies every cell of this plane (over `from`) to the same cell of `to` (over
+    /// `lattice`, zeros), a row at a time and within a row a tile at a time; cells outside
+    /// `lattice`'s grid are left out, and tiles that would read only zeros unallocated.
+    fn copy_into(&self, from: &Lattice, to: &mut Self, lattice: &Lattice) {
+        // The grid's cell (0, 0) of `from` in `lattice`'s grid cells.
+        let (dx, dy) = (
+            from.offset.ix - lattice.offset.ix,
+            from.offset.iy - lattice.offset.iy,
+        );
+        // The columns of `from` that land in `lattice`'s grid.
+        let x0 = (-dx).max(0) as usize;
+        let x1 = (from.width as i32).min(lattice.width as i32 - dx).max(0) as usize;
+        if x0 >= x1 {
+            return;
+        }
+        let mut row = vec![T::default(); from.width];
+        for iy in 0..from.height {
+            let ty = iy as i32 + dy;
+            if !(0..lattice.height as i32).contains(&ty) {
+                continue;
+            }
+            let ty = ty as usize;
+            let src: &[T] = match self {
+                Plane::Dense(v) => &v[iy * from.width..(iy + 1) * from.width],
+                Plane::Tiled(_) => {
+                    for (ix, cell) in row.iter_mut().enumerate().take(x1).skip(x0) {
+                        *cell = self.at(from, ix, iy);
+                    }
+                    &row
+                }
+            };
+            let tx0 = (x0 as i32 + dx) as usize;
+            match to {
+                Plane::Dense(v) => {
+                    let at = ty * lattice.width + tx0;
+                    v[at..at + x1 - x0].copy_from_slice(&src[x0..x1]);
+                }
+                Plane::Tiled(tiles) => {
+                    // Runs of the row within one tile of the target lattice.
+                    let y = ty + lattice.shift.1;
+                    let mut ix = x0;
+                    while ix < x1 {
+                        let x = (ix as i32 + dx) as usize + lattice.shift.0;
+                        let n = (TILE - (x & TILE_MASK)).min(x1 - ix);
+                        let run = &src[ix..ix + n];
+                        if run.iter().any(|&v| v != T::default()) {
+                            let i = Lattice::local(x, y);
+                            tiles[lattice.slot(x, y)].get_or_insert_with(zeroed_tile)[i..i + n]
+                                .copy_from_slice(run);
+                        }
+                        ix += n;
+                    }
+                }
+            }
+        }
     }
 
     /// The value of grid cell (`ix`, `iy`), which must lie inside the grid.
@@ -491,30 +549,52 @@ impl ScoreGrid {
     /// Brings the grid up to date with `map` after inserts: only around the cells whose
     /// occupancy changed (and what depends on them) is recomputed, unless the map grew.
     pub fn update(&mut self, map: &mut Map) {
+        let grown_from = map.take_growth();
         let dirty = map.take_dirty();
-        if dirty.is_empty() {
-            return;
-        }
-        let (geometry, offset) = (*map.geometry(), map.lattice_offset());
-        if geometry != self.geometry || offset != self.lattice.offset {
-            self.relayout(geometry, offset);
-            if let Some(all) = self.lattice.all() {
-                self.recompute(map, &[all]);
-            }
+        if dirty.is_empty() && grown_from.is_none() {
             return;
         }
         let reach = self.kernel.reach;
+        let (geometry, offset) = (*map.geometry(), map.lattice_offset());
+        let mut border = Vec::new();
+        if geometry != self.geometry || offset != self.lattice.offset {
+            // After growth the grid need only be recomputed where it changed and along the
+            // border of what it covered, if it covered exactly the map's old extent: outside
+            // that extent the map holds nothing but the changes, and the cells inside read
+            // nothing outside it but those (level 0 within the kernel's reach, the pyramid
+            // within its blocks, which the recomputation of the border's ring reaches).
+            let was = (self.geometry, self.lattice.offset);
+            let old = grown_from.filter(|o| {
+                was.0.width as i32 == o.max.ix - o.min.ix + 1
+                    && was.0.height as i32 == o.max.iy - o.min.iy + 1
+                    && was.1 == Cell::new(offset.ix + o.min.ix, offset.iy + o.min.iy)
+            });
+            self.relayout(geometry, offset);
+            match old {
+                // At least one cell wide: the pyramid's blocks of the cells just outside
+                // the old extent's low sides reach into it, whatever the kernel's reach.
+                Some(o) => border = ring(&o, reach.max(1)),
+                None => {
+                    if let Some(all) = self.lattice.all() {
+                        self.recompute(map, &[all]);
+                    }
+                    return;
+                }
+            }
+        }
         let rects = merged(
             dirty
                 .iter()
-                .filter_map(|d| d.expanded(reach, reach).clipped(&self.geometry)),
+                .map(|d| d.expanded(reach, reach))
+                .chain(border)
+                .filter_map(|r| r.clipped(&self.geometry)),
         );
         self.recompute(map, &rects);
     }
 
     /// Lays the grid out over `geometry` (the map's cell (0, 0) at `offset` on the lattice),
-    /// dense or tiled by its size. Tiles keep their values (no cell moves); the caller
-    /// recomputes the grid.
+    /// dense or tiled by its size. Every cell keeps its value (no cell moves); the caller
+    /// recomputes what changed.
     fn relayout(&mut self, geometry: GridGeometry, offset: Cell) {
         let (old, new) = (self.lattice, Lattice::new(&geometry, offset));
         let cell_bytes = self.levels.len() * size_of::<u8>() + self.quads.len() * size_of::<u32>();
@@ -992,6 +1072,21 @@ fn kernel(params: &SlamParams) -> (Vec<(i32, i32, u8)>, u8) {
 /// `rects` with every pair whose bounding rectangle is no larger than the two together
 /// replaced by it, until no such pair is left: a cover of the same cells in which no cell is
 /// counted much more than once, and no large empty area is added.
+/// The cells outside `r` within `reach` of it (corners included), as up to four rectangles.
+fn ring(r: &CellRect, reach: i32) -> Vec<CellRect> {
+    let rect = |x0, y0, x1, y1| CellRect {
+        min: Cell::new(x0, y0),
+        max: Cell::new(x1, y1),
+    };
+    let (lo, hi) = (r.min, r.max);
+    vec![
+        rect(lo.ix - reach, lo.iy - reach, lo.ix - 1, hi.iy + reach),
+        rect(hi.ix + 1, lo.iy - reach, hi.ix + reach, hi.iy + reach),
+        rect(lo.ix, lo.iy - reach, hi.ix, lo.iy - 1),
+        rect(lo.ix, hi.iy + 1, hi.ix, hi.iy + reach),
+    ]
+}
+
 fn merged(rects: impl Iterator<Item = CellRect>) -> Vec<CellRect> {
     let area =
         |r: &CellRect| i64::from(r.max.ix - r.min.ix + 1) * i64::from(r.max.iy - r.min.iy + 1);
@@ -1115,6 +1210,65 @@ mod tests {
                 let fresh = ScoreGrid::build_in(&map, &p, Layout::Dense);
                 assert_same(&grid, &fresh, &format!("{score:?} {layout:?}"));
             }
+        }
+    }
+
+    /// A grid kept up to date while its map grows, scan by scan, in every direction and from
+    /// a few tiles past the dense limit (the automatic layout turns tiled on the way), reads
+    /// after each growth what a grid built afresh reads: only the changes and the border of
+    /// the old extent are recomputed, every other cell keeps its value through the re-layout.
+    #[test]
+    fn growth_recomputes_only_the_changes_and_equals_a_rebuild() {
+        let p = SlamParams {
+            map_kind: MapKind::LogOdds,
+            resolution_m: 0.02,
+            ..params(ScoreKind::Likelihood)
+        };
+        let ring = |r: f64, n: usize| -> Vec<Point2<f64>> {
+            (0..n)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / n as f64;
+                    Point2::new(r * a.cos(), r * a.sin())
+                })
+                .collect()
+        };
+        for layout in [Layout::Auto, Layout::Dense, Layout::Tiled] {
+            let mut map = Map::new(&p);
+            map.insert(&Pose2::identity(), &ring(0.5, 400));
+            let mut grid = ScoreGrid::build_in(&map, &p, layout);
+            map.take_dirty();
+            let mut was_dense = !grid.is_tiled();
+            let mut grew = 0;
+            // Each scan farther out, from poses off the centre: the map grows every time,
+            // towards both sides of both axes in turn.
+            for k in 1..8 {
+                let r = 0.4 * 1.5f64.powi(k);
+                let pose = Pose2::new(0.2 * f64::from(k % 3), -0.1 * f64::from(k % 2), 0.1);
+                let before = *map.geometry();
+                map.insert(&pose, &ring(r, 3000));
+                if *map.geometry() != before {
+                    assert!(map.take_growth_peek(), "scan {k}: growth after an update");
+                    grew += 1;
+                }
+                grid.update(&mut map);
+                let fresh = ScoreGrid::build_in(&map, &p, Layout::Dense);
+                assert_same(&grid, &fresh, &format!("{layout:?} after scan {k}"));
+                if layout == Layout::Auto && was_dense && grid.is_tiled() {
+                    was_dense = false;
+                }
+            }
+            assert!(grew >= 5, "the map grew at {grew} of 7 scans");
+            if layout == Layout::Auto {
+                assert!(!was_dense, "the automatic layout went from dense to tiled");
+            }
+            // Growth with changes pending (two scans between updates) takes the full path,
+            // and equals a rebuild too.
+            map.insert(&Pose2::new(0.3, 0.3, 0.0), &ring(7.0, 3000));
+            map.insert(&Pose2::new(-0.3, 0.3, 0.0), &ring(9.0, 3000));
+            assert!(!map.take_growth_peek());
+            grid.update(&mut map);
+            let fresh = ScoreGrid::build_in(&map, &p, Layout::Dense);
+            assert_same(&grid, &fresh, &format!("{layout:?} after two scans"));
         }
     }
 
