@@ -36,8 +36,17 @@ fn score(replay: &Replay, traj: &[StampedPose]) -> (Vec<usize>, f64) {
 }
 
 fn replay(sets: &[&str]) -> Replay {
+    replay_of(&seattle(), sets)
+}
+
+fn replay_of(log: &Path, sets: &[&str]) -> Replay {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    replay_log(&seattle(), &sets, false, |_, _| {}).unwrap().0
+    replay_log(log, &sets, false, |_, _| {}).unwrap().0
+}
+
+fn carmen(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("../shared/data/carmen/{name}-corrected.log.gz"))
 }
 
 /// The previous CARMEN front end: the window (±1.6 m, ±80°) around the last pose, the best
@@ -94,4 +103,54 @@ fn the_loop_closure_worker_ends_where_the_inline_loop_closure_does() {
     for (i, (p, q)) in a.iter().zip(&b).enumerate() {
         assert_eq!(p.pose, q.pose, "scan {i}");
     }
+}
+
+/// Intel: where the robot starts off after turning in place (scans 107 and 108), the small
+/// window around the prediction (no motion) held a local optimum a step short of the truth
+/// that fitted as well as the recent matches, and it stood. Verified along the normal
+/// window's translations, a place that pins the scan (no ridge) is found a step on and taken.
+#[test]
+fn intel_starts_off_after_its_turns_where_the_first_window_stopped_a_step_short() {
+    let log = carmen("intel");
+    let off = replay_of(&log, &["slam.first_window_verify_ridge_ratio=0"]);
+    let (old_steps, _) = score(&off, &estimated_local(&off));
+    eprintln!("without the verification: catastrophic steps {old_steps:?}");
+    for s in [107, 108] {
+        assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
+    }
+    let new = replay_of(&log, &[]);
+    let (steps, _) = score(&new, &estimated_local(&new));
+    eprintln!(
+        "defaults: catastrophic steps {steps:?}, {} first-window answers overruled",
+        new.report.first_window_overruled_scans
+    );
+    for s in [107, 108] {
+        assert!(!steps.contains(&s), "{s} in {steps:?}");
+    }
+    assert!(new.report.first_window_overruled_scans > 0);
+}
+
+/// The infinite corridor: at scans 298–299 and 697–698 the submap match slipped along the
+/// corridor to a place that the last inserted scan, matched alone, does not share; the submap
+/// fits the last scan's place clearly better (a local optimum the small window held on to),
+/// and the match moves there.
+#[test]
+fn infinite_corridor_slips_that_the_last_scan_points_back_from() {
+    let log = carmen("infinite-corridor");
+    let off = replay_of(&log, &["slam.last_scan_check_margin=0"]);
+    let (old_steps, _) = score(&off, &estimated_local(&off));
+    eprintln!("without the last scan's opinion: catastrophic steps {old_steps:?}");
+    for s in [298, 697] {
+        assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
+    }
+    let new = replay_of(&log, &[]);
+    let (steps, _) = score(&new, &estimated_local(&new));
+    eprintln!(
+        "defaults: catastrophic steps {steps:?}, {} scans moved by the last scan",
+        new.report.moved_by_last_scan
+    );
+    for s in [298, 299, 697, 698] {
+        assert!(!steps.contains(&s), "{s} in {steps:?}");
+    }
+    assert!(new.report.moved_by_last_scan > 0);
 }

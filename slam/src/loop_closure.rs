@@ -11,12 +11,12 @@
 //! Everything here is a function of the scans and their order: no clock, no threads, so the
 //! same log gives the same map.
 
-use crate::brute_force::brute_force_match;
 use crate::fast::{Exclusion, Only, Prepared};
 use crate::pose_graph::{
     Edge, OptimiseReport, PoseGraph, PoseGraphError, PoseGraphParams, RobustLoss,
 };
 use crate::refine::refine;
+use crate::ridge::ridge_score;
 use crate::{Map, Penalty, ScoreGrid, SearchWindow, SlamParams};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -238,25 +238,6 @@ struct FinishedSubmap {
     /// One past its last keyframe.
     end: usize,
     grid: ScoreGrid,
-}
-
-/// The best score of `points` at `pose` moved `shift_m` along +x, −x, +y or −y: near the
-/// optimum's own score on a ridge (a corridor), well below it where the scan pins the pose.
-fn ridge_score(grid: &ScoreGrid, points: &[Point2<f64>], pose: &Pose2, shift_m: f64) -> u32 {
-    let single = SearchWindow::new(0.0, 0.0, 1.0, grid.geometry().resolution_m);
-    [
-        (shift_m, 0.0),
-        (-shift_m, 0.0),
-        (0.0, shift_m),
-        (0.0, -shift_m),
-    ]
-    .into_iter()
-    .map(|(dx, dy)| {
-        let shifted = Pose2::new(pose.x() + dx, pose.y() + dy, pose.theta());
-        brute_force_match(grid, points, &shifted, &single, &Penalty::default()).score
-    })
-    .max()
-    .unwrap_or(0)
 }
 
 /// An accepted loop closure, as drawn in the pictures.
@@ -584,6 +565,7 @@ impl LoopCloser {
                     &kf.sparse,
                     &pose,
                     p.ambiguity_shift_m,
+                    false,
                 )) >= p.ambiguity_ratio * f64::from(opt.score)
             {
                 self.stats.ambiguous += 1;

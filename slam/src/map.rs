@@ -482,7 +482,8 @@ impl Map {
 
     /// Returns and clears the cells whose occupancy changed since the last call, in the
     /// current grid's cells: one rectangle per tile that holds such cells, in tile order, or
-    /// the whole grid after growth; empty when nothing changed. What the score grid reads
+    /// the whole grid after growth that [`Self::take_growth`] does not describe; empty when
+    /// nothing changed. What the score grid reads
     /// is the occupancy alone, and once the walls are known a scan flips a few cells along
     /// them: a rectangle of every cell a scan touched would be the whole room each time.
     pub fn take_dirty(&mut self) -> Vec<CellRect> {
@@ -1108,13 +1109,16 @@ mod tests {
                     let mut only = [false; 4];
                     only[direction] = true;
                     assert_eq!(grew, only, "{kind:?} {res}: {old:?} {new:?}");
-                    assert_eq!(
-                        m.take_dirty(),
-                        vec![CellRect {
-                            min: Cell::new(0, 0),
-                            max: Cell::new(new.width as i32 - 1, new.height as i32 - 1),
-                        }]
-                    );
+                    // Nothing was pending: the growth names the old extent, and what changed
+                    // lies outside it (the new return and the free cells to it).
+                    let was = CellRect {
+                        min: Cell::new(sx, sy),
+                        max: Cell::new(sx + old.width as i32 - 1, sy + old.height as i32 - 1),
+                    };
+                    assert_eq!(m.take_growth(), Some(was));
+                    let changed = m.take_dirty();
+                    assert!(!changed.is_empty());
+                    assert!(changed.iter().all(|r| r.clipped(&new).is_some()));
                     for iy in 0..old.height as i32 {
                         for ix in 0..old.width as i32 {
                             let (a, b) = (

@@ -165,6 +165,26 @@ pub struct SlamParams {
     /// of those scans' normal windows found the same pose at twenty times the cost. ≥
     /// `first_window_fit_ratio` turns the check off. Default 0.7.
     pub first_window_check_ratio: f64,
+    /// A first-window answer that stands is verified when this is above 0: the normal
+    /// window's translations at its heading (±2°) are searched with the same prior, and where
+    /// their optimum lies elsewhere (over 3 cells away) and the scan is pinned there (moved
+    /// 0.3 m along either axis or a diagonal it scores below this fraction of that optimum),
+    /// the normal window's answer is taken. Where the scan is not pinned (a corridor, a ridge
+    /// of the score along it) the first window's answer, nearer the prediction, stands: the
+    /// prediction keeps what the scan cannot fix. At 40 Hz nothing is a step away; on logs that
+    /// keep a scan per metre, a small window's local optimum a step short of the truth (a
+    /// robot starting off after a turn in place) otherwise stands whenever it fits as well as
+    /// the recent matches. Default 0 (off).
+    pub first_window_verify_ridge_ratio: f64,
+    /// A second opinion from the last inserted scan alone when above 0 (see
+    /// `last_scan.rs`): the scan's best place against that one scan, over the normal window's
+    /// translations at the match's heading, is taken when it lies elsewhere, the last scan
+    /// prefers it to the match by this much of fit, and the submap fits it (searched within
+    /// ±0.1 m, ±1°) at least `last_scan_check_gain` times as well as the match. Default 0
+    /// (off).
+    pub last_scan_check_margin: f64,
+    /// See `last_scan_check_margin`. Default 1.02.
+    pub last_scan_check_gain: f64,
     /// Half-width of the translational search window, m (paper: 0.05). Default 0.05.
     pub window_linear_m: f64,
     /// Half-width of the rotational search window, rad (paper: 5°). Default 5°.
@@ -267,6 +287,9 @@ impl Default for SlamParams {
             first_window_angular_rad: 1f64.to_radians(),
             first_window_fit_ratio: 0.9,
             first_window_check_ratio: 0.7,
+            first_window_verify_ridge_ratio: 0.0,
+            last_scan_check_margin: 0.0,
+            last_scan_check_gain: 1.02,
             tracking_max_interval_s: 0.05,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
@@ -365,6 +388,12 @@ impl SlamParams {
             ("first_window_angular_rad", self.first_window_angular_rad),
             ("first_window_fit_ratio", self.first_window_fit_ratio),
             ("first_window_check_ratio", self.first_window_check_ratio),
+            (
+                "first_window_verify_ridge_ratio",
+                self.first_window_verify_ridge_ratio,
+            ),
+            ("last_scan_check_margin", self.last_scan_check_margin),
+            ("last_scan_check_gain", self.last_scan_check_gain),
             ("tracking_max_interval_s", self.tracking_max_interval_s),
             ("score_radius_m", self.score_radius_m),
             ("min_fit", self.min_fit),

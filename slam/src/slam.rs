@@ -3,10 +3,12 @@
 use crate::corrected::{CorrectedFrame, Follower};
 use crate::filter::{BeamDirections, ScanPoint, filter_scan_with};
 use crate::gate::{Uncertainty, constraint_ratio};
+use crate::last_scan::LastScan;
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
 use crate::loop_closure_worker::{Closer, KeyframeData};
 use crate::matcher::{MatchResult, match_in_window, match_with_prior, track};
 use crate::motion::Velocity;
+use crate::ridge::ridge_score;
 use crate::surface::{SurfaceJoin, surface_samples};
 use crate::{Map, ScoreGrid, SearchWindow, SlamError, SlamParams};
 use odoless_robot::nalgebra::Point2;
@@ -18,6 +20,9 @@ const RECENT_FITS: usize = 5;
 /// Half-width of the heading range of the first window's check (see
 /// [`SlamParams::first_window_check_ratio`]), rad: 2°, the few steps a refined heading moves.
 const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+/// How far the first window's verification moves the normal window's answer to tell whether
+/// the scan pins it, m (as the loop closure's `ambiguity_shift_m`).
+const VERIFY_SHIFT_M: f64 = 0.3;
 
 /// What one update concluded.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,6 +47,12 @@ pub struct Estimate {
     /// Whether the first (small) window's answer stood (see
     /// [`SlamParams::first_window_linear_m`]).
     pub first_window: bool,
+    /// Whether the first window's answer fitted as well as the recent matches but gave way
+    /// to the normal window's (see [`SlamParams::first_window_verify_ridge_ratio`]).
+    pub first_window_overruled: bool,
+    /// Whether the last inserted scan pointed at the place taken (see
+    /// [`SlamParams::last_scan_check_margin`]).
+    pub moved_by_last_scan: bool,
     /// Whether the refined prediction stood, without a window (see [`SlamParams::tracking_max_interval_s`]).
     pub tracked: bool,
     /// Whether the wide window was needed.
@@ -66,6 +77,8 @@ impl Estimate {
             inserted: false,
             border_searches: 0,
             first_window: false,
+            first_window_overruled: false,
+            moved_by_last_scan: false,
             tracked: false,
             relocalised: false,
             valid_points: 0,
@@ -145,6 +158,9 @@ pub struct Slam {
     recent_fits: std::collections::VecDeque<f64>,
     /// The pose graph over the inserted scans, when loop closure is on.
     closer: Option<Closer>,
+    /// The last inserted scan's own score grid, when its second opinion is asked for
+    /// (`last_scan_check_margin`).
+    last_scan: Option<LastScan>,
     /// The corrected frame, when a closed loop follows the loop closure.
     follower: Option<Follower>,
 }
@@ -177,6 +193,7 @@ impl Slam {
             last_inserted: None,
             recent_fits: std::collections::VecDeque::new(),
             closer,
+            last_scan: None,
             follower: None,
         })
     }
@@ -324,6 +341,31 @@ impl Slam {
                     && c.window_pose.heading_error_rad(&f.window_pose)
                         <= 1.5 * self.params.angular_step_rad
             });
+            // 5c. A first-window answer that stands is verified along the normal window's
+            // translations: another place that pins the scan better wins; one on a ridge (a
+            // corridor) does not, and the answer nearer the prediction stands.
+            let first = first.filter(|f| {
+                let ratio = self.params.first_window_verify_ridge_ratio;
+                if ratio <= 0.0 {
+                    return true;
+                }
+                let along = SearchWindow::new(
+                    self.params.window_linear_m,
+                    CHECK_HEADING_RAD,
+                    self.params.angular_step_rad,
+                    self.params.resolution_m,
+                );
+                let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
+                let n = match_with_prior(grid, &sparse, centre, &along, &self.params, 1.0, None);
+                estimate.lookups += n.lookups;
+                if n.on_border || n.pose.distance_m(&f.pose) <= 3.0 * self.params.resolution_m {
+                    return true;
+                }
+                let ridge = ridge_score(grid, &sparse, &n.window_pose, VERIFY_SHIFT_M, true);
+                let pinned = f64::from(ridge) < ratio * f64::from(n.score);
+                estimate.first_window_overruled = pinned;
+                !pinned
+            });
             estimate.first_window = first.is_some();
             let mut m = tracked.or(first).unwrap_or_else(|| {
                 // The first window lies inside the normal one, around the same prediction:
@@ -359,6 +401,15 @@ impl Slam {
                     m = w;
                 }
             }
+            // 7b. The last inserted scan's second opinion.
+            if self.params.last_scan_check_margin > 0.0
+                && let Some(last) = &self.last_scan
+                && let Some(better) = last.better_place(grid, &sparse, &guess, &m, &self.params)
+            {
+                estimate.lookups += better.lookups;
+                estimate.moved_by_last_scan = true;
+                m = better;
+            }
             estimate.pose = m.pose;
             estimate.score = m.score;
             estimate.fit = m.fit;
@@ -376,6 +427,9 @@ impl Slam {
             if !estimate.uncertain && self.moved_since_insert(&m.pose) {
                 let surface = self.insert(&m.pose, &valid, &points);
                 estimate.inserted = true;
+                if self.params.last_scan_check_margin > 0.0 {
+                    self.last_scan = Some(LastScan::new(&self.params, &m.pose, &points, &surface));
+                }
                 self.add_keyframe(m.pose, &points, surface, &sparse, m.fit);
             }
         }

@@ -142,6 +142,8 @@ impl ReplayConfig {
                 },
                 first_window_linear_m: 0.4,
                 first_window_angular_rad: 20f64.to_radians(),
+                first_window_verify_ridge_ratio: 0.7,
+                last_scan_check_margin: 0.03,
                 window_linear_m: 1.6,
                 window_angular_rad: 1.4,
                 angular_step_rad: 0.25f64.to_radians(),
@@ -297,6 +299,11 @@ pub struct ReplayReport {
     pub relocalised_scans: usize,
     /// Scans whose first (small) window's answer stood, without the normal window.
     pub first_window_scans: usize,
+    /// Scans whose first window's answer fitted as well as the recent matches but gave way to
+    /// a place along the normal window that pins the scan (`slam.first_window_verify_ridge_ratio`).
+    pub first_window_overruled_scans: usize,
+    /// Scans moved to where the last inserted scan pointed (`slam.last_scan_check_margin`).
+    pub moved_by_last_scan: usize,
     /// Scans placed by refining the prediction alone, before any window (40 Hz logs).
     pub tracked_scans: usize,
     /// Scans written into the map.
@@ -428,6 +435,7 @@ pub fn replay_into(
     let mut uncertain_stamps_s = Vec::new();
     let (mut relocalised, mut inserted, mut border_searched) = (0, 0, 0);
     let mut first_window = 0;
+    let (mut overruled, mut by_last_scan) = (0, 0);
     let mut tracked = 0;
     let mut runs = Vec::new();
     let (mut run_len, mut longest) = (0usize, 0usize);
@@ -457,6 +465,8 @@ pub fn replay_into(
         }
         relocalised += usize::from(e.relocalised);
         first_window += usize::from(e.first_window);
+        overruled += usize::from(e.first_window_overruled);
+        by_last_scan += usize::from(e.moved_by_last_scan);
         tracked += usize::from(e.tracked);
         inserted += usize::from(e.inserted);
         border_searched += usize::from(e.border_searches > 0);
@@ -507,6 +517,8 @@ pub fn replay_into(
         border_searched_scans: border_searched,
         relocalised_scans: relocalised,
         first_window_scans: first_window,
+        first_window_overruled_scans: overruled,
+        moved_by_last_scan: by_last_scan,
         tracked_scans: tracked,
         inserted_scans: inserted,
         longest_uncertain_run: longest,
