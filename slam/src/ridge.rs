@@ -42,6 +42,12 @@ mod tests {
     use super::*;
     use crate::{Map, SlamParams};
 
+    /// Data_fit of `scan` at the origin.
+    fn at_origin(grid: &ScoreGrid, scan: &[Point2<f64>]) -> u32 {
+        let single = SearchWindow::new(0.0, 0.0, 1.0, grid.geometry().resolution_m);
+        brute_force_match(grid, scan, &Pose2::identity(), &single, &Penalty::default()).score
+    }
+
     /// Two parallel walls (a corridor along x) leave a ridge along it; a corner pins the pose.
     #[test]
     fn a_corridor_is_a_ridge_and_a_corner_is_not() {
@@ -61,14 +67,7 @@ mod tests {
             .filter(|q| q.x.abs() < 1.0)
             .copied()
             .collect();
-        let at = brute_force_match(
-            &grid,
-            &scan,
-            &Pose2::identity(),
-            &SearchWindow::new(0.0, 0.0, 1.0, p.resolution_m),
-            &Penalty::default(),
-        )
-        .score;
+        let at = at_origin(&grid, &scan);
         let along = ridge_score(&grid, &scan, &Pose2::identity(), 0.3, true);
         assert!(f64::from(along) >= 0.95 * f64::from(at), "{along} of {at}");
 
@@ -78,14 +77,7 @@ mod tests {
         map.insert(&Pose2::identity(), &corner);
         let grid = ScoreGrid::build(&map, &p);
         let scan: Vec<Point2<f64>> = corner.iter().filter(|q| q.x > 1.0).copied().collect();
-        let at = brute_force_match(
-            &grid,
-            &scan,
-            &Pose2::identity(),
-            &SearchWindow::new(0.0, 0.0, 1.0, p.resolution_m),
-            &Penalty::default(),
-        )
-        .score;
+        let at = at_origin(&grid, &scan);
         let moved = ridge_score(&grid, &scan, &Pose2::identity(), 0.3, true);
         assert!(f64::from(moved) < 0.7 * f64::from(at), "{moved} of {at}");
     }

@@ -315,6 +315,19 @@ impl Slam {
                     estimate.lookups += f.lookups;
                     f
                 });
+            // The normal window's translations at a first-window answer's heading (±2°), with
+            // the prior: what the check and the verification below search (once between them).
+            let along = |f: &MatchResult| {
+                let w = SearchWindow::new(
+                    self.params.window_linear_m,
+                    CHECK_HEADING_RAD,
+                    self.params.angular_step_rad,
+                    self.params.resolution_m,
+                );
+                let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
+                match_with_prior(grid, &sparse, centre, &w, &self.params, 1.0, None)
+            };
+            let mut searched_along: Option<MatchResult> = None;
             let first = first_match.filter(|f| {
                 let Some(r) = reference else { return false };
                 if f.on_border || f.fit < self.params.min_fit {
@@ -328,18 +341,14 @@ impl Slam {
                 }
                 // Between the two ratios the answer stands only if no place along the
                 // normal window's translations, at about its heading, beats it.
-                let check = SearchWindow::new(
-                    self.params.window_linear_m,
-                    CHECK_HEADING_RAD,
-                    self.params.angular_step_rad,
-                    self.params.resolution_m,
-                );
-                let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
-                let c = match_with_prior(grid, &sparse, centre, &check, &self.params, 1.0, None);
+                let c = along(f);
                 estimate.lookups += c.lookups;
-                c.window_pose.distance_m(&f.window_pose) <= 1.5 * self.params.resolution_m
+                let stands = c.window_pose.distance_m(&f.window_pose)
+                    <= 1.5 * self.params.resolution_m
                     && c.window_pose.heading_error_rad(&f.window_pose)
-                        <= 1.5 * self.params.angular_step_rad
+                        <= 1.5 * self.params.angular_step_rad;
+                searched_along = Some(c);
+                stands
             });
             // 5c. A first-window answer that stands is verified along the normal window's
             // translations: another place that pins the scan better wins; one on a ridge (a
@@ -349,15 +358,11 @@ impl Slam {
                 if ratio <= 0.0 {
                     return true;
                 }
-                let along = SearchWindow::new(
-                    self.params.window_linear_m,
-                    CHECK_HEADING_RAD,
-                    self.params.angular_step_rad,
-                    self.params.resolution_m,
-                );
-                let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
-                let n = match_with_prior(grid, &sparse, centre, &along, &self.params, 1.0, None);
-                estimate.lookups += n.lookups;
+                let n = searched_along.take().unwrap_or_else(|| {
+                    let n = along(f);
+                    estimate.lookups += n.lookups;
+                    n
+                });
                 if n.on_border || n.pose.distance_m(&f.pose) <= 3.0 * self.params.resolution_m {
                     return true;
                 }
