@@ -43,8 +43,16 @@ impl LastScan {
         };
         let mut map = Map::new(&hits);
         map.insert_scan(pose, points, surface);
+        // Only the pyramid levels the search's roots use (a quarter of the window's span):
+        // the same optima for less pooling, as the loop closure's submaps keep.
+        let span_cells = 2.0 * params.window_linear_m / params.resolution_m + 1.0;
+        let levels = (span_cells / 4.0).max(8.0).log2().ceil() as u32;
+        let pyramid = SlamParams {
+            pyramid_levels: levels.min(params.pyramid_levels),
+            ..params.clone()
+        };
         Self {
-            grid: ScoreGrid::build(&map, params),
+            grid: ScoreGrid::build(&map, &pyramid),
         }
     }
 
