@@ -105,26 +105,28 @@ fn the_loop_closure_worker_ends_where_the_inline_loop_closure_does() {
     }
 }
 
+/// The local trajectory's catastrophic steps of CARMEN log `name` with `off` set and with the
+/// defaults, and the defaults' replay.
+fn steps_without_and_with(name: &str, off: &str) -> (Vec<usize>, Vec<usize>, Replay) {
+    let log = carmen(name);
+    let before = replay_of(&log, &[off]);
+    let (old_steps, _) = score(&before, &estimated_local(&before));
+    let new = replay_of(&log, &[]);
+    let (steps, _) = score(&new, &estimated_local(&new));
+    eprintln!("{name}: catastrophic steps with {off}: {old_steps:?}; with the defaults: {steps:?}");
+    (old_steps, steps, new)
+}
+
 /// Intel: where the robot starts off after turning in place (scans 107 and 108), the small
 /// window around the prediction (no motion) held a local optimum a step short of the truth
 /// that fitted as well as the recent matches, and it stood. Verified along the normal
 /// window's translations, a place that pins the scan (no ridge) is found a step on and taken.
 #[test]
 fn intel_starts_off_after_its_turns_where_the_first_window_stopped_a_step_short() {
-    let log = carmen("intel");
-    let off = replay_of(&log, &["slam.first_window_verify_ridge_ratio=0"]);
-    let (old_steps, _) = score(&off, &estimated_local(&off));
-    eprintln!("without the verification: catastrophic steps {old_steps:?}");
+    let (old_steps, steps, new) =
+        steps_without_and_with("intel", "slam.first_window_verify_ridge_ratio=0");
     for s in [107, 108] {
         assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
-    }
-    let new = replay_of(&log, &[]);
-    let (steps, _) = score(&new, &estimated_local(&new));
-    eprintln!(
-        "defaults: catastrophic steps {steps:?}, {} first-window answers overruled",
-        new.report.first_window_overruled_scans
-    );
-    for s in [107, 108] {
         assert!(!steps.contains(&s), "{s} in {steps:?}");
     }
     assert!(new.report.first_window_overruled_scans > 0);
@@ -136,19 +138,11 @@ fn intel_starts_off_after_its_turns_where_the_first_window_stopped_a_step_short(
 /// and the match moves there.
 #[test]
 fn infinite_corridor_slips_that_the_last_scan_points_back_from() {
-    let log = carmen("infinite-corridor");
-    let off = replay_of(&log, &["slam.last_scan_check_margin=0"]);
-    let (old_steps, _) = score(&off, &estimated_local(&off));
-    eprintln!("without the last scan's opinion: catastrophic steps {old_steps:?}");
+    let (old_steps, steps, new) =
+        steps_without_and_with("infinite-corridor", "slam.last_scan_check_margin=0");
     for s in [298, 697] {
         assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
     }
-    let new = replay_of(&log, &[]);
-    let (steps, _) = score(&new, &estimated_local(&new));
-    eprintln!(
-        "defaults: catastrophic steps {steps:?}, {} scans moved by the last scan",
-        new.report.moved_by_last_scan
-    );
     for s in [298, 299, 697, 698] {
         assert!(!steps.contains(&s), "{s} in {steps:?}");
     }

@@ -8,14 +8,12 @@
 //! match was a local optimum that the small window or the prior held on to).
 
 use crate::matcher::{MatchResult, match_in_window, match_with_prior};
+use crate::slam::CHECK_HEADING_RAD;
+use crate::window::root_levels;
 use crate::{Map, MapKind, ScoreGrid, SearchWindow, SlamParams};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 
-/// Half-width of the heading searched around the match's heading, rad: the candidates are
-/// places along the normal window at about the match's heading (the failures this catches
-/// are a step long, not turned).
-const HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
 /// Candidates closer than this to the match are the same place, m.
 const SAME_PLACE_M: f64 = 0.3;
 /// Half-width of the local searches that score a place on either grid, m and rad.
@@ -37,22 +35,20 @@ impl LastScan {
         points: &[Point2<f64>],
         surface: &[Point2<f64>],
     ) -> Self {
-        let hits = SlamParams {
+        // Only the pyramid levels the search's roots use, as the loop closure's submaps keep.
+        let own = SlamParams {
             map_kind: MapKind::Hits,
+            pyramid_levels: root_levels(
+                params.window_linear_m,
+                params.resolution_m,
+                params.pyramid_levels,
+            ),
             ..params.clone()
         };
-        let mut map = Map::new(&hits);
+        let mut map = Map::new(&own);
         map.insert_scan(pose, points, surface);
-        // Only the pyramid levels the search's roots use (a quarter of the window's span):
-        // the same optima for less pooling, as the loop closure's submaps keep.
-        let span_cells = 2.0 * params.window_linear_m / params.resolution_m + 1.0;
-        let levels = (span_cells / 4.0).max(8.0).log2().ceil() as u32;
-        let pyramid = SlamParams {
-            pyramid_levels: levels.min(params.pyramid_levels),
-            ..params.clone()
-        };
         Self {
-            grid: ScoreGrid::build(&map, &pyramid),
+            grid: ScoreGrid::build(&map, &own),
         }
     }
 
@@ -70,7 +66,9 @@ impl LastScan {
         params: &SlamParams,
     ) -> Option<MatchResult> {
         let (step, res) = (params.angular_step_rad, params.resolution_m);
-        let along = SearchWindow::new(params.window_linear_m, HEADING_RAD, step, res);
+        // Places along the normal window at about the match's heading (the failures this
+        // catches are a step long, not turned), as the first window's check searches.
+        let along = SearchWindow::new(params.window_linear_m, CHECK_HEADING_RAD, step, res);
         let centre = Pose2::new(guess.x(), guess.y(), m.window_pose.theta());
         let q = match_with_prior(&self.grid, points, centre, &along, params, 1.0, None);
         if q.pose.distance_m(&m.pose) <= SAME_PLACE_M {

@@ -17,6 +17,7 @@ use crate::pose_graph::{
 };
 use crate::refine::refine;
 use crate::ridge::ridge_score;
+use crate::window::root_levels;
 use crate::{Map, Penalty, ScoreGrid, SearchWindow, SlamParams};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -318,12 +319,15 @@ impl LoopCloser {
     pub fn new(slam: &SlamParams) -> Self {
         // The submaps' score pyramids need only the levels the search window's roots use
         // (about a quarter of its span): fewer levels, far less memory per submap.
-        let span_cells = 2.0 * slam.loop_closure.window_linear_m / slam.resolution_m + 1.0;
-        let levels = (span_cells / 4.0).max(8.0).log2().ceil() as u32;
+        let levels = root_levels(
+            slam.loop_closure.window_linear_m,
+            slam.resolution_m,
+            slam.pyramid_levels,
+        );
         Self {
             params: slam.loop_closure.clone(),
             slam: SlamParams {
-                pyramid_levels: levels.min(slam.pyramid_levels),
+                pyramid_levels: levels,
                 ..slam.clone()
             },
             graph: PoseGraph::new(),

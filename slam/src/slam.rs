@@ -19,7 +19,7 @@ const RECENT_FITS: usize = 5;
 
 /// Half-width of the heading range of the first window's check (see
 /// [`SlamParams::first_window_check_ratio`]), rad: 2°, the few steps a refined heading moves.
-const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+pub(crate) const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
 /// How far the first window's verification moves the normal window's answer to tell whether
 /// the scan pins it, m (as the loop closure's `ambiguity_shift_m`).
 const VERIFY_SHIFT_M: f64 = 0.3;

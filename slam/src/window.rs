@@ -104,6 +104,15 @@ impl Penalty {
     }
 }
 
+/// The pyramid levels whose roots the branch and bound over a window of ±`linear_m` needs (a
+/// root block about a quarter of the window's span, at least 8 cells), at most `max_levels`:
+/// a grid searched only with such windows keeps no more (the same optima, less pooling).
+pub(crate) fn root_levels(linear_m: f64, resolution_m: f64, max_levels: u32) -> u32 {
+    let span_cells = 2.0 * linear_m / resolution_m + 1.0;
+    let levels = (span_cells / 4.0).max(8.0).log2().ceil() as u32;
+    levels.min(max_levels)
+}
+
 impl SearchWindow {
     /// The window of the paper's parameters: `params.window_linear_m` rounded to whole cells,
     /// `params.window_angular_rad` rounded to whole `params.angular_step_rad`.
