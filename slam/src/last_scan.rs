@@ -9,7 +9,6 @@
 
 use crate::matcher::{MatchResult, match_in_window, match_with_prior};
 use crate::slam::CHECK_HEADING_RAD;
-use crate::window::root_levels;
 use crate::{Map, MapKind, ScoreGrid, SearchWindow, SlamParams};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -19,6 +18,10 @@ const SAME_PLACE_M: f64 = 0.3;
 /// Half-width of the local searches that score a place on either grid, m and rad.
 const LOCAL_M: f64 = 0.1;
 const LOCAL_RAD: f64 = std::f64::consts::PI / 180.0;
+/// Pooled levels of the last scan's grid: 3 (8-cell blocks) against the 5 of the window's
+/// roots took its build and search 8.81 → 7.63 G instructions on ACES (callgrind, loop
+/// closure inline; the whole replay 32.8 → 31.6 G), the trajectory the same to the bit.
+const LEVELS: u32 = 3;
 
 /// The score grid of the last inserted scan alone, at its pose.
 #[derive(Clone, Debug)]
@@ -35,14 +38,13 @@ impl LastScan {
         points: &[Point2<f64>],
         surface: &[Point2<f64>],
     ) -> Self {
-        // Only the pyramid levels the search's roots use, as the loop closure's submaps keep.
+        // Fewer pyramid levels than the window's roots would use: the scan's grid is built
+        // at every insertion over the scan's whole reach and searched once, so its pooling
+        // costs more than the wider root blocks save (the same optima: the branch and bound
+        // is exact on any pyramid).
         let own = SlamParams {
             map_kind: MapKind::Hits,
-            pyramid_levels: root_levels(
-                params.window_linear_m,
-                params.resolution_m,
-                params.pyramid_levels,
-            ),
+            pyramid_levels: LEVELS.min(params.pyramid_levels),
             ..params.clone()
         };
         let mut map = Map::new(&own);
