@@ -148,3 +148,39 @@ fn infinite_corridor_slips_that_the_last_scan_points_back_from() {
     }
     assert!(new.report.moved_by_last_scan > 0);
 }
+
+/// The infinite corridor: a loop through corridors never seen before (scans 1600–1740), where
+/// no closure can be made, leaves the robot metres off when it comes back along corridors it
+/// mapped (a few degrees of heading over 50 m). The loop closure's ±3 m window and 3 σ bound
+/// (the robot's defaults) find nothing there; the CARMEN preset's ±7 m and 6 σ close it.
+#[test]
+fn infinite_corridor_closes_its_return_after_a_loop_no_closure_reached() {
+    let log = carmen("infinite-corridor");
+    let narrow = replay_of(
+        &log,
+        &[
+            "slam.loop_closure.window_linear_m=3",
+            "slam.loop_closure.max_correction_sigmas=3",
+        ],
+    );
+    let wide = replay_of(&log, &[]);
+    let late = |r: &Replay| {
+        r.slam
+            .closures()
+            .iter()
+            .filter(|c| c.to_scan >= 1760)
+            .count()
+    };
+    let (_, narrow_ate) = score(&narrow, &estimated(&narrow));
+    let (_, wide_ate) = score(&wide, &estimated(&wide));
+    eprintln!(
+        "±3 m, 3 σ: {} closures after scan 1760, aligned ATE {narrow_ate:.3} m; defaults: {}, \
+         {wide_ate:.3} m",
+        late(&narrow),
+        late(&wide)
+    );
+    assert_eq!(late(&narrow), 0);
+    assert!(late(&wide) > 0);
+    assert!(narrow_ate > 2.0, "{narrow_ate}");
+    assert!(wide_ate <= 1.0, "{wide_ate}");
+}

@@ -133,11 +133,19 @@ impl ReplayConfig {
                 velocity_window_scans: 2,
                 prior_translation_weight: 0.01,
                 prior_rotation_weight: 0.01,
+                // A robot coming back along a corridor after a loop that no closure reached
+                // can be metres off (a few degrees of heading over 50 m): the search window
+                // is Cartographer's ±7 m, and a closure may move a keyframe up to 6 σ of the
+                // chain's translation drift (3 σ leaves out what a heading error adds).
+                // Twelve perturbed starts: infinite-corridor's aligned ATE 2.20 → 1.55 m
+                // (mean; largest 4.55 → 2.40 m), the four other logs within 5 mm of mean.
                 loop_closure: LoopClosureParams {
                     enabled: true,
                     search_radius_m: 8.0,
                     search_every_keyframes: 2,
                     optimise_every_keyframes: 30,
+                    window_linear_m: 7.0,
+                    max_correction_sigmas: 6.0,
                     ..LoopClosureParams::default()
                 },
                 first_window_linear_m: 0.4,
@@ -155,8 +163,9 @@ impl ReplayConfig {
                 submap_scans: 10,
                 score_radius_m: 0.2,
                 likelihood_sigma_m: 0.07,
-                // The roots of the widest window searched (±3 m: 32-cell blocks) need 5
-                // levels; the grids keep no more (the same optima, a third less pooling).
+                // The roots of the relocalising window (±3 m: 32-cell blocks) need 5 levels;
+                // the grids keep no more (the same optima, a third less pooling; the loop
+                // closure's ±7 m window starts from more roots of that size).
                 pyramid_levels: 5,
                 ..building
             },
