@@ -7,8 +7,8 @@
 //! submap decides, and takes it only where it fits clearly better than the match did (the
 //! match was a local optimum that the small window or the prior held on to).
 
-use crate::matcher::{MatchResult, match_in_window, match_with_prior};
-use crate::slam::CHECK_HEADING_RAD;
+use crate::matcher::{MatchResult, match_in_window};
+use crate::slam::match_along;
 use crate::{Map, MapKind, ScoreGrid, SearchWindow, SlamParams};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
@@ -18,9 +18,11 @@ const SAME_PLACE_M: f64 = 0.3;
 /// Half-width of the local searches that score a place on either grid, m and rad.
 const LOCAL_M: f64 = 0.1;
 const LOCAL_RAD: f64 = std::f64::consts::PI / 180.0;
-/// Pooled levels of the last scan's grid: 3 (8-cell blocks) against the 5 of the window's
-/// roots took its build and search 8.81 → 7.63 G instructions on ACES (callgrind, loop
-/// closure inline; the whole replay 32.8 → 31.6 G), the trajectory the same to the bit.
+/// Pooled levels of the last scan's grid. It is built at every insertion over the scan's whole
+/// reach and searched once, so its pooling costs more than wider root blocks save: 3 (8-cell
+/// blocks) against the 5 of the window's roots took its build and search 8.81 → 7.63 G
+/// instructions on ACES (callgrind, loop closure inline; the whole replay 32.8 → 31.6 G), the
+/// trajectory the same to the bit.
 const LEVELS: u32 = 3;
 
 /// The score grid of the last inserted scan alone, at its pose.
@@ -38,10 +40,8 @@ impl LastScan {
         points: &[Point2<f64>],
         surface: &[Point2<f64>],
     ) -> Self {
-        // Fewer pyramid levels than the window's roots would use: the scan's grid is built
-        // at every insertion over the scan's whole reach and searched once, so its pooling
-        // costs more than the wider root blocks save (the same optima: the branch and bound
-        // is exact on any pyramid).
+        // Fewer levels than the window's roots use (see `LEVELS`): the same optima, the
+        // branch and bound being exact on any pyramid.
         let own = SlamParams {
             map_kind: MapKind::Hits,
             pyramid_levels: LEVELS.min(params.pyramid_levels),
@@ -68,11 +68,7 @@ impl LastScan {
         params: &SlamParams,
     ) -> Option<MatchResult> {
         let (step, res) = (params.angular_step_rad, params.resolution_m);
-        // Places along the normal window at about the match's heading (the failures this
-        // catches are a step long, not turned), as the first window's check searches.
-        let along = SearchWindow::new(params.window_linear_m, CHECK_HEADING_RAD, step, res);
-        let centre = Pose2::new(guess.x(), guess.y(), m.window_pose.theta());
-        let q = match_with_prior(&self.grid, points, centre, &along, params, 1.0, None);
+        let q = match_along(&self.grid, points, guess, m.window_pose.theta(), params);
         if q.pose.distance_m(&m.pose) <= SAME_PLACE_M {
             return None;
         }

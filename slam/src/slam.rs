@@ -19,7 +19,28 @@ const RECENT_FITS: usize = 5;
 
 /// Half-width of the heading range of the first window's check (see
 /// [`SlamParams::first_window_check_ratio`]), rad: 2°, the few steps a refined heading moves.
-pub(crate) const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+/// The best place for `points` on `grid` over the normal window's translations round
+/// `guess`, at `heading_rad` (±2°), with the prior: what the first window's check and
+/// verification and the last scan's second opinion search (the failures they catch are a step
+/// long, not turned).
+pub(crate) fn match_along(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    heading_rad: f64,
+    params: &SlamParams,
+) -> MatchResult {
+    let window = SearchWindow::new(
+        params.window_linear_m,
+        CHECK_HEADING_RAD,
+        params.angular_step_rad,
+        params.resolution_m,
+    );
+    let centre = Pose2::new(guess.x(), guess.y(), heading_rad);
+    match_with_prior(grid, points, centre, &window, params, 1.0, None)
+}
 /// How far the first window's verification moves the normal window's answer to tell whether
 /// the scan pins it, m (as the loop closure's `ambiguity_shift_m`).
 const VERIFY_SHIFT_M: f64 = 0.3;
@@ -318,14 +339,7 @@ impl Slam {
             // The normal window's translations at a first-window answer's heading (±2°), with
             // the prior: what the check and the verification below search (once between them).
             let along = |f: &MatchResult| {
-                let w = SearchWindow::new(
-                    self.params.window_linear_m,
-                    CHECK_HEADING_RAD,
-                    self.params.angular_step_rad,
-                    self.params.resolution_m,
-                );
-                let centre = Pose2::new(guess.x(), guess.y(), f.window_pose.theta());
-                match_with_prior(grid, &sparse, centre, &w, &self.params, 1.0, None)
+                match_along(grid, &sparse, &guess, f.window_pose.theta(), &self.params)
             };
             let mut searched_along: Option<MatchResult> = None;
             let first = first_match.filter(|f| {
