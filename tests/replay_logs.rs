@@ -80,6 +80,26 @@ fn carmen_relation_errors(name: &str, scans: usize) -> Vec<(usize, RelationError
     let reference = read_tum(&dir.join("reference.tum")).unwrap();
     assert_eq!(est.len(), scans);
     assert!(dir.join("odometry.tum").exists());
+    // One row a scan, each saying which stage placed it and from what prediction.
+    let csv = std::fs::read_to_string(dir.join("scans.csv")).unwrap();
+    let mut rows = csv.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<&str>> = rows.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), scans);
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    assert!(rows.iter().all(|r| r.len() == header.len()));
+    assert_eq!(rows[0][col("placed_by")], "start");
+    for (i, r) in rows.iter().enumerate().skip(1) {
+        assert_eq!(r[col("scan")], i.to_string());
+        let placed_by = r[col("placed_by")];
+        assert!(
+            ["tracked", "first_window", "window", "relocalised", "none"].contains(&placed_by),
+            "{placed_by}"
+        );
+        let local = &replay.estimates[i].pose;
+        let x: f64 = r[col("local_x_m")].parse().unwrap();
+        assert!((x - local.x()).abs() < 1e-3);
+    }
     [1, 10]
         .into_iter()
         .map(|k| {

@@ -16,7 +16,7 @@
 
 use crate::brute_force::{WindowOptimum, better};
 use crate::discrete::{RotatedScans, ScaledPoints};
-use crate::{Penalty, ScoreGrid, SearchWindow, WindowIndex};
+use crate::{NonholonomicAt, Penalty, ScoreGrid, SearchWindow, WindowIndex};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 
@@ -34,6 +34,8 @@ struct Search<'a> {
     scans: &'a RotatedScans,
     window: SearchWindow,
     penalty: Penalty,
+    /// The [`Nonholonomic`] cost's terms at each angle of the window (empty without it).
+    nonholonomic: Vec<NonholonomicAt>,
     /// The best (penalised value, z) so far, and its score.
     best: Option<(i64, WindowIndex)>,
     best_score: u32,
@@ -105,9 +107,31 @@ impl Search<'_> {
         i64::from(n.bound) * Penalty::SCALE
             - self.penalty.per_cell2 * self.min_translation_sq(n)
             - self.penalty.per_step2 * da * da
+            - self.nonholonomic_cost(n)
     }
 
-    fn prunable(&self, n: &Node) -> bool {
+    /// The smallest [`Nonholonomic`] cost over the node's translations.
+    fn nonholonomic_cost(&self, n: &Node) -> i64 {
+        match (&self.penalty.nonholonomic, self.nonholonomic.get(n.angle)) {
+            (Some(c), Some(at)) => {
+                let w = self.window.linear_cells;
+                let size = 1i32 << n.level;
+                let x = (n.x0, (n.x0 + size - 1).min(w));
+                let y = (n.y0, (n.y0 + size - 1).min(w));
+                c.cost(at, x, y)
+            }
+            _ => 0,
+        }
+    }
+
+    /// The node's order key: its value bound (highest first) and lower key.
+    fn key(&self, n: &Node) -> NodeKey {
+        (std::cmp::Reverse(self.value_bound(n)), self.lower_key(n))
+    }
+
+    /// Whether no candidate of the node can beat the best so far (or it is excluded), from
+    /// its key computed once (a key does not change as the search goes on; the best does).
+    fn prunable_by(&self, n: &Node, key: &NodeKey) -> bool {
         if self
             .exclude
             .is_some_and(|e| e.covers(n.x0, n.y0, 1 << n.level))
@@ -117,8 +141,8 @@ impl Search<'_> {
         match self.best {
             None => false,
             Some((s, z)) => {
-                let b = self.value_bound(n);
-                b < s || (b == s && self.lower_key(n) >= z.tie_key())
+                let b = key.0.0;
+                b < s || (b == s && key.1 >= z.tie_key())
             }
         }
     }
@@ -133,7 +157,8 @@ impl Search<'_> {
                 dy: n.y0,
                 da: self.da(n.angle),
             };
-            let value = self.penalty.value(n.bound, z);
+            let value =
+                self.penalty.value_before_nonholonomic(n.bound, z) - self.nonholonomic_cost(&n);
             if better(value, z, self.best) {
                 self.best = Some((value, z));
                 self.best_score = n.bound;
@@ -173,24 +198,23 @@ impl Search<'_> {
                 bound: bounds[k],
             };
         }
-        let children = &mut children[..count];
-        self.order(children);
-        for &c in children.iter() {
-            if !self.prunable(&c) {
-                self.descend(c);
+        // Most promising first: highest bound, then smallest lower key (unique per node).
+        let mut keyed = [(NodeKey::default(), n); 4];
+        for k in 0..count {
+            keyed[k] = (self.key(&children[k]), children[k]);
+        }
+        let keyed = &mut keyed[..count];
+        keyed.sort_unstable_by_key(|a| a.0);
+        for (key, c) in keyed.iter() {
+            if !self.prunable_by(c, key) {
+                self.descend(*c);
             }
         }
     }
-
-    /// Most promising first: highest bound, then smallest lower key.
-    fn order(&self, nodes: &mut [Node]) {
-        nodes.sort_unstable_by(|a, b| {
-            self.value_bound(b)
-                .cmp(&self.value_bound(a))
-                .then_with(|| self.lower_key(a).cmp(&self.lower_key(b)))
-        });
-    }
 }
+
+/// A node's order key (see [`Search::key`]).
+type NodeKey = (std::cmp::Reverse<i64>, (i64, i32, i32, i32));
 
 /// Point passes (angles × root groups × points) below which the roots are bounded on one
 /// thread: a few milliseconds of work, against some 20 µs to start a thread. The robot's
@@ -427,6 +451,10 @@ impl<'a> Prepared<'a> {
             scans: &self.scans,
             window: self.window,
             penalty: *penalty,
+            nonholonomic: penalty.nonholonomic.map_or_else(Vec::new, |c| {
+                let a = self.window.angular_steps;
+                (-a..=a).map(|da| c.at(da)).collect()
+            }),
             best: None,
             best_score: 0,
             lookups: self.centre.1 + self.root_lookups,
@@ -460,22 +488,17 @@ impl<'a> Prepared<'a> {
                 search.best_score = score;
             }
         }
-        let mut roots: Vec<Node> = self
+        // Thousands of roots in a wide window: each one's key computed once, not at each
+        // comparison or test (the keys are unique, so the order is the children's).
+        let mut roots: Vec<(NodeKey, Node)> = self
             .roots
             .iter()
-            .filter(|n| !search.prunable(n))
-            .copied()
+            .map(|n| (search.key(n), *n))
+            .filter(|(key, n)| !search.prunable_by(n, key))
             .collect();
-        // Thousands of roots in a wide window: each one's key computed once, not at each
-        // comparison (the keys are unique, so the order is `order`'s).
-        roots.sort_by_cached_key(|n| {
-            (
-                std::cmp::Reverse(search.value_bound(n)),
-                search.lower_key(n),
-            )
-        });
-        for n in roots {
-            if !search.prunable(&n) {
+        roots.sort_unstable_by_key(|a| a.0);
+        for (key, n) in roots {
+            if !search.prunable_by(&n, &key) {
                 search.descend(n);
             }
         }
@@ -494,6 +517,7 @@ impl<'a> Prepared<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Nonholonomic;
     use crate::brute_force::brute_force_match;
     use crate::score::Layout;
     use odoless_robot::{Cell, GridGeometry};
@@ -578,8 +602,19 @@ mod tests {
                 (0i64..5000, 0i64..5000),
                 (0i64..400_000, 0i64..400_000),
             ],
+            nonholonomic in prop::option::of((
+                -0.4..0.4f64, -0.4..0.4f64, -3.2..3.2f64, 0.0..0.1f64, 0.0..100.0f64,
+            )),
         ) {
-            let penalty = Penalty { per_cell2: penalty.0, per_step2: penalty.1 };
+            let guess = Pose2::new(gx - 0.3, gy - 0.25, gt);
+            // A step from a start near the guess, with a cost for going sideways.
+            let nonholonomic = nonholonomic.and_then(|(sx, sy, st, tolerance_m, per_m2)| {
+                let start = Pose2::new(guess.x() + sx, guess.y() + sy, st);
+                let (res, g_max) = (geometry.resolution_m, 255);
+                let step = step_deg.to_radians();
+                Nonholonomic::new(&start, &guess, per_m2, tolerance_m, points.len(), g_max, res, step)
+            });
+            let penalty = Penalty { per_cell2: penalty.0, per_step2: penalty.1, nonholonomic };
             let offset = Cell::new(offset.0, offset.1);
             let grid = ScoreGrid::from_values_in(geometry, values, levels, layout, offset);
             prop_assert_eq!(grid.is_tiled(), layout == Layout::Tiled);
@@ -588,7 +623,6 @@ mod tests {
                 angular_steps,
                 angular_step_rad: step_deg.to_radians(),
             };
-            let guess = Pose2::new(gx - 0.3, gy - 0.25, gt);
             let brute = brute_force_match(&grid, &points, &guess, &window, &penalty);
             let fast = fast_match(&grid, &points, &guess, &window, &penalty, None, None);
             prop_assert_eq!((fast.score, fast.z), (brute.score, brute.z));

@@ -58,17 +58,27 @@ impl LastScan {
     /// prediction `guess`), or `None`: the last scan's optimum over the normal window's
     /// translations at `m`'s heading, if it lies elsewhere, the last scan prefers it to `m`
     /// by `last_scan_check_margin` of fit, and `submap` fits it (searched locally) at least
-    /// `last_scan_check_gain` times as well as `m`.
+    /// `last_scan_check_gain` times as well as `m`, with the local search's optimum inside
+    /// it (on its border the submap has no optimum there, only a slope the move would slide
+    /// down: infinite-corridor's scan 46, 0.75 m back along the corridor).
     pub fn better_place(
         &self,
         submap: &ScoreGrid,
         points: &[Point2<f64>],
+        from: Option<&Pose2>,
         guess: &Pose2,
         m: &MatchResult,
         params: &SlamParams,
     ) -> Option<MatchResult> {
         let (step, res) = (params.angular_step_rad, params.resolution_m);
-        let q = match_along(&self.grid, points, guess, m.window_pose.theta(), params);
+        let q = match_along(
+            &self.grid,
+            points,
+            from,
+            guess,
+            m.window_pose.theta(),
+            params,
+        );
         if q.pose.distance_m(&m.pose) <= SAME_PLACE_M {
             return None;
         }
@@ -78,7 +88,7 @@ impl LastScan {
             return None;
         }
         let there = match_in_window(submap, points, q.pose, &local, params);
-        (there.fit >= m.fit * params.last_scan_check_gain).then_some(there)
+        (!there.on_border && there.fit >= m.fit * params.last_scan_check_gain).then_some(there)
     }
 }
 
@@ -149,7 +159,7 @@ mod tests {
         // Stuck a step short: the prediction (no motion) and the match there.
         let stuck = match_near(&submap, &now, &before);
         let better = check
-            .better_place(&submap, &now, &before, &stuck, &p)
+            .better_place(&submap, &now, None, &before, &stuck, &p)
             .expect("a better place");
         assert!(better.pose.distance_m(&truth) < 0.05, "{:?}", better.pose);
         assert!(
@@ -162,7 +172,7 @@ mod tests {
         let right = match_near(&submap, &now, &truth);
         assert!(
             check
-                .better_place(&submap, &now, &before, &right, &p)
+                .better_place(&submap, &now, None, &before, &right, &p)
                 .is_none()
         );
         // Off, nothing moves: a margin the last scan cannot give.
@@ -172,7 +182,7 @@ mod tests {
         };
         assert!(
             check
-                .better_place(&submap, &now, &before, &stuck, &strict)
+                .better_place(&submap, &now, None, &before, &stuck, &strict)
                 .is_none()
         );
     }
@@ -199,7 +209,7 @@ mod tests {
         let stuck = match_near(&submap, &now, &before);
         assert!(
             check
-                .better_place(&submap, &now, &before, &stuck, &p)
+                .better_place(&submap, &now, None, &before, &stuck, &p)
                 .is_none()
         );
     }

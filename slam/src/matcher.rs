@@ -6,7 +6,7 @@
 use crate::brute_force::{WindowOptimum, brute_force_match};
 use crate::fast::fast_match;
 use crate::refine::{refine, refine_with_outcome};
-use crate::{MatcherKind, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
+use crate::{MatcherKind, Nonholonomic, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
 use odoless_robot::Pose2;
 use odoless_robot::nalgebra::Point2;
 
@@ -74,14 +74,56 @@ pub fn match_with_prior(
     prior_scale: f64,
     start: Option<&MatchResult>,
 ) -> MatchResult {
-    let penalty = Penalty::from_fit_weights(
-        params.prior_translation_weight * prior_scale,
-        params.prior_rotation_weight * prior_scale,
-        points.len(),
-        u32::from(grid.max_value()),
-        grid.geometry().resolution_m,
-        window.angular_step_rad,
-    );
+    match_step(
+        grid,
+        points,
+        None,
+        guess,
+        window,
+        params,
+        prior_scale,
+        start,
+    )
+}
+
+/// [`match_with_prior`] for a step from the pose `from` (the previous one), which with
+/// `params.nonholonomic_weight` makes a step sideways out of the headings it turned through
+/// cost fit (see [`crate::Nonholonomic`]).
+#[allow(clippy::too_many_arguments)]
+pub fn match_step(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    from: Option<&Pose2>,
+    guess: Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+    prior_scale: f64,
+    start: Option<&MatchResult>,
+) -> MatchResult {
+    let g_max = u32::from(grid.max_value());
+    let resolution_m = grid.geometry().resolution_m;
+    let penalty = Penalty {
+        nonholonomic: from.and_then(|from| {
+            Nonholonomic::new(
+                from,
+                &guess,
+                params.nonholonomic_weight * prior_scale,
+                params.nonholonomic_tolerance_m,
+                points.len(),
+                g_max,
+                resolution_m,
+                window.angular_step_rad,
+            )
+        }),
+        ..Penalty::from_fit_weights(
+            params.prior_translation_weight * prior_scale,
+            params.prior_rotation_weight * prior_scale,
+            points.len(),
+            g_max,
+            resolution_m,
+            window.angular_step_rad,
+        )
+    };
     let opt: WindowOptimum = match params.matcher {
         MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window, &penalty),
         MatcherKind::Fast => fast_match(

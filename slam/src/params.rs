@@ -242,6 +242,17 @@ pub struct SlamParams {
     /// The motion prior's cost per rad² of heading away from the prediction, in fit units.
     /// Default 0 (paper: 0).
     pub prior_rotation_weight: f64,
+    /// The cost of a step a wheeled robot cannot make, in units of the normalised fit per m²
+    /// of displacement sideways out of the cone of headings the step turned through (beyond
+    /// `nonholonomic_tolerance_m`; see [`crate::Nonholonomic`]): a robot that drives along its
+    /// heading does not move a metre sideways between two scans, though a corridor or a
+    /// rectilinear room can make such a place score as well as the truth. Default 0: off
+    /// (paper: 0).
+    pub nonholonomic_weight: f64,
+    /// How far a step may leave the cone of its headings before it costs anything, m: slip,
+    /// a laser mounted off the turning axis, a heading that turns back within a step.
+    /// Default 0.2.
+    pub nonholonomic_tolerance_m: f64,
     /// Loop closure over a pose graph (`slam.loop_closure.*`; off by default, and in the
     /// paper).
     pub loop_closure: crate::loop_closure::LoopClosureParams,
@@ -310,6 +321,8 @@ impl Default for SlamParams {
             border_searches: 2,
             prior_translation_weight: 0.0,
             prior_rotation_weight: 0.0,
+            nonholonomic_weight: 0.0,
+            nonholonomic_tolerance_m: 0.2,
             loop_closure: crate::loop_closure::LoopClosureParams::default(),
             relocalise: true,
             relocalise_min_gain: 0.02,
@@ -403,6 +416,8 @@ impl SlamParams {
             ("wide_window_angular_rad", self.wide_window_angular_rad),
             ("prior_translation_weight", self.prior_translation_weight),
             ("prior_rotation_weight", self.prior_rotation_weight),
+            ("nonholonomic_weight", self.nonholonomic_weight),
+            ("nonholonomic_tolerance_m", self.nonholonomic_tolerance_m),
         ];
         for (field, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {

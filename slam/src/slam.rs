@@ -6,7 +6,7 @@ use crate::gate::{Uncertainty, constraint_ratio};
 use crate::last_scan::LastScan;
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
 use crate::loop_closure_worker::{Closer, KeyframeData};
-use crate::matcher::{MatchResult, match_in_window, match_with_prior, track};
+use crate::matcher::{MatchResult, match_in_window, match_step, track};
 use crate::motion::Velocity;
 use crate::ridge::ridge_score;
 use crate::surface::{SurfaceJoin, surface_samples};
@@ -28,6 +28,7 @@ const CHECK_HEADING_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
 pub(crate) fn match_along(
     grid: &ScoreGrid,
     points: &[Point2<f64>],
+    from: Option<&Pose2>,
     guess: &Pose2,
     heading_rad: f64,
     params: &SlamParams,
@@ -39,7 +40,7 @@ pub(crate) fn match_along(
         params.resolution_m,
     );
     let centre = Pose2::new(guess.x(), guess.y(), heading_rad);
-    match_with_prior(grid, points, centre, &window, params, 1.0, None)
+    match_step(grid, points, from, centre, &window, params, 1.0, None)
 }
 /// How far the first window's verification moves the normal window's answer to tell whether
 /// the scan pins it, m (as the loop closure's `ambiguity_shift_m`).
@@ -52,6 +53,8 @@ pub struct Estimate {
     pub stamp_s: f64,
     /// The sensor pose at the scan's first step.
     pub pose: Pose2,
+    /// The motion prior's prediction the search started from (the last pose without one).
+    pub prediction: Pose2,
     /// Data_fit of the match (eq. 3), in units of g (0 when nothing was matched).
     pub score: u32,
     /// 1 − f(z) of the match (eq. 2).
@@ -91,6 +94,7 @@ impl Estimate {
         Self {
             stamp_s,
             pose,
+            prediction: pose,
             score: 0,
             fit: 0.0,
             uncertain: true,
@@ -309,6 +313,9 @@ impl Slam {
             // 5. Localise: every N-th point, the window around the prediction (eq. 2, Fig. 5).
             let window = SearchWindow::from_params(&self.params);
             let reference = self.recent_fit();
+            // The step starts at the last pose: a wheeled robot's goes along its headings.
+            let from = self.trajectory.last().map(|t| t.pose);
+            let from = from.as_ref();
             let grid = self.score_grid();
             // 5a. The prediction refined where it lies, when the last scan came just before
             // (40 Hz, not a log that keeps one per 20 cm) and this one is not due to be
@@ -332,14 +339,21 @@ impl Slam {
             let first_match = SearchWindow::first_from_params(&self.params)
                 .filter(|_| tracked.is_none())
                 .map(|first| {
-                    let f = match_with_prior(grid, &sparse, guess, &first, &self.params, 1.0, None);
+                    let f = match_step(grid, &sparse, from, guess, &first, &self.params, 1.0, None);
                     estimate.lookups += f.lookups;
                     f
                 });
             // The normal window's translations at a first-window answer's heading (±2°), with
             // the prior: what the check and the verification below search (once between them).
             let along = |f: &MatchResult| {
-                match_along(grid, &sparse, &guess, f.window_pose.theta(), &self.params)
+                match_along(
+                    grid,
+                    &sparse,
+                    from,
+                    &guess,
+                    f.window_pose.theta(),
+                    &self.params,
+                )
             };
             let mut searched_along: Option<MatchResult> = None;
             let first = first_match.filter(|f| {
@@ -390,7 +404,16 @@ impl Slam {
                 // The first window lies inside the normal one, around the same prediction:
                 // its optimum is one of the normal window's candidates to start from.
                 let start = first_match.as_ref();
-                let m = match_with_prior(grid, &sparse, guess, &window, &self.params, 1.0, start);
+                let m = match_step(
+                    grid,
+                    &sparse,
+                    from,
+                    guess,
+                    &window,
+                    &self.params,
+                    1.0,
+                    start,
+                );
                 estimate.lookups += m.lookups;
                 m
             });
@@ -406,7 +429,7 @@ impl Slam {
             // 7. Gate; when the normal window fails, search the wide one.
             if self.params.relocalise && self.gate(&m).is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
-                let w = match_with_prior(grid, &sparse, guess, &wide, &self.params, 1.0, None);
+                let w = match_step(grid, &sparse, from, guess, &wide, &self.params, 1.0, None);
                 estimate.lookups += w.lookups;
                 estimate.relocalised = true;
                 // An optimum on the normal window's border with a good fit is kept unless the
@@ -423,7 +446,8 @@ impl Slam {
             // 7b. The last inserted scan's second opinion.
             if self.params.last_scan_check_margin > 0.0
                 && let Some(last) = &self.last_scan
-                && let Some(better) = last.better_place(grid, &sparse, &guess, &m, &self.params)
+                && let Some(better) =
+                    last.better_place(grid, &sparse, from, &guess, &m, &self.params)
             {
                 estimate.lookups += better.lookups;
                 estimate.moved_by_last_scan = true;

@@ -14,7 +14,7 @@ use crate::picture::{self, Canvas, Figure, Swatch, colour};
 use odoless_robot::nalgebra::Point2;
 use odoless_robot::{LaserSpec, Pose2};
 use odoless_slam::loop_closure::LoopClosureParams;
-use odoless_slam::{Slam, SlamParams};
+use odoless_slam::{Estimate, Slam, SlamParams};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -133,6 +133,13 @@ impl ReplayConfig {
                 velocity_window_scans: 2,
                 prior_translation_weight: 0.01,
                 prior_rotation_weight: 0.01,
+                // The robots of these logs drive along their heading: a step sideways out of
+                // the headings it turned through, beyond 0.2 m (the gmapping poses' and the
+                // odometry's steps stay within 0.1–0.2 m of that cone), loses 1 fit per m².
+                // Twelve perturbed starts: catastrophic steps 23.0 → 17.9 per five logs
+                // (intel 6.3 → 2.7), the rest below.
+                nonholonomic_weight: 1.0,
+                nonholonomic_tolerance_m: 0.2,
                 // A robot coming back along a corridor after a loop that no closure reached
                 // can be metres off (a few degrees of heading over 50 m): the search window
                 // is Cartographer's ±7 m, and a closure may move a keyframe up to 6 σ of the
@@ -358,6 +365,10 @@ pub struct Replay {
     pub log: Log,
     /// The report.
     pub report: ReplayReport,
+    /// What each scan's update concluded, in order.
+    pub estimates: Vec<Estimate>,
+    /// Each scan's update time, ms (the last one with the loop closure's end).
+    pub times_ms: Vec<f64>,
 }
 
 /// Why a log could not be replayed (each an input error: the log, the overrides, or a
@@ -439,6 +450,7 @@ pub fn replay_into(
     )?;
     let n = log.records.len();
     let mut times_ms = Vec::with_capacity(n);
+    let mut estimates = Vec::with_capacity(n);
     let mut fits = Vec::with_capacity(n);
     let mut by_reason = std::collections::BTreeMap::new();
     let mut uncertain_stamps_s = Vec::new();
@@ -463,6 +475,7 @@ pub fn replay_into(
         let t0 = Instant::now();
         let e = slam.update(scan);
         times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        estimates.push(e);
         if let Some(sink) = sink.as_deref_mut() {
             sink.scan(&log.spec, scan)
                 .and_then(|()| sink.estimate(e.stamp_s, &e.pose))
@@ -558,7 +571,16 @@ pub fn replay_into(
         loop_closure: slam.loop_closure_stats(),
         map_png: None,
     };
-    Ok((Replay { slam, log, report }, config))
+    Ok((
+        Replay {
+            slam,
+            log,
+            report,
+            estimates,
+            times_ms,
+        },
+        config,
+    ))
 }
 
 /// Peak resident set size of this process, MiB (Linux only).
@@ -730,8 +752,9 @@ pub fn map_picture(slam: &Slam, report: &ReplayReport) -> Figure {
 }
 
 /// The files a replay may write (and [`crate::output::prepare_dir`] clears before it).
-pub const REPLAY_FILES: [&str; 10] = [
+pub const REPLAY_FILES: [&str; 11] = [
     "map.png",
+    "scans.csv",
     "map.pgm",
     "map.yaml",
     "trajectory.tum",
@@ -742,6 +765,53 @@ pub const REPLAY_FILES: [&str; 10] = [
     "report.json",
     "config.toml",
 ];
+
+/// One row per scan: where the front end placed it (before the loop closure's optimisation:
+/// `trajectory_local.tum`'s pose), what it predicted, which stage of the
+/// front end decided (`placed_by`: `start`, `tracked` by the refined prediction alone, the
+/// `first_window`, the normal `window`, `relocalised` by the wide one, or `none`), whether
+/// the first window's answer was overruled or the last scan moved the match, the fit, and
+/// the time: what a user reads to find why one step of a map went wrong.
+pub fn scans_csv(replay: &Replay) -> String {
+    let mut out = String::from(
+        "scan,stamp_s,local_x_m,local_y_m,local_theta_deg,predicted_x_m,predicted_y_m,predicted_theta_deg,fit,\
+         placed_by,first_window_overruled,moved_by_last_scan,border_searches,inserted,\
+         uncertain_reason,time_ms\n",
+    );
+    for (i, e) in replay.estimates.iter().enumerate() {
+        let placed_by = if i == 0 && e.inserted {
+            "start"
+        } else if e.score == 0 && e.fit == 0.0 {
+            "none"
+        } else if e.tracked {
+            "tracked"
+        } else if e.relocalised {
+            "relocalised"
+        } else if e.first_window {
+            "first_window"
+        } else {
+            "window"
+        };
+        let time_ms = replay.times_ms.get(i).copied().unwrap_or(f64::NAN);
+        out.push_str(&format!(
+            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{time_ms:.3}\n",
+            e.stamp_s,
+            e.pose.x(),
+            e.pose.y(),
+            e.pose.theta().to_degrees(),
+            e.prediction.x(),
+            e.prediction.y(),
+            e.prediction.theta().to_degrees(),
+            e.fit,
+            e.first_window_overruled,
+            e.moved_by_last_scan,
+            e.border_searches,
+            e.inserted,
+            e.reason.map_or("", |r| r.as_str()),
+        ));
+    }
+    out
+}
 
 /// Writes everything a replay leaves behind into `dir`.
 pub fn write_outputs(
@@ -774,6 +844,7 @@ pub fn write_outputs(
     if !odometry.is_empty() {
         write_tum_file(&dir.join("odometry.tum"), &odometry)?;
     }
+    output::write(&dir.join("scans.csv"), scans_csv(replay))?;
     let report = ReplayReport {
         map_png: Some(size),
         ..replay.report.clone()
