@@ -206,3 +206,21 @@ fn infinite_corridor_closes_its_return_after_a_loop_no_closure_reached() {
         "{wide_ate} against {narrow_ate}"
     );
 }
+
+/// Intel: in its rectilinear rooms and doorways the score holds near-equal places a metre to
+/// the side of the truth, and without a cost on it the match took them (scans 441–460: steps
+/// of 0.7–1.2 m sideways while the robot drove ahead; the log's odometry and gmapping's poses
+/// agree on under 0.2 m). A wheeled robot cannot step sideways out of the headings it turned
+/// through; with that as a cost on the match (`nonholonomic_weight`) those steps are gone.
+#[test]
+fn intel_does_not_step_sideways_where_its_doorways_offered_a_place_to_the_side() {
+    let (old_steps, steps, _) = steps_without_and_with("intel", "slam.nonholonomic_weight=0");
+    for s in [441, 450, 452, 459] {
+        assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
+        assert!(!steps.contains(&s), "{s} in {steps:?}");
+    }
+    assert!(
+        steps.len() * 3 <= old_steps.len(),
+        "{steps:?} against {old_steps:?}"
+    );
+}
