@@ -44,7 +44,7 @@ pub use filter::{
 };
 pub use gate::Uncertainty;
 pub use map::Map;
-pub use matcher::{MatchResult, match_in_window, match_scan, match_step, match_with_prior};
+pub use matcher::{MatchResult, match_in_window, match_scan, match_step};
 pub use params::{MapKind, MatcherKind, ScoreKind, SlamParams};
 pub use score::ScoreGrid;
 pub use slam::{Estimate, Slam, TrajectoryPoint};

@@ -56,39 +56,18 @@ pub fn match_in_window(
     window: &SearchWindow,
     params: &SlamParams,
 ) -> MatchResult {
-    match_with_prior(grid, points, guess, window, params, 0.0, None)
+    match_step(grid, points, None, guess, window, params, 0.0, None)
 }
 
 /// Matches in an explicit window with the motion prior of `params`
 /// (`prior_translation_weight`, `prior_rotation_weight`) around `guess`, scaled by
 /// `prior_scale` (0: none, 1: as given): the optimum maximises the fit less the prior's cost.
-/// `start`, a smaller window's match around the same `guess` with the same points and angle
-/// step, is one of this window's candidates: the fast matcher starts from it and prunes sooner
-/// (the same optimum; the brute force scores every candidate anyway).
-pub fn match_with_prior(
-    grid: &ScoreGrid,
-    points: &[Point2<f64>],
-    guess: Pose2,
-    window: &SearchWindow,
-    params: &SlamParams,
-    prior_scale: f64,
-    start: Option<&MatchResult>,
-) -> MatchResult {
-    match_step(
-        grid,
-        points,
-        None,
-        guess,
-        window,
-        params,
-        prior_scale,
-        start,
-    )
-}
-
-/// [`match_with_prior`] for a step from the pose `from` (the previous one), which with
+/// For a step from the pose `from` (the previous one; `None`: not a step),
 /// `params.nonholonomic_weight` makes a step sideways out of the headings it turned through
-/// cost fit (see [`crate::Nonholonomic`]).
+/// cost fit too (see [`crate::Nonholonomic`]). `start`, a smaller window's match around the
+/// same `guess` with the same points and angle step, is one of this window's candidates: the
+/// fast matcher starts from it and prunes sooner (the same optimum; the brute force scores
+/// every candidate anyway).
 #[allow(clippy::too_many_arguments)]
 pub fn match_step(
     grid: &ScoreGrid,
@@ -340,7 +319,7 @@ mod tests {
                 unsettled += 1;
                 continue;
             };
-            let w = match_with_prior(&grid, &pts, guess, &first, &params, 1.0, None);
+            let w = match_step(&grid, &pts, None, guess, &first, &params, 1.0, None);
             let (tm, td) = (
                 t.pose.distance_m(&truth),
                 t.pose.heading_error_rad(&truth).to_degrees(),
@@ -434,9 +413,10 @@ mod tests {
         let guess = Pose2::new(0.9, 0.0, 0.0);
         let window = SearchWindow::new(1.6, 1.4, 0.25f64.to_radians(), 0.05);
         let free = match_in_window(&grid, &pts, guess, &window, &params);
-        let held = match_with_prior(
+        let held = match_step(
             &grid,
             &pts,
+            None,
             guess,
             &window,
             &SlamParams {
