@@ -99,6 +99,11 @@ fn carmen_relation_errors(name: &str, scans: usize) -> Vec<(usize, RelationError
         let local = &replay.estimates[i].pose;
         let x: f64 = r[col("local_x_m")].parse().unwrap();
         assert!((x - local.x()).abs() < 1e-3);
+        // Where the first window's answer stood and nothing moved it, it is the pose.
+        if placed_by == "first_window" && r[col("moved_by_last_scan")] == "false" {
+            let first: f64 = r[col("first_window_x_m")].parse().unwrap();
+            assert!((first - x).abs() < 1e-3, "scan {i}");
+        }
     }
     [1, 10]
         .into_iter()

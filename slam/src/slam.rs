@@ -71,6 +71,9 @@ pub struct Estimate {
     /// Whether the first (small) window's answer stood (see
     /// [`SlamParams::first_window_linear_m`]).
     pub first_window: bool,
+    /// The first window's answer and its fit, whether it stood or not (`None` when it was not
+    /// searched).
+    pub first_window_answer: Option<(Pose2, f64)>,
     /// Whether the first window's answer fitted as well as the recent matches but gave way
     /// to the normal window's (see [`SlamParams::first_window_verify_ridge_ratio`]).
     pub first_window_overruled: bool,
@@ -102,6 +105,7 @@ impl Estimate {
             inserted: false,
             border_searches: 0,
             first_window: false,
+            first_window_answer: None,
             first_window_overruled: false,
             moved_by_last_scan: false,
             tracked: false,
@@ -400,6 +404,7 @@ impl Slam {
                 !pinned
             });
             estimate.first_window = first.is_some();
+            estimate.first_window_answer = first_match.as_ref().map(|f| (f.pose, f.fit));
             let mut m = tracked.or(first).unwrap_or_else(|| {
                 // The first window lies inside the normal one, around the same prediction:
                 // its optimum is one of the normal window's candidates to start from.

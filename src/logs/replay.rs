@@ -770,13 +770,15 @@ pub const REPLAY_FILES: [&str; 11] = [
 /// `trajectory_local.tum`'s pose), what it predicted, which stage of the
 /// front end decided (`placed_by`: `start`, `tracked` by the refined prediction alone, the
 /// `first_window`, the normal `window`, `relocalised` by the wide one, or `none`), whether
-/// the first window's answer was overruled or the last scan moved the match, the fit, and
-/// the time: what a user reads to find why one step of a map went wrong.
+/// the first window's answer was overruled or the last scan moved the match, the fit, the
+/// first window's own answer and fit (whether it stood or not; empty where it was not
+/// searched), and the time: what a user reads to find why one step of a map went wrong.
 pub fn scans_csv(replay: &Replay) -> String {
     let mut out = String::from(
         "scan,stamp_s,local_x_m,local_y_m,local_theta_deg,predicted_x_m,predicted_y_m,predicted_theta_deg,fit,\
          placed_by,first_window_overruled,moved_by_last_scan,border_searches,inserted,\
-         uncertain_reason,time_ms\n",
+         uncertain_reason,first_window_x_m,first_window_y_m,first_window_theta_deg,\
+         first_window_fit,time_ms\n",
     );
     for (i, e) in replay.estimates.iter().enumerate() {
         let placed_by = if i == 0 && e.inserted {
@@ -793,8 +795,16 @@ pub fn scans_csv(replay: &Replay) -> String {
             "window"
         };
         let time_ms = replay.times_ms.get(i).copied().unwrap_or(f64::NAN);
+        let first = e.first_window_answer.map_or(",,,".to_string(), |(p, fit)| {
+            format!(
+                "{:.4},{:.4},{:.3},{fit:.4}",
+                p.x(),
+                p.y(),
+                p.theta().to_degrees()
+            )
+        });
         out.push_str(&format!(
-            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{time_ms:.3}\n",
+            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{first},{time_ms:.3}\n",
             e.stamp_s,
             e.pose.x(),
             e.pose.y(),
