@@ -147,7 +147,9 @@ impl Search<'_> {
         }
     }
 
-    fn descend(&mut self, n: Node) {
+    /// Searches the node, whose [`Search::key`] the caller computed: at one cell its value
+    /// bound is the candidate's value itself (the same sums as [`Penalty::value`]).
+    fn descend(&mut self, n: Node, key: &NodeKey) {
         if n.level == 0 {
             if self.exclude.is_some_and(|e| e.holds(n.x0, n.y0)) {
                 return;
@@ -157,8 +159,7 @@ impl Search<'_> {
                 dy: n.y0,
                 da: self.da(n.angle),
             };
-            let value =
-                self.penalty.value_before_nonholonomic(n.bound, z) - self.nonholonomic_cost(&n);
+            let value = key.0.0;
             if better(value, z, self.best) {
                 self.best = Some((value, z));
                 self.best_score = n.bound;
@@ -207,7 +208,7 @@ impl Search<'_> {
         keyed.sort_unstable_by_key(|a| a.0);
         for (key, c) in keyed.iter() {
             if !self.prunable_by(c, key) {
-                self.descend(*c);
+                self.descend(*c, key);
             }
         }
     }
@@ -499,7 +500,7 @@ impl<'a> Prepared<'a> {
         roots.sort_unstable_by_key(|a| a.0);
         for (key, n) in roots {
             if !search.prunable_by(&n, &key) {
-                search.descend(n);
+                search.descend(n, &key);
             }
         }
         let z = search.best.map_or(WindowIndex::default(), |(_, z)| z);

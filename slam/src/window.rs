@@ -211,15 +211,11 @@ impl Penalty {
         let nonholonomic = self
             .nonholonomic
             .map_or(0, |n| n.cost(&n.at(z.da), (z.dx, z.dx), (z.dy, z.dy)));
-        self.value_before_nonholonomic(score, z) - nonholonomic
-    }
-
-    /// The penalised value of `score` at `z` without the [`Nonholonomic`] cost.
-    pub fn value_before_nonholonomic(&self, score: u32, z: WindowIndex) -> i64 {
         let sq = |v: i32| i64::from(v) * i64::from(v);
         i64::from(score) * Self::SCALE
             - self.per_cell2 * (sq(z.dx) + sq(z.dy))
             - self.per_step2 * sq(z.da)
+            - nonholonomic
     }
 
     /// Whether there is no cost at all (the paper).
