@@ -106,15 +106,26 @@ fn the_loop_closure_worker_ends_where_the_inline_loop_closure_does() {
     }
 }
 
-/// The local trajectory's catastrophic steps of CARMEN log `name` with `off` set and with the
-/// defaults, and the defaults' replay.
-fn steps_without_and_with(name: &str, off: &str) -> (Vec<usize>, Vec<usize>, Replay) {
+/// The front end without the lookahead (session 21): the tests of the rules before it look at
+/// the steps those rules were made for, which the lookahead's decisions move (every decision
+/// after a different one is another draw).
+const NO_LOOKAHEAD: &str = "slam.lookahead_scans=0";
+
+/// The local trajectory's catastrophic steps of CARMEN log `name` with `base` and `off` set and
+/// with `base` alone, and the latter's replay.
+fn steps_without_and_with(
+    name: &str,
+    base: &[&str],
+    off: &str,
+) -> (Vec<usize>, Vec<usize>, Replay) {
     let log = carmen(name);
-    let before = replay_of(&log, &[off]);
+    let before = replay_of(&log, &[base, &[off]].concat());
     let (old_steps, _) = score(&before, &estimated_local(&before));
-    let new = replay_of(&log, &[]);
+    let new = replay_of(&log, base);
     let (steps, _) = score(&new, &estimated_local(&new));
-    eprintln!("{name}: catastrophic steps with {off}: {old_steps:?}; with the defaults: {steps:?}");
+    eprintln!(
+        "{name}: catastrophic steps with {off}: {old_steps:?}; without: {steps:?} ({base:?})"
+    );
     (old_steps, steps, new)
 }
 
@@ -124,8 +135,11 @@ fn steps_without_and_with(name: &str, off: &str) -> (Vec<usize>, Vec<usize>, Rep
 /// window's translations, a place that pins the scan (no ridge) is found a step on and taken.
 #[test]
 fn intel_starts_off_after_its_turns_where_the_first_window_stopped_a_step_short() {
-    let (old_steps, steps, new) =
-        steps_without_and_with("intel", "slam.first_window_verify_ridge_ratio=0");
+    let (old_steps, steps, new) = steps_without_and_with(
+        "intel",
+        &[NO_LOOKAHEAD],
+        "slam.first_window_verify_ridge_ratio=0",
+    );
     for s in [107, 108] {
         assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
         assert!(!steps.contains(&s), "{s} in {steps:?}");
@@ -140,8 +154,11 @@ fn intel_starts_off_after_its_turns_where_the_first_window_stopped_a_step_short(
 /// happens without it: the nonholonomic cost holds it.)
 #[test]
 fn infinite_corridor_slips_that_the_last_scan_points_back_from() {
-    let (old_steps, steps, new) =
-        steps_without_and_with("infinite-corridor", "slam.last_scan_check_margin=0");
+    let (old_steps, steps, new) = steps_without_and_with(
+        "infinite-corridor",
+        &[NO_LOOKAHEAD],
+        "slam.last_scan_check_margin=0",
+    );
     assert!(old_steps.contains(&298), "298 in {old_steps:?}");
     for s in [298, 299, 697, 698] {
         assert!(!steps.contains(&s), "{s} in {steps:?}");
@@ -165,7 +182,8 @@ fn infinite_corridor_slips_that_the_last_scan_points_back_from() {
 /// no closure can be made, leaves the robot metres off when it comes back along corridors it
 /// mapped (a few degrees of heading over 50 m). The loop closure's ±3 m window and 3 σ bound
 /// (the robot's defaults) find almost nothing there; the CARMEN preset's ±7 m and 6 σ close
-/// it. Both run without the nonholonomic cost, from the default start: with it the robot
+/// it. Both run without the nonholonomic cost and the lookahead, from the default start: with
+/// the cost the robot
 /// comes back near enough for ±3 m to close the return as well, and the case this test is
 /// about, a return metres off, is the one without it. Measured (session 20): ±3 m, 3 σ: 7
 /// closures after scan 1760, aligned ATE 2.45 m; ±7 m, 6 σ: 67 closures, 1.41 m (session 19,
@@ -178,11 +196,12 @@ fn infinite_corridor_closes_its_return_after_a_loop_no_closure_reached() {
         &log,
         &[
             sideways,
+            NO_LOOKAHEAD,
             "slam.loop_closure.window_linear_m=3",
             "slam.loop_closure.max_correction_sigmas=3",
         ],
     );
-    let wide = replay_of(&log, &[sideways]);
+    let wide = replay_of(&log, &[sideways, NO_LOOKAHEAD]);
     let late = |r: &Replay| {
         r.slam
             .closures()
@@ -214,7 +233,8 @@ fn infinite_corridor_closes_its_return_after_a_loop_no_closure_reached() {
 /// through; with that as a cost on the match (`nonholonomic_weight`) those steps are gone.
 #[test]
 fn intel_does_not_step_sideways_where_its_doorways_offered_a_place_to_the_side() {
-    let (old_steps, steps, _) = steps_without_and_with("intel", "slam.nonholonomic_weight=0");
+    let (old_steps, steps, _) =
+        steps_without_and_with("intel", &[NO_LOOKAHEAD], "slam.nonholonomic_weight=0");
     for s in [441, 450, 452, 459] {
         assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
         assert!(!steps.contains(&s), "{s} in {steps:?}");
@@ -223,4 +243,27 @@ fn intel_does_not_step_sideways_where_its_doorways_offered_a_place_to_the_side()
         steps.len() * 3 <= old_steps.len(),
         "{steps:?} against {old_steps:?}"
     );
+}
+
+/// ACES: at scan 295 the submap fits a place 1 m further along the corridor better than the
+/// right one (0.817 against 0.756, the first window's answer), and scans 295–297 slip; scan
+/// 252, after a drive and a turn in place, goes 0.9 m off the same way. With the lookahead the
+/// SLAM follows both places for three scans and keeps the one that scores better over them:
+/// the right one, whose next scans fit better and whose steps do not jump a metre on and
+/// back.
+#[test]
+fn aces_keeps_the_place_its_next_scans_confirm_where_the_scan_alone_slipped() {
+    let (old_steps, steps, new) = steps_without_and_with("aces", &[], NO_LOOKAHEAD);
+    for s in [251, 252, 294, 297] {
+        assert!(old_steps.contains(&s), "{s} in {old_steps:?}");
+        assert!(!steps.contains(&s), "{s} in {steps:?}");
+    }
+    let r = &new.report;
+    assert!(r.second_places_kept > 0, "{} kept", r.second_places_kept);
+    assert!(r.second_places_followed > 3 * r.second_places_kept);
+    // The rows of scans.csv are the poses kept: each estimate is the trajectory's.
+    for (e, t) in new.estimates.iter().zip(new.slam.trajectory()) {
+        assert_eq!(e.pose, t.pose);
+    }
+    assert!(new.estimates.iter().any(|e| e.switched));
 }

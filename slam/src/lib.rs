@@ -19,6 +19,7 @@ pub mod fast;
 pub mod filter;
 pub mod gate;
 mod last_scan;
+mod lookahead;
 pub mod loop_closure;
 pub mod loop_closure_worker;
 pub mod map;
@@ -44,7 +45,7 @@ pub use filter::{
 };
 pub use gate::Uncertainty;
 pub use map::Map;
-pub use matcher::{MatchResult, match_in_window, match_scan, match_step};
+pub use matcher::{MatchResult, match_in_window, match_scan, match_step, second_place};
 pub use params::{MapKind, MatcherKind, ScoreKind, SlamParams};
 pub use score::ScoreGrid;
 pub use slam::{Estimate, Slam, TrajectoryPoint};

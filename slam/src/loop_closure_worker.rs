@@ -23,6 +23,7 @@ use std::thread::JoinHandle;
 pub const QUEUE_KEYFRAMES: usize = 64;
 
 /// One inserted scan handed to the loop closure (see [`LoopCloser::add_keyframe`]).
+#[derive(Debug)]
 pub(crate) struct KeyframeData {
     pub scan: usize,
     pub local: Pose2,

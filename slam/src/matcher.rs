@@ -4,7 +4,7 @@
 //! refines the winner below one cell.
 
 use crate::brute_force::{WindowOptimum, brute_force_match};
-use crate::fast::fast_match;
+use crate::fast::{Exclusion, Only, Prepared, fast_match};
 use crate::refine::{refine, refine_with_outcome};
 use crate::{MatcherKind, Nonholonomic, Penalty, ScoreGrid, SearchWindow, SlamParams, WindowIndex};
 use odoless_robot::Pose2;
@@ -79,13 +79,40 @@ pub fn match_step(
     prior_scale: f64,
     start: Option<&MatchResult>,
 ) -> MatchResult {
+    let penalty = step_penalty(grid, points, from, &guess, window, params, prior_scale);
+    let opt: WindowOptimum = match params.matcher {
+        MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window, &penalty),
+        MatcherKind::Fast => fast_match(
+            grid,
+            points,
+            &guess,
+            window,
+            &penalty,
+            None,
+            start.map(|m| (m.z, m.score)),
+        ),
+    };
+    result_of(grid, points, &guess, window, params, opt)
+}
+
+/// The cost [`match_step`] takes off each candidate's score: the motion prior around `guess`
+/// and, for a step from `from`, the nonholonomic cost.
+fn step_penalty(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    from: Option<&Pose2>,
+    guess: &Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+    prior_scale: f64,
+) -> Penalty {
     let g_max = u32::from(grid.max_value());
     let resolution_m = grid.geometry().resolution_m;
-    let penalty = Penalty {
+    Penalty {
         nonholonomic: from.and_then(|from| {
             Nonholonomic::new(
                 from,
-                &guess,
+                guess,
                 params.nonholonomic_weight * prior_scale,
                 params.nonholonomic_tolerance_m,
                 points.len(),
@@ -102,21 +129,20 @@ pub fn match_step(
             resolution_m,
             window.angular_step_rad,
         )
-    };
-    let opt: WindowOptimum = match params.matcher {
-        MatcherKind::BruteForce => brute_force_match(grid, points, &guess, window, &penalty),
-        MatcherKind::Fast => fast_match(
-            grid,
-            points,
-            &guess,
-            window,
-            &penalty,
-            None,
-            start.map(|m| (m.z, m.score)),
-        ),
-    };
+    }
+}
+
+/// The match at a window optimum: its pose (refined when `params.refine`), fit and border.
+fn result_of(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    guess: &Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+    opt: WindowOptimum,
+) -> MatchResult {
     let res = grid.geometry().resolution_m;
-    let window_pose = window.pose_of(&guess, opt.z, res);
+    let window_pose = window.pose_of(guess, opt.z, res);
     let pose = if params.refine {
         refine(grid, points, &window_pose, res, window.angular_step_rad)
     } else {
@@ -137,6 +163,45 @@ pub fn match_step(
         points: points.len(),
         lookups: opt.lookups,
     }
+}
+
+/// A second place for `points` in the step's window around `guess` (as [`match_step`] with
+/// the full prior): the best candidate more than `exclusion_m` (along either axis) from the
+/// match `m`, at any angle, whose score less its prior and nonholonomic costs reaches
+/// `m.fit − margin`; `None` when the window holds no such place. The fast search starts from
+/// that threshold, so a window without one is rejected after the roots' bounds and a few
+/// branches (the brute force's optimum over the same candidates otherwise).
+#[allow(clippy::too_many_arguments)]
+pub fn second_place(
+    grid: &ScoreGrid,
+    points: &[Point2<f64>],
+    from: Option<&Pose2>,
+    guess: Pose2,
+    window: &SearchWindow,
+    params: &SlamParams,
+    m: &MatchResult,
+    exclusion_m: f64,
+    margin: f64,
+) -> Option<MatchResult> {
+    let res = grid.geometry().resolution_m;
+    let full = points.len() as f64 * f64::from(grid.max_value());
+    let min_score = ((m.fit - margin) * full).ceil();
+    if !(min_score > 0.0 && full > 0.0) {
+        return None;
+    }
+    let exclude = Exclusion {
+        dx: ((m.window_pose.x() - guess.x()) / res).round() as i32,
+        dy: ((m.window_pose.y() - guess.y()) / res).round() as i32,
+        r: (exclusion_m / res).round() as i32,
+    };
+    let penalty = step_penalty(grid, points, from, &guess, window, params, 1.0);
+    let only = Only {
+        min_score: Some(min_score as u32),
+        exclude: Some(exclude),
+        start: None,
+    };
+    let opt = Prepared::new(grid, points, &guess, window, None).search(&penalty, only)?;
+    Some(result_of(grid, points, &guess, window, params, opt))
 }
 
 /// Tracking without a window: the prediction `guess` polished directly by the sub-cell
@@ -443,6 +508,82 @@ mod tests {
         );
         assert!((held.pose.y() - truth.y()).abs() < 0.03, "{}", held.pose);
         assert!(held.pose.heading_error_rad(&truth).to_degrees() < 0.5);
+    }
+
+    /// A corridor with a pillar every 2 m looks the same from every pillar: the window around a
+    /// scan's match holds a second place 2 m along it, and `second_place` finds it; in the
+    /// arena, where every place looks different, it finds none.
+    #[test]
+    fn a_second_place_is_found_where_the_corridor_repeats_and_nowhere_else() {
+        let mut world = World::default();
+        world.add_box(Point2::new(-9.0, -0.8), Point2::new(9.0, 0.8));
+        for k in -4..=4 {
+            let x = 2.0 * f64::from(k);
+            world.add_box(Point2::new(x - 0.3, 0.5), Point2::new(x + 0.3, 0.8));
+        }
+        let params = SlamParams {
+            resolution_m: 0.05,
+            score_radius_m: 0.2,
+            likelihood_sigma_m: 0.07,
+            max_range_m: 3.0,
+            prior_translation_weight: 0.0,
+            prior_rotation_weight: 0.0,
+            ..SlamParams::default()
+        };
+        // The corridor mapped from three places 2 m apart, so that it is known well past the
+        // window either way.
+        let mut map = Map::new(&params);
+        for x in [-2.0, 0.0, 2.0] {
+            let at = Pose2::new(x, 0.0, 0.0);
+            map.insert(&at, &points_of(&world, &at, 0.0, 1, &params));
+        }
+        let grid = ScoreGrid::build(&map, &params);
+        let pts = points_of(&world, &Pose2::new(0.1, 0.0, 0.0), 0.0, 2, &params);
+        let guess = Pose2::new(0.0, 0.0, 0.0);
+        let window = SearchWindow::new(2.5, 0.2, 0.5f64.to_radians(), 0.05);
+        let m = match_step(&grid, &pts, None, guess, &window, &params, 1.0, None);
+        // Every place 2 m apart fits alike: the match is one of them, the second another.
+        let on_a_pillar = |x: f64| ((x - 0.1).rem_euclid(2.0) - 1.0).abs() > 0.94;
+        assert!(
+            on_a_pillar(m.pose.x()) && m.pose.y().abs() < 0.06,
+            "match {}",
+            m.pose
+        );
+        let b = second_place(&grid, &pts, None, guess, &window, &params, &m, 0.5, 0.2)
+            .expect("a second place 2 m along");
+        assert!(
+            on_a_pillar(b.pose.x())
+                && (b.pose.x() - m.pose.x()).abs() > 1.8
+                && b.pose.y().abs() < 0.06,
+            "second place {} (fit {:.3}; match {} fit {:.3})",
+            b.pose,
+            b.fit,
+            m.pose,
+            m.fit
+        );
+        assert!(b.fit >= m.fit - 0.2, "{} {}", b.fit, m.fit);
+        // Closer than the exclusion is the same place; a margin it does not reach is no place.
+        assert!(second_place(&grid, &pts, None, guess, &window, &params, &m, 5.0, 0.2).is_none());
+        let better = MatchResult {
+            fit: b.fit + 0.01,
+            ..m
+        };
+        assert!(
+            second_place(
+                &grid, &pts, None, guess, &window, &params, &better, 0.5, 0.0
+            )
+            .is_none()
+        );
+        // The arena: no second place within 0.07 of fit.
+        let arena = World::arena();
+        let at = Pose2::new(1.0, 1.0, 0.3);
+        let mut map = Map::new(&params);
+        map.insert(&at, &points_of(&arena, &at, 0.0, 3, &params));
+        let grid = ScoreGrid::build(&map, &params);
+        let pts = points_of(&arena, &at, 0.0, 4, &params);
+        let window = SearchWindow::new(0.6, 0.2, 0.5f64.to_radians(), 0.05);
+        let m = match_step(&grid, &pts, None, at, &window, &params, 1.0, None);
+        assert!(second_place(&grid, &pts, None, at, &window, &params, &m, 0.3, 0.07).is_none());
     }
 
     #[test]

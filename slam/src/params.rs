@@ -185,6 +185,22 @@ pub struct SlamParams {
     pub last_scan_check_margin: f64,
     /// See `last_scan_check_margin`. Default 1.02.
     pub last_scan_check_gain: f64,
+    /// A delayed decision when above 0 (see `lookahead.rs`): where the normal window's
+    /// translations at the match's heading (±2°) hold a second place, more than
+    /// `lookahead_exclusion_m` from the match, whose fit less its prior and nonholonomic costs
+    /// comes within `lookahead_margin` of the match's fit, the SLAM follows both places for
+    /// this many more scans and keeps the one that scores better over them (fits, less
+    /// `lookahead_step_change_weight` for a trajectory that jumps): the scan alone cannot tell
+    /// them apart, the next few can. Not while a closed loop follows the loop closure's
+    /// corrections. Default 0 (off).
+    pub lookahead_scans: usize,
+    /// See `lookahead_scans`, fit. Default 0.07.
+    pub lookahead_margin: f64,
+    /// See `lookahead_scans`, m. Default 0.5.
+    pub lookahead_exclusion_m: f64,
+    /// The cost, in fit per m², of the changes between consecutive steps that a side of a
+    /// lookahead pays (see `lookahead.rs`). Default 0.05.
+    pub lookahead_step_change_weight: f64,
     /// Half-width of the translational search window, m (paper: 0.05). Default 0.05.
     pub window_linear_m: f64,
     /// Half-width of the rotational search window, rad (paper: 5°). Default 5°.
@@ -301,6 +317,10 @@ impl Default for SlamParams {
             first_window_verify_ridge_ratio: 0.0,
             last_scan_check_margin: 0.0,
             last_scan_check_gain: 1.02,
+            lookahead_scans: 0,
+            lookahead_margin: 0.07,
+            lookahead_exclusion_m: 0.5,
+            lookahead_step_change_weight: 0.05,
             tracking_max_interval_s: 0.05,
             window_linear_m: 0.05,
             window_angular_rad: 5f64.to_radians(),
@@ -407,6 +427,12 @@ impl SlamParams {
             ),
             ("last_scan_check_margin", self.last_scan_check_margin),
             ("last_scan_check_gain", self.last_scan_check_gain),
+            ("lookahead_margin", self.lookahead_margin),
+            ("lookahead_exclusion_m", self.lookahead_exclusion_m),
+            (
+                "lookahead_step_change_weight",
+                self.lookahead_step_change_weight,
+            ),
             ("tracking_max_interval_s", self.tracking_max_interval_s),
             ("score_radius_m", self.score_radius_m),
             ("min_fit", self.min_fit),

@@ -4,9 +4,10 @@ use crate::corrected::{CorrectedFrame, Follower};
 use crate::filter::{BeamDirections, ScanPoint, filter_scan_with};
 use crate::gate::{Uncertainty, constraint_ratio};
 use crate::last_scan::LastScan;
+use crate::lookahead::Pending;
 use crate::loop_closure::{Closure, LoopCloser, LoopClosureStats};
 use crate::loop_closure_worker::{Closer, KeyframeData};
-use crate::matcher::{MatchResult, match_in_window, match_step, track};
+use crate::matcher::{MatchResult, match_in_window, match_step, second_place, track};
 use crate::motion::Velocity;
 use crate::ridge::ridge_score;
 use crate::surface::{SurfaceJoin, surface_samples};
@@ -33,14 +34,27 @@ pub(crate) fn match_along(
     heading_rad: f64,
     params: &SlamParams,
 ) -> MatchResult {
-    let window = SearchWindow::new(
+    let centre = Pose2::new(guess.x(), guess.y(), heading_rad);
+    match_step(
+        grid,
+        points,
+        from,
+        centre,
+        &along_window(params),
+        params,
+        1.0,
+        None,
+    )
+}
+
+/// The normal window's translations at one heading (±2°): see [`match_along`].
+fn along_window(params: &SlamParams) -> SearchWindow {
+    SearchWindow::new(
         params.window_linear_m,
         CHECK_HEADING_RAD,
         params.angular_step_rad,
         params.resolution_m,
-    );
-    let centre = Pose2::new(guess.x(), guess.y(), heading_rad);
-    match_step(grid, points, from, centre, &window, params, 1.0, None)
+    )
 }
 /// How far the first window's verification moves the normal window's answer to tell whether
 /// the scan pins it, m (as the loop closure's `ambiguity_shift_m`).
@@ -84,6 +98,12 @@ pub struct Estimate {
     pub tracked: bool,
     /// Whether the wide window was needed.
     pub relocalised: bool,
+    /// The second place the SLAM followed from this scan on, and its fit (see
+    /// [`SlamParams::lookahead_scans`]); `None` when it followed the match alone.
+    pub second_place: Option<(Pose2, f64)>,
+    /// Whether this scan ended a lookahead that kept the second place: the poses since the
+    /// fork changed ([`Slam::revised`] holds their new estimates).
+    pub switched: bool,
     /// Data_valid: valid points in the scan (all of them, before taking every N-th).
     pub valid_points: usize,
     /// Grid lookups of the matches made.
@@ -110,6 +130,8 @@ impl Estimate {
             moved_by_last_scan: false,
             tracked: false,
             relocalised: false,
+            second_place: None,
+            switched: false,
             valid_points: 0,
             lookups: 0,
         }
@@ -166,6 +188,9 @@ struct Submaps {
     filling: Submap,
 }
 
+/// A scan waiting to be written into the whole map: pose, returns, surface samples.
+type HeldInsert = (Pose2, Vec<Point2<f64>>, Vec<Point2<f64>>);
+
 /// Odometry-free SLAM: keeps the map and the pose history.
 #[derive(Debug)]
 pub struct Slam {
@@ -192,6 +217,19 @@ pub struct Slam {
     last_scan: Option<LastScan>,
     /// The corrected frame, when a closed loop follows the loop closure.
     follower: Option<Follower>,
+    /// A second place followed beside the match (`lookahead_scans`).
+    pending: Option<Box<Pending<Slam>>>,
+    /// The keyframes inserted while a lookahead is pending, for the loop closure once it is
+    /// decided (only the side kept hands its own over).
+    held: Option<Vec<KeyframeData>>,
+    /// The scans to write into the whole map once a pending lookahead is decided (with
+    /// submaps the whole map is not matched against, so it can wait; a fork has none of its
+    /// own, only these).
+    held_inserts: Option<Vec<HeldInsert>>,
+    /// The estimates the last update replaced, when it kept the second place.
+    revised: Vec<Estimate>,
+    /// Whether this SLAM may follow a second place (not itself a fork).
+    may_fork: bool,
 }
 
 impl Slam {
@@ -224,6 +262,11 @@ impl Slam {
             closer,
             last_scan: None,
             follower: None,
+            pending: None,
+            held: None,
+            held_inserts: None,
+            revised: Vec::new(),
+            may_fork: true,
         })
     }
 
@@ -246,7 +289,8 @@ impl Slam {
     }
 
     /// Bytes held by the map, its score grid and, with `submap_scans` > 0, both local submaps'
-    /// maps and score grids: what the SLAM's memory grows with, beside its trajectory.
+    /// maps and score grids (and a pending lookahead's fork's): what the SLAM's memory grows
+    /// with, beside its trajectory.
     pub fn memory_bytes(&self) -> usize {
         let submaps = self.submaps.as_ref().map_or(0, |s| {
             [&s.matching, &s.filling]
@@ -258,7 +302,8 @@ impl Slam {
             .closer
             .as_ref()
             .map_or(0, |c| c.read(LoopCloser::memory_bytes));
-        self.map.memory_bytes() + self.grid.memory_bytes() + submaps + closer
+        let fork = self.pending.as_ref().map_or(0, |p| p.fork.memory_bytes());
+        self.map.memory_bytes() + self.grid.memory_bytes() + submaps + closer + fork
     }
 
     /// Every estimate so far, in order.
@@ -278,6 +323,104 @@ impl Slam {
 
     /// Processes one scan (paper Fig. 3).
     pub fn update(&mut self, scan: &Scan) -> Estimate {
+        self.revised.clear();
+        let was_pending = self.pending.is_some();
+        let e = self.update_one(scan);
+        let Some(p) = self.pending.as_mut().filter(|_| was_pending) else {
+            return e;
+        };
+        let f = p.fork.update_one(scan);
+        if p.tally(&e, f) {
+            self.decide().unwrap_or(e)
+        } else {
+            e
+        }
+    }
+
+    /// The estimates of the scans before this one that the last update replaced (it ended a
+    /// lookahead that kept the second place), oldest first; empty otherwise.
+    pub fn revised(&self) -> &[Estimate] {
+        &self.revised
+    }
+
+    /// Decides a pending lookahead now (at the end of a log), on the scans seen so far.
+    /// Returns whether the second place was kept ([`Slam::revised`] then holds the new
+    /// estimates, the last scan's included).
+    pub fn finish_lookahead(&mut self) -> bool {
+        self.revised.clear();
+        match self.decide() {
+            Some(last) => {
+                self.revised.push(last);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Ends the pending lookahead: the side whose later scans fitted better becomes the SLAM,
+    /// and its keyframes go to the loop closure. Returns the fork's estimate of the latest
+    /// scan when the fork won (the earlier ones in `revised`).
+    fn decide(&mut self) -> Option<Estimate> {
+        let p = *self.pending.take()?;
+        let wins = p.fork_wins(self.params.lookahead_step_change_weight);
+        let mut last = None;
+        if wins {
+            let mut fork = p.fork;
+            fork.closer = self.closer.take();
+            fork.follower = self.follower.take();
+            fork.may_fork = true;
+            if fork.held_inserts.is_some() {
+                fork.map = std::mem::replace(&mut self.map, Map::new(&self.params));
+            }
+            *self = fork;
+            let mut estimates = p.fork_estimates;
+            let mut e = estimates.pop()?;
+            e.switched = true;
+            self.revised = estimates;
+            last = Some(e);
+        }
+        for (pose, points, surface) in self.held_inserts.take().unwrap_or_default() {
+            self.map.insert_scan(&pose, &points, &surface);
+        }
+        for kf in self.held.take().unwrap_or_default() {
+            self.send_keyframe(kf);
+        }
+        last
+    }
+
+    /// The SLAM's state as it is, to follow a second place in: no loop closure of its own
+    /// (its keyframes are held) and no second place of its own.
+    fn fork(&self) -> Slam {
+        Slam {
+            params: self.params.clone(),
+            spec: self.spec.clone(),
+            directions: self.directions.clone(),
+            start: self.start,
+            // With submaps the whole map is only written, and the fork's writes wait for
+            // the decision: no copy of it (tens of MiB on a building).
+            map: if self.submaps.is_some() {
+                Map::new(&self.params)
+            } else {
+                self.map.clone()
+            },
+            grid: self.grid.clone(),
+            submaps: self.submaps.clone(),
+            trajectory: self.trajectory.clone(),
+            velocity: self.velocity,
+            last_inserted: self.last_inserted,
+            recent_fits: self.recent_fits.clone(),
+            closer: None,
+            last_scan: self.last_scan.clone(),
+            follower: None,
+            pending: None,
+            held: self.closer.is_some().then(Vec::new),
+            held_inserts: self.submaps.is_some().then(Vec::new),
+            revised: Vec::new(),
+            may_fork: false,
+        }
+    }
+
+    fn update_one(&mut self, scan: &Scan) -> Estimate {
         // 1. Data_valid: drop error codes, near and far points, mixed pixels.
         let valid = filter_scan_with(scan, &self.spec, &self.params, &self.directions).points;
         // 2. Predict: constant velocity from the last two poses, or the previous pose.
@@ -302,9 +445,10 @@ impl Slam {
         let sparse: Vec<Point2<f64>> = thin(&valid, &points, self.params.localisation_voxel_m)
             .step_by(self.params.localisation_stride)
             .collect();
+        let mut fork_at = None;
         if valid.len() < self.params.min_points.max(1) {
             estimate.reason = Some(Uncertainty::TooFewPoints);
-        } else if self.map.is_empty() {
+        } else if self.last_inserted.is_none() {
             // 4. The first scan is written at the start pose.
             estimate.pose = self.start;
             estimate.fit = 1.0;
@@ -458,46 +602,113 @@ impl Slam {
                 estimate.moved_by_last_scan = true;
                 m = better;
             }
-            estimate.pose = m.pose;
-            estimate.score = m.score;
-            estimate.fit = m.fit;
-            estimate.reason = self
-                .gate(&m)
-                .or(degenerate.then_some(Uncertainty::Degenerate));
-            estimate.uncertain = estimate.reason.is_some();
-            if !estimate.uncertain {
-                if self.recent_fits.len() == RECENT_FITS {
-                    self.recent_fits.pop_front();
-                }
-                self.recent_fits.push_back(m.fit);
+            // 7c. A second place the scan fits about as well, along the normal window's
+            // translations at the match's heading (the places the scan cannot tell apart are a
+            // step along a corridor, not turned): follow both.
+            let second = (self.params.lookahead_scans > 0
+                && self.may_fork
+                && self.pending.is_none()
+                && self.follower.is_none()
+                && self.gate(&m).is_none())
+            .then(|| {
+                second_place(
+                    grid,
+                    &sparse,
+                    from,
+                    Pose2::new(guess.x(), guess.y(), m.window_pose.theta()),
+                    &along_window(&self.params),
+                    &self.params,
+                    &m,
+                    self.params.lookahead_exclusion_m,
+                    self.params.lookahead_margin,
+                )
+            })
+            .flatten();
+            if let Some(b) = second {
+                estimate.lookups += b.lookups;
+                let mut fork = self.fork();
+                let mut at_b = Estimate {
+                    second_place: Some((m.pose, m.fit)),
+                    ..estimate
+                };
+                fork.commit_match(&mut at_b, &b, degenerate, &valid, &points, &sparse);
+                fork.finish_scan(&at_b, dt, scan.stamp_s);
+                estimate.second_place = Some((b.pose, b.fit));
+                self.held = self.closer.is_some().then(Vec::new);
+                self.held_inserts = self.submaps.is_some().then(Vec::new);
+                fork_at = Some((fork, at_b));
             }
-            // 8. Map update only when the location changed (Fig. 3) and the match is trusted.
-            if !estimate.uncertain && self.moved_since_insert(&m.pose) {
-                let surface = self.insert(&m.pose, &valid, &points);
-                estimate.inserted = true;
-                if self.params.last_scan_check_margin > 0.0 {
-                    self.last_scan = Some(LastScan::new(&self.params, &m.pose, &points, &surface));
-                }
-                self.add_keyframe(m.pose, &points, surface, &sparse, m.fit);
-            }
+            self.commit_match(&mut estimate, &m, degenerate, &valid, &points, &sparse);
         }
+        if let Some((fork, at_b)) = fork_at {
+            let n = self.trajectory.len();
+            let before = (
+                n.checked_sub(2).map(|i| self.trajectory[i].pose),
+                self.trajectory.last().map_or(self.start, |t| t.pose),
+            );
+            self.pending = Some(Box::new(Pending::new(
+                fork,
+                self.params.lookahead_scans,
+                before,
+                &estimate,
+                at_b,
+            )));
+        }
+        self.finish_scan(&estimate, dt, scan.stamp_s);
+        estimate
+    }
+
+    /// Takes `m` as the scan's match: the estimate's pose, fit and gate, and (when trusted and
+    /// moved, Fig. 3) the scan written into the map.
+    fn commit_match(
+        &mut self,
+        estimate: &mut Estimate,
+        m: &MatchResult,
+        degenerate: bool,
+        valid: &[ScanPoint],
+        points: &[Point2<f64>],
+        sparse: &[Point2<f64>],
+    ) {
+        estimate.pose = m.pose;
+        estimate.score = m.score;
+        estimate.fit = m.fit;
+        estimate.reason = self
+            .gate(m)
+            .or(degenerate.then_some(Uncertainty::Degenerate));
+        estimate.uncertain = estimate.reason.is_some();
+        if !estimate.uncertain {
+            if self.recent_fits.len() == RECENT_FITS {
+                self.recent_fits.pop_front();
+            }
+            self.recent_fits.push_back(m.fit);
+        }
+        // 8. Map update only when the location changed (Fig. 3) and the match is trusted.
+        if !estimate.uncertain && self.moved_since_insert(&m.pose) {
+            let surface = self.insert(&m.pose, valid, points);
+            estimate.inserted = true;
+            if self.params.last_scan_check_margin > 0.0 {
+                self.last_scan = Some(LastScan::new(&self.params, &m.pose, points, &surface));
+            }
+            self.add_keyframe(m.pose, points, surface, sparse, m.fit);
+        }
+    }
+
+    /// The velocity and the trajectory, after the scan's estimate.
+    fn finish_scan(&mut self, estimate: &Estimate, dt: Option<f64>, stamp_s: f64) {
         // 9. Velocity (over the last few scans: two poses 25 ms apart differ by little more
         // than their noise) and trajectory.
         let k = self.params.velocity_window_scans.min(self.trajectory.len());
         if dt.is_some() && k > 0 && estimate.reason != Some(Uncertainty::TooFewPoints) {
             let from = &self.trajectory[self.trajectory.len() - k];
-            if let Some(v) =
-                Velocity::between(&from.pose, &estimate.pose, scan.stamp_s - from.stamp_s)
-            {
+            if let Some(v) = Velocity::between(&from.pose, &estimate.pose, stamp_s - from.stamp_s) {
                 self.velocity = v;
             }
         }
         self.trajectory.push(TrajectoryPoint {
-            stamp_s: scan.stamp_s,
+            stamp_s,
             pose: estimate.pose,
             uncertain: estimate.uncertain,
         });
-        estimate
     }
 
     fn deskewed(&self, valid: &[ScanPoint]) -> Vec<Point2<f64>> {
@@ -554,20 +765,31 @@ impl Slam {
         sparse: &[Point2<f64>],
         fit: f64,
     ) {
-        let scan = self.trajectory.len();
+        if self.closer.is_none() && self.held.is_none() {
+            return;
+        }
+        let kf = KeyframeData {
+            scan: self.trajectory.len(),
+            local: pose,
+            points: points.to_vec(),
+            surface,
+            sparse: sparse.to_vec(),
+            fit,
+        };
+        match &mut self.held {
+            Some(held) => held.push(kf),
+            None => self.send_keyframe(kf),
+        }
+    }
+
+    /// Hands a keyframe to the loop closure (and the corrected frame, when followed).
+    fn send_keyframe(&mut self, kf: KeyframeData) {
         if let Some(closer) = &mut self.closer {
             let upto = self
                 .follower
                 .as_mut()
-                .and_then(|f| f.add_keyframe(pose, points, &surface));
-            closer.add_keyframe(KeyframeData {
-                scan,
-                local: pose,
-                points: points.to_vec(),
-                surface,
-                sparse: sparse.to_vec(),
-                fit,
-            });
+                .and_then(|f| f.add_keyframe(kf.local, &kf.points, &kf.surface));
+            closer.add_keyframe(kf);
             if let (Some(follower), Some(upto)) = (&mut self.follower, upto) {
                 follower.apply(closer.snapshot_at(upto), upto);
             }
@@ -643,7 +865,10 @@ impl Slam {
             spacing_m: self.params.resolution_m / 2.0,
         };
         let surface = surface_samples(valid, points, &join);
-        self.map.insert_scan(pose, points, &surface);
+        match &mut self.held_inserts {
+            Some(held) => held.push((*pose, points.to_vec(), surface.clone())),
+            None => self.map.insert_scan(pose, points, &surface),
+        }
         match &mut self.submaps {
             None => self.grid.update(&mut self.map),
             Some(s) => {
@@ -933,6 +1158,147 @@ mod tests {
         assert_eq!(slam.map().scans_inserted(), whole.map().scans_inserted());
         assert!(std::ptr::eq(whole.score_grid(), &whole.grid));
         assert!(!std::ptr::eq(slam.score_grid(), &slam.grid));
+    }
+
+    /// Scans of the arena along a short drive, 25 ms apart.
+    fn drive(spec: &LaserSpec, n: u32) -> Vec<Scan> {
+        (0..n)
+            .map(|i| {
+                let k = f64::from(i);
+                let truth = Pose2::new(0.6 + 0.02 * k, 0.9 + 0.005 * k, 0.01 * k);
+                World::arena().scan(
+                    &truth,
+                    spec,
+                    0.005,
+                    u64::from(i),
+                    0.025 * k,
+                    Pose2::identity(),
+                )
+            })
+            .collect()
+    }
+
+    /// A fork is the SLAM's whole local state: fed the same scans, it estimates exactly what
+    /// the SLAM does. With the lookahead on and no second place in the window (the arena
+    /// looks different from everywhere), the SLAM is the same as without it.
+    #[test]
+    fn a_fork_follows_the_same_scans_to_the_bit() {
+        let spec = LaserSpec::default();
+        let params = SlamParams {
+            submap_scans: 3,
+            insert_min_translation_m: 0.03,
+            last_scan_check_margin: 0.03,
+            ..SlamParams::default()
+        };
+        let scans = drive(&spec, 40);
+        let start = Pose2::new(0.6, 0.9, 0.0);
+        let mut slam = Slam::new(params.clone(), spec.clone(), start).unwrap();
+        let mut looking = Slam::new(
+            SlamParams {
+                lookahead_scans: 3,
+                ..params
+            },
+            spec.clone(),
+            start,
+        )
+        .unwrap();
+        for s in &scans[..20] {
+            let e = slam.update(s);
+            assert_eq!(looking.update(s), e);
+            assert!(e.second_place.is_none() && !e.switched);
+        }
+        let mut fork = slam.fork();
+        let written = slam.map().scans_inserted();
+        for s in &scans[20..] {
+            let e = slam.update(s);
+            assert_eq!(fork.update(s), e);
+            assert_eq!(looking.update(s), e);
+        }
+        assert_eq!(fork.trajectory(), slam.trajectory());
+        // The fork writes nothing into a whole map of its own: it holds the writes.
+        assert!(fork.map().is_empty());
+        let held = fork.held_inserts.as_ref().map_or(0, Vec::len) as u32;
+        assert!(held > 5, "{held}");
+        assert_eq!(held, slam.map().scans_inserted() - written);
+        assert_eq!(looking.trajectory(), slam.trajectory());
+    }
+
+    /// When the fork wins, it becomes the SLAM with the loop closure's graph, and the
+    /// keyframes held while both sides were followed reach it once, from the side kept.
+    #[test]
+    fn the_side_kept_hands_its_keyframes_to_the_loop_closure() {
+        let spec = LaserSpec::default();
+        let params = SlamParams {
+            submap_scans: 3,
+            insert_min_translation_m: 0.03,
+            lookahead_scans: 3,
+            loop_closure: crate::loop_closure::LoopClosureParams {
+                enabled: true,
+                worker_thread: false,
+                ..Default::default()
+            },
+            ..SlamParams::default()
+        };
+        let scans = drive(&spec, 40);
+        let start = Pose2::new(0.6, 0.9, 0.0);
+        let mut plain = Slam::new(params.clone(), spec.clone(), start).unwrap();
+        let mut slam = Slam::new(params, spec.clone(), start).unwrap();
+        for s in &scans[..20] {
+            assert_eq!(slam.update(s), plain.update(s));
+        }
+        // A fork taking the very place the SLAM takes at scan 20, made to win: the SLAM's own
+        // side is tallied with no fit at the forking scan.
+        let e = plain.update(&scans[20]);
+        let before = (Some(slam.trajectory[18].pose), slam.trajectory[19].pose);
+        let mut fork = slam.fork();
+        let forked = fork.update(&scans[20]);
+        // From the forking scan on, the SLAM holds its keyframes and writes too.
+        slam.held = Some(Vec::new());
+        slam.held_inserts = Some(Vec::new());
+        assert_eq!(slam.update(&scans[20]), e);
+        assert_eq!(forked, e);
+        slam.pending = Some(Box::new(Pending::new(
+            fork,
+            3,
+            before,
+            &Estimate { fit: 0.0, ..e },
+            forked,
+        )));
+        let mut switched = 0;
+        for (i, s) in scans[21..].iter().enumerate() {
+            let e = slam.update(s);
+            let p = plain.update(s);
+            if e.switched {
+                switched += 1;
+                assert_eq!(i, 2, "decided after 3 scans");
+                assert_eq!(slam.revised().len(), 3);
+                assert_eq!(slam.revised()[0], forked);
+            }
+            assert_eq!(
+                Estimate {
+                    switched: false,
+                    ..e
+                },
+                p
+            );
+        }
+        assert_eq!(switched, 1);
+        assert!(slam.held.is_none() && slam.pending.is_none() && slam.may_fork);
+        assert_eq!(slam.trajectory(), plain.trajectory());
+        // The whole map is the SLAM's, with the fork's held writes added.
+        assert_eq!(slam.map().scans_inserted(), plain.map().scans_inserted());
+        assert_eq!(
+            slam.map().obstacle_points_m(),
+            plain.map().obstacle_points_m()
+        );
+        assert!(slam.held_inserts.is_none());
+        let (a, b) = (
+            slam.loop_closure_stats().unwrap(),
+            plain.loop_closure_stats().unwrap(),
+        );
+        assert_eq!(a.keyframes, b.keyframes);
+        assert!(a.keyframes > 5, "{a:?}");
+        assert_eq!(slam.global_trajectory(), plain.global_trajectory());
     }
 
     #[test]

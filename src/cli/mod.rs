@@ -62,7 +62,8 @@ pub enum Command {
     /// Run the SLAM offline on a recorded log (odoless or ROS 2 .mcap, CARMEN .log[.gz],
     /// BreezySLAM .dat): map.png, map.pgm + map.yaml, trajectory.tum (+ trajectory_local.tum
     /// with loop closure), report.json, config.toml, scans.csv (a row a scan: pose,
-    /// prediction, the stage that placed it, fit, the first window's answer, time), the log's own reference.tum and
+    /// prediction, the stage that placed it, fit, the first window's answer, the second place
+    /// followed and whether it was kept, time), the log's own reference.tum and
     /// odometry.tum when it has them, and truth.tum for a recording of a simulated run.
     Replay(crate::cli::replay::ReplayArgs),
     /// Score a TUM trajectory: the relative-pose metric of Kümmerle et al. 2009 on a relations

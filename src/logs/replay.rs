@@ -159,6 +159,13 @@ impl ReplayConfig {
                 first_window_angular_rad: 20f64.to_radians(),
                 first_window_verify_ridge_ratio: 0.7,
                 last_scan_check_margin: 0.03,
+                // A second place along the match's heading that fits within 0.07 of it is
+                // followed for 3 scans more, and kept when it scores better over them (its
+                // fits, less 0.05 per m² of the changes between consecutive steps): ACES's
+                // corridor slips and the wrong places after its turns. Twelve perturbed
+                // starts: catastrophic steps 16.3 → 11.8 per five logs (ACES 3.2 → 1.6,
+                // Intel 2.7 → 1.3).
+                lookahead_scans: 3,
                 window_linear_m: 1.6,
                 window_angular_rad: 1.4,
                 angular_step_rad: 0.25f64.to_radians(),
@@ -320,6 +327,11 @@ pub struct ReplayReport {
     pub first_window_overruled_scans: usize,
     /// Scans moved to where the last inserted scan pointed (`slam.last_scan_check_margin`).
     pub moved_by_last_scan: usize,
+    /// Scans where a second place, away from the match, fitted about as well and both were
+    /// followed for a few scans (`slam.lookahead_scans`).
+    pub second_places_followed: usize,
+    /// Of those, the ones whose next scans fitted the second place better: it was kept.
+    pub second_places_kept: usize,
     /// Scans placed by refining the prediction alone, before any window (40 Hz logs).
     pub tracked_scans: usize,
     /// Scans written into the map.
@@ -475,6 +487,9 @@ pub fn replay_into(
         let t0 = Instant::now();
         let e = slam.update(scan);
         times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        if e.switched {
+            revise(&mut estimates, slam.revised());
+        }
         estimates.push(e);
         if let Some(sink) = sink.as_deref_mut() {
             sink.scan(&log.spec, scan)
@@ -509,6 +524,9 @@ pub fn replay_into(
     if run_len >= config.lost_after_uncertain_scans.max(1) {
         runs.push((n - run_len, n - 1));
     }
+    if slam.finish_lookahead() {
+        revise(&mut estimates, slam.revised());
+    }
     let t0 = Instant::now();
     // Waiting for the loop closure's worker and its last optimisation counts in the total
     // (with the last scan), not as a scan.
@@ -541,6 +559,11 @@ pub fn replay_into(
         first_window_scans: first_window,
         first_window_overruled_scans: overruled,
         moved_by_last_scan: by_last_scan,
+        second_places_followed: estimates
+            .iter()
+            .filter(|e| e.second_place.is_some())
+            .count(),
+        second_places_kept: estimates.iter().filter(|e| e.switched).count(),
         tracked_scans: tracked,
         inserted_scans: inserted,
         longest_uncertain_run: longest,
@@ -772,13 +795,17 @@ pub const REPLAY_FILES: [&str; 11] = [
 /// `first_window`, the normal `window`, `relocalised` by the wide one, or `none`), whether
 /// the first window's answer was overruled or the last scan moved the match, the fit, the
 /// first window's own answer and fit (whether it stood or not; empty where it was not
-/// searched), and the time: what a user reads to find why one step of a map went wrong.
+/// searched), the second place followed from the scan on and its fit (`slam.lookahead_scans`;
+/// in a row the lookahead replaced, the match it gave up), whether the scan ended a
+/// lookahead that kept the second place (`switched`), and the time: what a user reads to
+/// find why one step of a map went wrong.
 pub fn scans_csv(replay: &Replay) -> String {
     let mut out = String::from(
         "scan,stamp_s,local_x_m,local_y_m,local_theta_deg,predicted_x_m,predicted_y_m,predicted_theta_deg,fit,\
          placed_by,first_window_overruled,moved_by_last_scan,border_searches,inserted,\
          uncertain_reason,first_window_x_m,first_window_y_m,first_window_theta_deg,\
-         first_window_fit,time_ms\n",
+         first_window_fit,second_place_x_m,second_place_y_m,second_place_theta_deg,\
+         second_place_fit,switched,time_ms\n",
     );
     for (i, e) in replay.estimates.iter().enumerate() {
         let placed_by = if i == 0 && e.inserted {
@@ -803,8 +830,16 @@ pub fn scans_csv(replay: &Replay) -> String {
                 p.theta().to_degrees()
             )
         });
+        let second = e.second_place.map_or(",,,".to_string(), |(p, fit)| {
+            format!(
+                "{:.4},{:.4},{:.3},{fit:.4}",
+                p.x(),
+                p.y(),
+                p.theta().to_degrees()
+            )
+        });
         out.push_str(&format!(
-            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{first},{time_ms:.3}\n",
+            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{first},{second},{},{time_ms:.3}\n",
             e.stamp_s,
             e.pose.x(),
             e.pose.y(),
@@ -818,9 +853,18 @@ pub fn scans_csv(replay: &Replay) -> String {
             e.border_searches,
             e.inserted,
             e.reason.map_or("", |r| r.as_str()),
+            e.switched,
         ));
     }
     out
+}
+
+/// Replaces the last estimates by the ones a lookahead kept instead (oldest first).
+fn revise(estimates: &mut [Estimate], revised: &[Estimate]) {
+    let at = estimates.len().saturating_sub(revised.len());
+    for (e, r) in estimates[at..].iter_mut().zip(revised) {
+        *e = *r;
+    }
 }
 
 /// Writes everything a replay leaves behind into `dir`.
