@@ -167,7 +167,7 @@ fn result_of(
 
 /// A second place for `points` in the step's window around `guess` (as [`match_step`] with
 /// the full prior): the best candidate more than `exclusion_m` (along either axis) from the
-/// match `m`, at any angle, whose score less its prior and nonholonomic costs reaches
+/// match `m`, at any of the window's angles, whose score less its prior and nonholonomic costs reaches
 /// `m.fit − margin`; `None` when the window holds no such place. The fast search starts from
 /// that threshold, so a window without one is rejected after the roots' bounds and a few
 /// branches (the brute force's optimum over the same candidates otherwise).

@@ -822,22 +822,18 @@ pub fn scans_csv(replay: &Replay) -> String {
             "window"
         };
         let time_ms = replay.times_ms.get(i).copied().unwrap_or(f64::NAN);
-        let first = e.first_window_answer.map_or(",,,".to_string(), |(p, fit)| {
-            format!(
-                "{:.4},{:.4},{:.3},{fit:.4}",
-                p.x(),
-                p.y(),
-                p.theta().to_degrees()
-            )
-        });
-        let second = e.second_place.map_or(",,,".to_string(), |(p, fit)| {
-            format!(
-                "{:.4},{:.4},{:.3},{fit:.4}",
-                p.x(),
-                p.y(),
-                p.theta().to_degrees()
-            )
-        });
+        let pose_and_fit = |answer: Option<(Pose2, f64)>| {
+            answer.map_or(",,,".to_string(), |(p, fit)| {
+                format!(
+                    "{:.4},{:.4},{:.3},{fit:.4}",
+                    p.x(),
+                    p.y(),
+                    p.theta().to_degrees()
+                )
+            })
+        };
+        let first = pose_and_fit(e.first_window_answer);
+        let second = pose_and_fit(e.second_place);
         out.push_str(&format!(
             "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{first},{second},{},{time_ms:.3}\n",
             e.stamp_s,
