@@ -321,7 +321,9 @@ impl Slam {
         self.velocity
     }
 
-    /// Processes one scan (paper Fig. 3).
+    /// Processes one scan (paper Fig. 3). With `lookahead_scans`, a fork following a second
+    /// place processes it too, and the scan that ends the lookahead may return the fork's
+    /// estimate ([`Estimate::switched`]; the ones before it in [`Slam::revised`]).
     pub fn update(&mut self, scan: &Scan) -> Estimate {
         self.revised.clear();
         let was_pending = self.pending.is_some();
@@ -357,9 +359,10 @@ impl Slam {
         }
     }
 
-    /// Ends the pending lookahead: the side whose later scans fitted better becomes the SLAM,
-    /// and its keyframes go to the loop closure. Returns the fork's estimate of the latest
-    /// scan when the fork won (the earlier ones in `revised`).
+    /// Ends the pending lookahead: the side that scores better (see `lookahead.rs`) becomes
+    /// the SLAM, and its held writes and keyframes go into the whole map and the loop closure.
+    /// Returns the fork's estimate of the latest scan when the fork won (the earlier ones in
+    /// `revised`).
     fn decide(&mut self) -> Option<Estimate> {
         let p = *self.pending.take()?;
         let wins = p.fork_wins(self.params.lookahead_step_change_weight);
@@ -374,10 +377,11 @@ impl Slam {
             }
             *self = fork;
             let mut estimates = p.fork_estimates;
-            let mut e = estimates.pop()?;
-            e.switched = true;
+            last = estimates.pop().map(|e| Estimate {
+                switched: true,
+                ..e
+            });
             self.revised = estimates;
-            last = Some(e);
         }
         for (pose, points, surface) in self.held_inserts.take().unwrap_or_default() {
             self.map.insert_scan(&pose, &points, &surface);
