@@ -395,6 +395,7 @@ impl Slam {
     /// The SLAM's state as it is, to follow a second place in: no loop closure of its own
     /// (its keyframes are held) and no second place of its own.
     fn fork(&self) -> Slam {
+        let (held, held_inserts) = self.holding();
         Slam {
             params: self.params.clone(),
             spec: self.spec.clone(),
@@ -417,11 +418,20 @@ impl Slam {
             last_scan: self.last_scan.clone(),
             follower: None,
             pending: None,
-            held: self.closer.is_some().then(Vec::new),
-            held_inserts: self.submaps.is_some().then(Vec::new),
+            held,
+            held_inserts,
             revised: Vec::new(),
             may_fork: false,
         }
+    }
+
+    /// Empty buffers for what waits on a lookahead's decision: the loop closure's keyframes
+    /// (with loop closure on) and the whole map's writes (with submaps).
+    fn holding(&self) -> (Option<Vec<KeyframeData>>, Option<Vec<HeldInsert>>) {
+        (
+            self.closer.is_some().then(Vec::new),
+            self.submaps.is_some().then(Vec::new),
+        )
     }
 
     fn update_one(&mut self, scan: &Scan) -> Estimate {
@@ -609,12 +619,12 @@ impl Slam {
             // 7c. A second place the scan fits about as well, along the normal window's
             // translations at the match's heading (the places the scan cannot tell apart are a
             // step along a corridor, not turned): follow both.
-            let second = (self.params.lookahead_scans > 0
+            let may_fork = self.params.lookahead_scans > 0
                 && self.may_fork
                 && self.pending.is_none()
                 && self.follower.is_none()
-                && self.gate(&m).is_none())
-            .then(|| {
+                && self.gate(&m).is_none();
+            let second = if may_fork {
                 second_place(
                     grid,
                     &sparse,
@@ -626,9 +636,10 @@ impl Slam {
                     self.params.lookahead_exclusion_m,
                     self.params.lookahead_margin,
                 )
-            })
-            .flatten();
-            if let Some(b) = second {
+            } else {
+                None
+            };
+            if let (Some(b), Some(&last)) = (second, from) {
                 estimate.lookups += b.lookups;
                 let mut fork = self.fork();
                 let mut at_b = Estimate {
@@ -638,18 +649,15 @@ impl Slam {
                 fork.commit_match(&mut at_b, &b, degenerate, &valid, &points, &sparse);
                 fork.finish_scan(&at_b, dt, scan.stamp_s);
                 estimate.second_place = Some((b.pose, b.fit));
-                self.held = self.closer.is_some().then(Vec::new);
-                self.held_inserts = self.submaps.is_some().then(Vec::new);
-                fork_at = Some((fork, at_b));
+                (self.held, self.held_inserts) = self.holding();
+                let before = self.trajectory.len().checked_sub(2);
+                let before = (before.map(|i| self.trajectory[i].pose), last);
+                fork_at = Some((fork, at_b, before));
             }
             self.commit_match(&mut estimate, &m, degenerate, &valid, &points, &sparse);
         }
-        if let Some((fork, at_b)) = fork_at {
-            let n = self.trajectory.len();
-            let before = (
-                n.checked_sub(2).map(|i| self.trajectory[i].pose),
-                self.trajectory.last().map_or(self.start, |t| t.pose),
-            );
+        // The lookahead starts once the match's own estimate is complete (its fit counts).
+        if let Some((fork, at_b, before)) = fork_at {
             self.pending = Some(Box::new(Pending::new(
                 fork,
                 self.params.lookahead_scans,

@@ -163,8 +163,9 @@ impl ReplayConfig {
                 // followed for 3 scans more, and kept when it scores better over them (its
                 // fits, less 0.05 per m² of the changes between consecutive steps): ACES's
                 // corridor slips and the wrong places after its turns. Twelve perturbed
-                // starts: catastrophic steps 16.3 → 11.8 per five logs (ACES 3.2 → 1.6,
-                // Intel 2.7 → 1.3).
+                // starts: catastrophic steps 16.3 → 11.7 per five logs (ACES 3.2 → 1.6,
+                // Intel 2.7 → 1.2, the corridor 10.4 → 8.8; its mean aligned ATE 1.63 →
+                // 2.59 m); twelve other starts 20.3 → 15.4.
                 lookahead_scans: 3,
                 window_linear_m: 1.6,
                 window_angular_rad: 1.4,
@@ -463,15 +464,6 @@ pub fn replay_into(
     let n = log.records.len();
     let mut times_ms = Vec::with_capacity(n);
     let mut estimates = Vec::with_capacity(n);
-    let mut fits = Vec::with_capacity(n);
-    let mut by_reason = std::collections::BTreeMap::new();
-    let mut uncertain_stamps_s = Vec::new();
-    let (mut relocalised, mut inserted, mut border_searched) = (0, 0, 0);
-    let mut first_window = 0;
-    let (mut overruled, mut by_last_scan) = (0, 0);
-    let mut tracked = 0;
-    let mut runs = Vec::new();
-    let (mut run_len, mut longest) = (0usize, 0usize);
     for (i, record) in log.records.iter().enumerate() {
         let uniform;
         let scan = match config.uniform_period_s {
@@ -497,16 +489,19 @@ pub fn replay_into(
                 .and_then(|()| sink.map_if_due(e.stamp_s, slam.map()))
                 .map_err(|e| ReplayError::Sink(e.to_string()))?;
         }
-        if i > 0 {
-            fits.push(e.fit);
-        }
-        relocalised += usize::from(e.relocalised);
-        first_window += usize::from(e.first_window);
-        overruled += usize::from(e.first_window_overruled);
-        by_last_scan += usize::from(e.moved_by_last_scan);
-        tracked += usize::from(e.tracked);
-        inserted += usize::from(e.inserted);
-        border_searched += usize::from(e.border_searches > 0);
+        progress(i + 1, n);
+    }
+    if slam.finish_lookahead() {
+        revise(&mut estimates, slam.revised());
+    }
+    // Counted on the estimates kept, once every lookahead is decided.
+    let fits: Vec<f64> = estimates.iter().skip(1).map(|e| e.fit).collect();
+    let count = |f: fn(&Estimate) -> bool| estimates.iter().filter(|e| f(e)).count();
+    let mut by_reason = std::collections::BTreeMap::new();
+    let mut uncertain_stamps_s = Vec::new();
+    let mut runs = Vec::new();
+    let (mut run_len, mut longest) = (0usize, 0usize);
+    for (i, (e, record)) in estimates.iter().zip(&log.records).enumerate() {
         if e.uncertain {
             uncertain_stamps_s.push(record.scan.stamp_s);
             let reason = e.reason.map_or("unknown", |r| r.as_str()).to_string();
@@ -519,13 +514,9 @@ pub fn replay_into(
             }
             run_len = 0;
         }
-        progress(i + 1, n);
     }
     if run_len >= config.lost_after_uncertain_scans.max(1) {
         runs.push((n - run_len, n - 1));
-    }
-    if slam.finish_lookahead() {
-        revise(&mut estimates, slam.revised());
     }
     let t0 = Instant::now();
     // Waiting for the loop closure's worker and its last optimisation counts in the total
@@ -554,18 +545,15 @@ pub fn replay_into(
         uncertain_scans: uncertain_stamps_s.len(),
         uncertain_by_reason: by_reason,
         uncertain_stamps_s,
-        border_searched_scans: border_searched,
-        relocalised_scans: relocalised,
-        first_window_scans: first_window,
-        first_window_overruled_scans: overruled,
-        moved_by_last_scan: by_last_scan,
-        second_places_followed: estimates
-            .iter()
-            .filter(|e| e.second_place.is_some())
-            .count(),
-        second_places_kept: estimates.iter().filter(|e| e.switched).count(),
-        tracked_scans: tracked,
-        inserted_scans: inserted,
+        border_searched_scans: count(|e| e.border_searches > 0),
+        relocalised_scans: count(|e| e.relocalised),
+        first_window_scans: count(|e| e.first_window),
+        first_window_overruled_scans: count(|e| e.first_window_overruled),
+        moved_by_last_scan: count(|e| e.moved_by_last_scan),
+        second_places_followed: count(|e| e.second_place.is_some()),
+        second_places_kept: count(|e| e.switched),
+        tracked_scans: count(|e| e.tracked),
+        inserted_scans: count(|e| e.inserted),
         longest_uncertain_run: longest,
         lost_track: !runs.is_empty(),
         lost_runs: runs
