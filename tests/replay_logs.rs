@@ -93,7 +93,15 @@ fn carmen_relation_errors(name: &str, scans: usize) -> Vec<(usize, RelationError
         assert_eq!(r[col("scan")], i.to_string());
         let placed_by = r[col("placed_by")];
         assert!(
-            ["tracked", "first_window", "window", "relocalised", "none"].contains(&placed_by),
+            [
+                "tracked",
+                "first_window",
+                "window",
+                "full_turn",
+                "relocalised",
+                "none"
+            ]
+            .contains(&placed_by),
             "{placed_by}"
         );
         let local = &replay.estimates[i].pose;
@@ -103,6 +111,11 @@ fn carmen_relation_errors(name: &str, scans: usize) -> Vec<(usize, RelationError
         if placed_by == "first_window" && r[col("moved_by_last_scan")] == "false" {
             let first: f64 = r[col("first_window_x_m")].parse().unwrap();
             assert!((first - x).abs() < 1e-3, "scan {i}");
+        }
+        // Where the search over every heading placed it, its answer is the pose.
+        if placed_by == "full_turn" && r[col("moved_by_last_scan")] == "false" {
+            let turn: f64 = r[col("full_turn_x_m")].parse().unwrap();
+            assert!((turn - x).abs() < 1e-3, "scan {i}");
         }
     }
     [1, 10]

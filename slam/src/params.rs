@@ -185,6 +185,30 @@ pub struct SlamParams {
     pub last_scan_check_margin: f64,
     /// See `last_scan_check_margin`. Default 1.02.
     pub last_scan_check_gain: f64,
+    /// A search over the full turn when above 0: a match that fits below this fraction of
+    /// the recent matches' median fit is searched again over every heading (±180°) within
+    /// `full_turn_linear_m` of the last position, and that search's answer is taken when it fits
+    /// better by `full_turn_min_gain` and no longer below that fraction. A log that keeps a scan per metre holds turns in place
+    /// of 90–150° between two scans (a robot that stopped and turned), outside any window
+    /// around the prediction; the normal window's answer there is a poor fit at a wrong
+    /// heading. Default 0 (off; paper: 0).
+    pub full_turn_fit_ratio: f64,
+    /// Half-width of the full-turn search's translation, m (a turn in place moves little).
+    /// Default 0.5.
+    pub full_turn_linear_m: f64,
+    /// The quality gate on new ground when above 0: a match below `min_fit` is trusted (and
+    /// written into the map) when at least this fraction of its points lie on cells the
+    /// matched map has observed, free or occupied, and those points fit at least
+    /// `new_ground_fit_ratio` of the recent matches' median fit. A robot that turns into
+    /// ground it has not seen (a street, a hall) fits poorly only because most of its returns
+    /// lie where the map knows nothing; without this the map never grows there and tracking
+    /// is lost for good. Default 0 (off; paper: 0).
+    pub new_ground_min_known: f64,
+    /// See `new_ground_min_known`. Default 0.7.
+    pub new_ground_fit_ratio: f64,
+    /// See `full_turn_fit_ratio`: how much better (a fraction, as `fit`) the full turn's
+    /// answer must fit to replace the match. Default 0.02 (as `relocalise_min_gain`).
+    pub full_turn_min_gain: f64,
     /// A delayed decision when above 0 (see `lookahead.rs`): where the normal window's
     /// translations at the match's heading (±2°) hold a second place, more than
     /// `lookahead_exclusion_m` from the match, whose fit less its prior and nonholonomic costs
@@ -317,6 +341,11 @@ impl Default for SlamParams {
             first_window_verify_ridge_ratio: 0.0,
             last_scan_check_margin: 0.0,
             last_scan_check_gain: 1.02,
+            full_turn_fit_ratio: 0.0,
+            full_turn_linear_m: 0.5,
+            full_turn_min_gain: 0.02,
+            new_ground_min_known: 0.0,
+            new_ground_fit_ratio: 0.7,
             lookahead_scans: 0,
             lookahead_margin: 0.07,
             lookahead_exclusion_m: 0.5,
@@ -427,6 +456,11 @@ impl SlamParams {
             ),
             ("last_scan_check_margin", self.last_scan_check_margin),
             ("last_scan_check_gain", self.last_scan_check_gain),
+            ("full_turn_fit_ratio", self.full_turn_fit_ratio),
+            ("full_turn_linear_m", self.full_turn_linear_m),
+            ("full_turn_min_gain", self.full_turn_min_gain),
+            ("new_ground_min_known", self.new_ground_min_known),
+            ("new_ground_fit_ratio", self.new_ground_fit_ratio),
             ("lookahead_margin", self.lookahead_margin),
             ("lookahead_exclusion_m", self.lookahead_exclusion_m),
             (

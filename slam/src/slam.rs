@@ -98,6 +98,12 @@ pub struct Estimate {
     pub tracked: bool,
     /// Whether the wide window was needed.
     pub relocalised: bool,
+    /// The full-turn search's answer and its fit, when the match fitted poorly enough to
+    /// search every heading (see [`SlamParams::full_turn_fit_ratio`]); `None` when it was
+    /// not searched.
+    pub full_turn_answer: Option<(Pose2, f64)>,
+    /// Whether the full-turn search's answer was taken.
+    pub full_turn: bool,
     /// The second place the SLAM followed from this scan on, and its fit (see
     /// [`SlamParams::lookahead_scans`]); `None` when it followed the match alone.
     pub second_place: Option<(Pose2, f64)>,
@@ -130,6 +136,8 @@ impl Estimate {
             moved_by_last_scan: false,
             tracked: false,
             relocalised: false,
+            full_turn_answer: None,
+            full_turn: false,
             second_place: None,
             switched: false,
             valid_points: 0,
@@ -589,8 +597,37 @@ impl Slam {
                 estimate.lookups += m.lookups;
                 estimate.border_searches += 1;
             }
+            // 6b. A poor fit against the recent ones where the robot was not driving on: it
+            // may have turned in place further than any window around the prediction holds;
+            // search every heading. (A robot driving on does not turn in place, and round its
+            // last position a corridor's half-turn flip can fit better than a scan of new
+            // ground ahead: infinite-corridor's scan 209, 1.1 m a step.)
+            let poor =
+                |fit: f64| reference.is_some_and(|r| fit < r * self.params.full_turn_fit_ratio);
+            let still =
+                from.is_some_and(|f| f.distance_m(&guess) <= self.params.full_turn_linear_m);
+            if still && poor(m.fit) {
+                let turn = SearchWindow::new(
+                    self.params.full_turn_linear_m,
+                    std::f64::consts::PI,
+                    self.params.angular_step_rad,
+                    self.params.resolution_m,
+                );
+                // Round the last position: a robot turns in place where it stopped.
+                let at = from.map_or(guess, |f| Pose2::new(f.x(), f.y(), guess.theta()));
+                let t = match_step(grid, &sparse, from, at, &turn, &self.params, 1.0, None);
+                estimate.lookups += t.lookups;
+                estimate.full_turn_answer = Some((t.pose, t.fit));
+                // Taken only where it fits as the recent matches did: a scan that sees mostly
+                // new ground after a turn fits poorly at every heading, and there the turned
+                // round answer is as often a corridor's half-turn flip as the truth.
+                if t.fit >= m.fit + self.params.full_turn_min_gain && !poor(t.fit) {
+                    estimate.full_turn = true;
+                    m = t;
+                }
+            }
             // 7. Gate; when the normal window fails, search the wide one.
-            if self.params.relocalise && self.gate(&m).is_some() {
+            if self.params.relocalise && self.gate(&m, &sparse).is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
                 let w = match_step(grid, &sparse, from, guess, &wide, &self.params, 1.0, None);
                 estimate.lookups += w.lookups;
@@ -598,9 +635,9 @@ impl Slam {
                 // An optimum on the normal window's border with a good fit is kept unless the
                 // wide window fits clearly better: along a corridor the wide window holds many
                 // near-equal poses, and the best of them by a hair is a jump along it.
-                let poor = self.gate(&m) == Some(Uncertainty::PoorFit);
+                let poor = self.gate(&m, &sparse) == Some(Uncertainty::PoorFit);
                 let gain = w.fit - m.fit;
-                if (poor && (self.gate(&w).is_none() || gain > 0.0))
+                if (poor && (self.gate(&w, &sparse).is_none() || gain > 0.0))
                     || (!poor && gain >= self.params.relocalise_min_gain)
                 {
                     m = w;
@@ -623,7 +660,7 @@ impl Slam {
                 && self.may_fork
                 && self.pending.is_none()
                 && self.follower.is_none()
-                && self.gate(&m).is_none();
+                && self.gate(&m, &sparse).is_none();
             let second = if may_fork {
                 second_place(
                     grid,
@@ -685,7 +722,7 @@ impl Slam {
         estimate.score = m.score;
         estimate.fit = m.fit;
         estimate.reason = self
-            .gate(m)
+            .gate(m, sparse)
             .or(degenerate.then_some(Uncertainty::Degenerate));
         estimate.uncertain = estimate.reason.is_some();
         if !estimate.uncertain {
@@ -741,14 +778,40 @@ impl Slam {
         fits.get(fits.len() / 2).copied()
     }
 
-    fn gate(&self, m: &MatchResult) -> Option<Uncertainty> {
-        if m.fit < self.params.min_fit {
+    /// The quality gate on the match `m` of `points`.
+    fn gate(&self, m: &MatchResult, points: &[Point2<f64>]) -> Option<Uncertainty> {
+        if m.fit < self.params.min_fit && !self.on_new_ground(m, points) {
             Some(Uncertainty::PoorFit)
         } else if self.params.reject_on_border && m.on_border {
             Some(Uncertainty::OnBorder)
         } else {
             None
         }
+    }
+
+    /// Whether a match that fits poorly does so because its scan sees mostly ground the map
+    /// has not observed (see [`SlamParams::new_ground_min_known`]): at least that fraction of
+    /// its points lie on cells the matched map has observed, free or occupied, and those fit
+    /// at least `new_ground_fit_ratio` of the recent matches' median fit. A misplaced scan
+    /// puts its points on observed free cells, a scan of new ground on unobserved ones.
+    fn on_new_ground(&self, m: &MatchResult, points: &[Point2<f64>]) -> bool {
+        let min_known = self.params.new_ground_min_known;
+        let Some(reference) = self.recent_fit().filter(|_| min_known > 0.0) else {
+            return false;
+        };
+        let map = self.submaps.as_ref().map_or(&self.map, |s| &s.matching.map);
+        let grid = self.score_grid();
+        let (mut known, mut score) = (0usize, 0u64);
+        for p in points {
+            let cell = map.geometry().cell_of(m.pose.transform_point(p));
+            if map.value(cell) != 0.0 {
+                known += 1;
+                score += u64::from(grid.value(cell));
+            }
+        }
+        let fraction = known as f64 / points.len().max(1) as f64;
+        let fit = score as f64 / (known.max(1) as f64 * f64::from(grid.max_value().max(1)));
+        fraction >= min_known && fit >= reference * self.params.new_ground_fit_ratio
     }
 
     fn moved_since_insert(&self, pose: &Pose2) -> bool {
@@ -1036,6 +1099,130 @@ mod tests {
         );
         let e = run(0);
         assert!(e.relocalised && e.border_searches == 0, "{e:?}");
+    }
+
+    /// A turn in place further than any window around the prediction holds (a log that
+    /// keeps one scan per metre: a robot that stopped and turned 120° back between two scans,
+    /// after turning 20° a scan the other way): the normal window's answer fits poorly at a
+    /// wrong heading, and the search over every heading finds the turn.
+    #[test]
+    fn a_turn_in_place_past_the_window_is_found_by_the_full_turn_search() {
+        let spec = LaserSpec::default();
+        let world = World::arena();
+        let start = Pose2::new(1.0, 0.9, 0.3);
+        let mut poses: Vec<Pose2> = (0..5)
+            .map(|i| start * Pose2::new(0.0, 0.0, f64::from(i) * 20f64.to_radians()))
+            .collect();
+        let turned = poses[4] * Pose2::new(0.01, 0.0, -120f64.to_radians());
+        poses.push(turned);
+        let scans: Vec<Scan> = poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| world.scan(p, &spec, 0.0, i as u64, i as f64 * 0.1, Pose2::identity()))
+            .collect();
+        let run = |full_turn_fit_ratio: f64| {
+            // A window that holds the 20° steps of the turn before (which show the scans
+            // the whole arena), not the 120° back.
+            let params = SlamParams {
+                deskew: false,
+                full_turn_fit_ratio,
+                window_angular_rad: 30f64.to_radians(),
+                ..SlamParams::default()
+            };
+            assert!(
+                params
+                    .window_angular_rad
+                    .max(params.wide_window_angular_rad)
+                    < 1.0
+            );
+            let mut slam = Slam::new(params, spec.clone(), start).unwrap();
+            let estimates: Vec<Estimate> = scans.iter().map(|s| slam.update(s)).collect();
+            for (e, p) in estimates.iter().zip(&poses).take(5) {
+                assert!(
+                    e.pose.distance_m(p) < 0.01 && !e.full_turn,
+                    "{e:?} against {p}"
+                );
+            }
+            estimates[5]
+        };
+        let without = run(0.0);
+        assert!(without.full_turn_answer.is_none());
+        assert!(
+            without.uncertain || without.pose.heading_error_rad(&turned) > 10f64.to_radians(),
+            "{without:?}"
+        );
+        let with = run(0.7);
+        assert!(with.full_turn && !with.uncertain, "{with:?}");
+        assert!(
+            with.pose.distance_m(&turned) < 0.01
+                && with.pose.heading_error_rad(&turned) < 0.5f64.to_radians(),
+            "{} against {turned}",
+            with.pose
+        );
+    }
+
+    /// A scan of mostly new ground (walls appear round a corner the map has not seen: here a
+    /// ring of walls the first scans did not have) fits poorly at its true pose, because most
+    /// of its returns lie where the map knows nothing. With the new-ground gate it is trusted
+    /// and written, the map grows there and the next scan fits as well as the first ones;
+    /// without it the scan is uncertain and the map never learns the new walls.
+    #[test]
+    fn a_scan_of_new_ground_is_written_when_its_known_points_fit() {
+        let spec = LaserSpec::default();
+        let mut old = World::default();
+        old.add_box(Point2::new(-0.1, 1.0), Point2::new(0.3, 1.3));
+        old.add_box(Point2::new(-0.1, -1.3), Point2::new(0.3, -1.0));
+        let mut new = old.clone();
+        let ring = |k: i32| {
+            let a = f64::from(k) * std::f64::consts::TAU / 16.0;
+            Point2::new(1.5 + 1.2 * a.cos(), 1.2 * a.sin())
+        };
+        for i in 0..16 {
+            new.segments.push((ring(i), ring(i + 1)));
+        }
+        let at = |x: f64| Pose2::new(x, 0.0, 0.0);
+        let scans = [
+            old.scan(&at(0.0), &spec, 0.0, 1, 0.0, Pose2::identity()),
+            old.scan(&at(0.01), &spec, 0.0, 2, 0.1, Pose2::identity()),
+            new.scan(&at(0.02), &spec, 0.0, 3, 0.2, Pose2::identity()),
+            new.scan(&at(0.03), &spec, 0.0, 4, 0.3, Pose2::identity()),
+        ];
+        let run = |new_ground_min_known: f64| {
+            // Every scan written (the walls the gate is about, not the insertion rule).
+            let params = SlamParams {
+                deskew: false,
+                new_ground_min_known,
+                insert_min_translation_m: 0.0,
+                insert_min_rotation_rad: 0.0,
+                min_constraint_ratio: 0.0,
+                min_fit: 0.5,
+                ..SlamParams::default()
+            };
+            let mut slam = Slam::new(params, spec.clone(), at(0.0)).unwrap();
+            let e: Vec<Estimate> = scans.iter().map(|s| slam.update(s)).collect();
+            assert!(!e[1].uncertain && e[1].fit > 0.8, "{:?}", e[1]);
+            e
+        };
+        let min_fit = 0.5;
+        let without = run(0.0);
+        assert!(without[2].fit < min_fit, "{:?}", without[2]);
+        assert_eq!(without[2].reason, Some(Uncertainty::PoorFit));
+        assert!(!without[2].inserted);
+        assert_eq!(without[3].reason, Some(Uncertainty::PoorFit));
+        let with = run(0.1);
+        assert!(with[2].fit < min_fit, "{:?}", with[2]);
+        assert!(!with[2].uncertain && with[2].inserted, "{:?}", with[2]);
+        assert!(
+            with[2].pose.distance_m(&at(0.02)) < 0.02,
+            "{}",
+            with[2].pose
+        );
+        assert!(!with[3].uncertain && with[3].fit > 0.8, "{:?}", with[3]);
+        assert!(
+            with[3].pose.distance_m(&at(0.03)) < 0.02,
+            "{}",
+            with[3].pose
+        );
     }
 
     /// The small first window places the scans the prediction brings within its reach, and

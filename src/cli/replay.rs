@@ -83,7 +83,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
     write_outputs(&dir, &replay, &config)?;
     let r = &replay.report;
     outln!(
-        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} placed by the refined prediction alone, {} by the first window ({} of its answers overruled), {} moved by the last scan's second opinion, {} second places followed ({} kept), {} followed past the window's border, {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
+        "{}: {} scans over {:.1} s of log, {:.2} ms per scan (median {:.2}, max {:.1}); fit median {:.3}, min {:.3}; {} uncertain, {} placed by the refined prediction alone, {} by the first window ({} of its answers overruled), {} moved by the last scan's second opinion, {} second places followed ({} kept), {} followed past the window's border, {} placed by a search over every heading ({} searched), {} relocalised, longest uncertain run {}; tracking {}; map {}×{} cells ({:.1}×{:.1} m), {:.1} MiB in {} tiles, SLAM {:.1} MiB with its score grids; written to {}",
         args.file.display(),
         r.scans,
         r.log_duration_s,
@@ -100,6 +100,8 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<()> {
         r.second_places_followed,
         r.second_places_kept,
         r.border_searched_scans,
+        r.full_turn_scans,
+        r.full_turn_searched_scans,
         r.relocalised_scans,
         r.longest_uncertain_run,
         if r.lost_track { "LOST" } else { "kept" },

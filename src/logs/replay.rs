@@ -167,6 +167,19 @@ impl ReplayConfig {
                 // Intel 2.7 → 1.2, the corridor 10.4 → 8.8; its mean aligned ATE 1.63 →
                 // 2.59 m); twelve other starts 20.3 → 15.4.
                 lookahead_scans: 3,
+                // A match that fits below 0.7 of the recent ones, where the robot was not
+                // driving on, is searched over every heading round the last position: logs
+                // that keep one scan in a metre hold turns in place of 80–150° between two
+                // scans (FLIRT's decimation of the Intel lab: 9 catastrophic steps and an
+                // aligned ATE of 17 m before, none and 0.19 m after). The five shared logs'
+                // sixty perturbed starts come out the same to the bit.
+                full_turn_fit_ratio: 0.7,
+                // A poor fit whose points on observed ground (a quarter of them at least)
+                // fit as the recent matches did is a scan of new ground, and is written: a
+                // campus's streets and halls otherwise stay out of the map for good
+                // (freiburg-campus: 372 catastrophic steps → 23). Only two of the thirteen
+                // logs tried ever fit that poorly.
+                new_ground_min_known: 0.25,
                 window_linear_m: 1.6,
                 window_angular_rad: 1.4,
                 angular_step_rad: 0.25f64.to_radians(),
@@ -321,6 +334,11 @@ pub struct ReplayReport {
     pub border_searched_scans: usize,
     /// Scans that needed the wide window.
     pub relocalised_scans: usize,
+    /// Scans that fitted so poorly against the recent ones that every heading was searched
+    /// (`slam.full_turn_fit_ratio`), and of those, the ones placed by that search.
+    pub full_turn_searched_scans: usize,
+    /// See `full_turn_searched_scans`.
+    pub full_turn_scans: usize,
     /// Scans whose first (small) window's answer stood, without the normal window.
     pub first_window_scans: usize,
     /// Scans whose first window's answer fitted as well as the recent matches but gave way to
@@ -547,6 +565,8 @@ pub fn replay_into(
         uncertain_stamps_s,
         border_searched_scans: count(|e| e.border_searches > 0),
         relocalised_scans: count(|e| e.relocalised),
+        full_turn_searched_scans: count(|e| e.full_turn_answer.is_some()),
+        full_turn_scans: count(|e| e.full_turn),
         first_window_scans: count(|e| e.first_window),
         first_window_overruled_scans: count(|e| e.first_window_overruled),
         moved_by_last_scan: count(|e| e.moved_by_last_scan),
@@ -780,12 +800,14 @@ pub const REPLAY_FILES: [&str; 11] = [
 /// One row per scan: where the front end placed it (before the loop closure's optimisation:
 /// `trajectory_local.tum`'s pose), what it predicted, which stage of the
 /// front end decided (`placed_by`: `start`, `tracked` by the refined prediction alone, the
-/// `first_window`, the normal `window`, `relocalised` by the wide one, or `none`), whether
+/// `first_window`, the normal `window`, `full_turn` by the search over every heading,
+/// `relocalised` by the wide one, or `none`), whether
 /// the first window's answer was overruled or the last scan moved the match, the fit, the
 /// first window's own answer and fit (whether it stood or not; empty where it was not
 /// searched), the second place followed from the scan on and its fit (`slam.lookahead_scans`;
 /// in a row the lookahead replaced, the match it gave up), whether the scan ended a
-/// lookahead that kept the second place (`switched`), and the time: what a user reads to
+/// lookahead that kept the second place (`switched`), the full-turn search's answer and fit
+/// (empty where it was not searched), and the time: what a user reads to
 /// find why one step of a map went wrong.
 pub fn scans_csv(replay: &Replay) -> String {
     let mut out = String::from(
@@ -793,7 +815,8 @@ pub fn scans_csv(replay: &Replay) -> String {
          placed_by,first_window_overruled,moved_by_last_scan,border_searches,inserted,\
          uncertain_reason,first_window_x_m,first_window_y_m,first_window_theta_deg,\
          first_window_fit,second_place_x_m,second_place_y_m,second_place_theta_deg,\
-         second_place_fit,switched,time_ms\n",
+         second_place_fit,switched,full_turn_x_m,full_turn_y_m,full_turn_theta_deg,full_turn_fit,\
+         time_ms\n",
     );
     for (i, e) in replay.estimates.iter().enumerate() {
         let placed_by = if i == 0 && e.inserted {
@@ -802,6 +825,8 @@ pub fn scans_csv(replay: &Replay) -> String {
             "none"
         } else if e.tracked {
             "tracked"
+        } else if e.full_turn {
+            "full_turn"
         } else if e.relocalised {
             "relocalised"
         } else if e.first_window {
@@ -822,8 +847,9 @@ pub fn scans_csv(replay: &Replay) -> String {
         };
         let first = pose_and_fit(e.first_window_answer);
         let second = pose_and_fit(e.second_place);
+        let turn = pose_and_fit(e.full_turn_answer);
         out.push_str(&format!(
-            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{first},{second},{},{time_ms:.3}\n",
+            "{i},{},{:.4},{:.4},{:.3},{:.4},{:.4},{:.3},{:.4},{placed_by},{},{},{},{},{},{first},{second},{},{turn},{time_ms:.3}\n",
             e.stamp_s,
             e.pose.x(),
             e.pose.y(),
