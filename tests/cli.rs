@@ -123,6 +123,7 @@ fn every_subcommand_has_help() {
         vec!["sim", "drive", "--help"],
         vec!["bench", "--help"],
         vec!["bench", "sim", "--help"],
+        vec!["bench", "buildings", "--help"],
     ] {
         let o = odoless().args(&args).output().unwrap();
         assert!(o.status.success(), "{args:?}");
@@ -289,4 +290,62 @@ fn sim_calibrate_prints_real_and_simulated_figures_side_by_side() {
         real[1]["intensity"].is_null(),
         "the URG-04LX log has no intensities"
     );
+}
+
+/// `odoless bench buildings`: a directory of logs is read in name order, each replayed with its
+/// defaults and scored against the poses it carries, as `replay` then `eval --match order`
+/// score it (freiburg-101: none catastrophic, 4.8 cm aligned; seattle: 4.5 cm); a directory
+/// with no logs is a usage error that names it.
+#[test]
+fn bench_buildings_scores_each_log_against_its_own_poses() {
+    let carmen = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/carmen");
+    let dir = temp_dir("buildings");
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in ["seattle", "freiburg-101"] {
+        let log = format!("{name}-corrected.log.gz");
+        std::fs::copy(carmen.join(&log), dir.join(&log)).unwrap();
+    }
+    std::fs::write(dir.join("notes.txt"), "not a log").unwrap();
+    let o = odoless()
+        .args(["bench", "buildings", "--json"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let logs = json["logs"].as_array().unwrap();
+    assert_eq!(logs.len(), 2);
+    let file = |i: usize| logs[i]["file"].as_str().unwrap().to_string();
+    assert!(
+        file(0).ends_with("freiburg-101-corrected.log.gz"),
+        "{}",
+        file(0)
+    );
+    assert!(file(1).ends_with("seattle-corrected.log.gz"), "{}", file(1));
+    for (i, scans, ate_below) in [(0, 292, 0.06), (1, 241, 0.06)] {
+        let l = &logs[i];
+        assert_eq!(l["scans"], scans);
+        assert_eq!(l["catastrophic_steps"], 0);
+        let ate = l["ate_aligned_m"].as_f64().unwrap();
+        assert!(ate > 0.0 && ate < ate_below, "{l}");
+        let (k1, k10) = (l["k1_m"].as_f64().unwrap(), l["k10_m"].as_f64().unwrap());
+        assert!(k1 > 0.0 && k1 < 0.045 && k10 < 0.075, "{l}");
+    }
+    assert_eq!(json["catastrophic_steps"], 0);
+    assert_eq!(json["logs_within_0_25_m"], 2);
+    let empty = temp_dir("buildings-empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = odoless()
+        .args(["bench", "buildings"])
+        .arg(&empty)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&*empty.to_string_lossy()) && err.contains("no logs"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&empty);
 }

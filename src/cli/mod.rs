@@ -100,6 +100,9 @@ pub enum BenchCommand {
     /// The closed loop's real-time factor beside the open-loop simulator's in the same world,
     /// with the closed loop's cost per stage.
     Loop(crate::cli::bench::closed_loop::LoopBenchArgs),
+    /// Building logs replayed with their defaults and scored against the poses they carry
+    /// (catastrophic steps, aligned ATE, relation errors), one row a log.
+    Buildings(crate::cli::bench::buildings::BuildingsBenchArgs),
 }
 
 /// Parses the command line, runs it, prints any error with its causes; the exit code follows
@@ -148,6 +151,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Sim(SimCommand::Calibrate(a)) => crate::cli::calibrate::run(&a)?,
         Command::Bench(BenchCommand::Sim(a)) => crate::cli::bench::sim::run(&a)?,
         Command::Bench(BenchCommand::Loop(a)) => crate::cli::bench::closed_loop::run(&a)?,
+        Command::Bench(BenchCommand::Buildings(a)) => crate::cli::bench::buildings::run(&a)?,
         Command::Bench(BenchCommand::Planner(a)) => crate::cli::bench::planner::run(&a)?,
         Command::Bench(BenchCommand::Matcher(a)) => crate::cli::bench::matcher::run(&a)?,
         Command::Plan(a) => crate::cli::plan::run(&a)?,

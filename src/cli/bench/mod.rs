@@ -1,6 +1,7 @@
 //! Benchmarks, run as `odoless bench …`: each prints side-by-side figures from one run, as
 //! medians (the machine is shared and noisy), and one JSON object with `--json`.
 
+pub mod buildings;
 pub mod closed_loop;
 pub mod matcher;
 pub mod planner;
