@@ -602,11 +602,12 @@ impl Slam {
             // search every heading. (A robot driving on does not turn in place, and round its
             // last position a corridor's half-turn flip can fit better than a scan of new
             // ground ahead: infinite-corridor's scan 209, 1.1 m a step.)
-            let poor =
+            let below_recent =
                 |fit: f64| reference.is_some_and(|r| fit < r * self.params.full_turn_fit_ratio);
-            let still =
-                from.is_some_and(|f| f.distance_m(&guess) <= self.params.full_turn_linear_m);
-            if still && poor(m.fit) {
+            let standing = from.filter(|f| f.distance_m(&guess) <= self.params.full_turn_linear_m);
+            if let Some(last) = standing
+                && below_recent(m.fit)
+            {
                 let turn = SearchWindow::new(
                     self.params.full_turn_linear_m,
                     std::f64::consts::PI,
@@ -614,20 +615,21 @@ impl Slam {
                     self.params.resolution_m,
                 );
                 // Round the last position: a robot turns in place where it stopped.
-                let at = from.map_or(guess, |f| Pose2::new(f.x(), f.y(), guess.theta()));
+                let at = Pose2::new(last.x(), last.y(), guess.theta());
                 let t = match_step(grid, &sparse, from, at, &turn, &self.params, 1.0, None);
                 estimate.lookups += t.lookups;
                 estimate.full_turn_answer = Some((t.pose, t.fit));
                 // Taken only where it fits as the recent matches did: a scan that sees mostly
                 // new ground after a turn fits poorly at every heading, and there the turned
                 // round answer is as often a corridor's half-turn flip as the truth.
-                if t.fit >= m.fit + self.params.full_turn_min_gain && !poor(t.fit) {
+                if t.fit >= m.fit + self.params.full_turn_min_gain && !below_recent(t.fit) {
                     estimate.full_turn = true;
                     m = t;
                 }
             }
             // 7. Gate; when the normal window fails, search the wide one.
-            if self.params.relocalise && self.gate(&m, &sparse).is_some() {
+            let gated = self.gate(&m, &sparse);
+            if self.params.relocalise && gated.is_some() {
                 let wide = SearchWindow::wide_from_params(&self.params);
                 let w = match_step(grid, &sparse, from, guess, &wide, &self.params, 1.0, None);
                 estimate.lookups += w.lookups;
@@ -635,7 +637,7 @@ impl Slam {
                 // An optimum on the normal window's border with a good fit is kept unless the
                 // wide window fits clearly better: along a corridor the wide window holds many
                 // near-equal poses, and the best of them by a hair is a jump along it.
-                let poor = self.gate(&m, &sparse) == Some(Uncertainty::PoorFit);
+                let poor = gated == Some(Uncertainty::PoorFit);
                 let gain = w.fit - m.fit;
                 if (poor && (self.gate(&w, &sparse).is_none() || gain > 0.0))
                     || (!poor && gain >= self.params.relocalise_min_gain)

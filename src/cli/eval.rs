@@ -150,7 +150,7 @@ fn print_relation(name: &str, e: &RelationError) -> std::io::Result<()> {
 /// `poses` stamped with their rank in the file. Pairing two such lists by stamp, exactly,
 /// pairs the i-th pose of one file with the i-th of the other, so every metric serves both
 /// ways of pairing.
-fn by_rank(poses: &[StampedPose]) -> Vec<StampedPose> {
+pub(crate) fn by_rank(poses: &[StampedPose]) -> Vec<StampedPose> {
     poses
         .iter()
         .enumerate()
@@ -162,7 +162,7 @@ fn by_rank(poses: &[StampedPose]) -> Vec<StampedPose> {
 }
 
 /// Ranks are integers, exact in f64: they pair with no tolerance.
-const RANK_TOLERANCE_S: f64 = 0.0;
+pub(crate) const RANK_TOLERANCE_S: f64 = 0.0;
 
 fn read_poses(path: &Path) -> Result<Vec<StampedPose>, EvalError> {
     let poses = read_tum_in_file_order(path)?;

@@ -4,9 +4,8 @@
 //! command. Logs nobody tuned on are how the defaults are judged (README, "Logs nobody here
 //! tuned on").
 
-use crate::eval::{
-    StampedPose, aligned_absolute_error, catastrophic_steps, relation_error, relations_k_apart,
-};
+use crate::cli::eval::{RANK_TOLERANCE_S, by_rank};
+use crate::eval::{aligned_absolute_error, catastrophic_steps, relation_error, relations_k_apart};
 use crate::logs::replay::{estimated, logged_poses, replay_log};
 use anyhow::Context;
 use serde::Serialize;
@@ -84,19 +83,6 @@ fn logs_of(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
     Ok(logs)
 }
 
-/// `poses` stamped with their rank: the i-th estimate pairs with the i-th reference pose
-/// (`odoless eval --match order`; CARMEN stamps repeat).
-fn by_rank(poses: &[StampedPose]) -> Vec<StampedPose> {
-    poses
-        .iter()
-        .enumerate()
-        .map(|(i, p)| StampedPose {
-            stamp_s: i as f64,
-            pose: p.pose,
-        })
-        .collect()
-}
-
 /// Replays `path` and scores it against the poses it carries.
 fn score(path: &Path, sets: &[String]) -> anyhow::Result<BuildingScore> {
     let (replay, _) = replay_log(path, sets, false, |_, _| {})?;
@@ -111,10 +97,11 @@ fn score(path: &Path, sets: &[String]) -> anyhow::Result<BuildingScore> {
             traj.len()
         );
     }
+    // Paired by rank, as `odoless eval --match order` pairs them (CARMEN stamps repeat).
     let (t, r) = (by_rank(&traj), by_rank(&reference));
-    let steps = catastrophic_steps(&t, &r, 0.0, CATASTROPHIC_M, CATASTROPHIC_DEG);
+    let steps = catastrophic_steps(&t, &r, RANK_TOLERANCE_S, CATASTROPHIC_M, CATASTROPHIC_DEG);
     let k = |k: usize| {
-        relation_error(&t, &relations_k_apart(&r, k), 0.0)
+        relation_error(&t, &relations_k_apart(&r, k), RANK_TOLERANCE_S)
             .translation_m
             .mean
     };
@@ -123,7 +110,9 @@ fn score(path: &Path, sets: &[String]) -> anyhow::Result<BuildingScore> {
         scans: traj.len(),
         catastrophic_steps: steps.steps.len(),
         first_catastrophic: steps.steps.iter().take(8).map(|s| s.step).collect(),
-        ate_aligned_m: aligned_absolute_error(&t, &r, 0.0).translation_m.rms,
+        ate_aligned_m: aligned_absolute_error(&t, &r, RANK_TOLERANCE_S)
+            .translation_m
+            .rms,
         k1_m: k(1),
         k10_m: k(10),
         median_ms: replay.report.time_per_scan_ms.median,
